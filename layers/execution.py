@@ -1,0 +1,44 @@
+"""Execution layer (paper Section 2, layer 3): picking stations, charging stations, shelves, robots.
+
+Stations step first (they finish picks and grant charger bays), then robots in id order. Shelves
+react to bus messages and need no step of their own.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mesa.agent import AgentSet
+
+from layers.base import Layer
+from rmfs_agents.agents.execution import ChargingStationAgent, PickingStationAgent, RobotAgent, ShelfAgent
+
+if TYPE_CHECKING:
+    from rmfs_agents.model import RMFSModel
+
+
+class ExecutionLayer(Layer):
+    """Owns robots, shelves, charging stations and picking stations."""
+
+    name = "execution"
+
+    def __init__(self, model: RMFSModel) -> None:
+        super().__init__(model)
+        layout = model.layout
+        cfg = model.config
+        skus_per_shelf = cfg.orders.skus_per_shelf
+        self.stations = [self.add(PickingStationAgent(model, i, c)) for i, c in enumerate(layout.station_cells)]
+        self.chargers = [self.add(ChargingStationAgent(model, i, c)) for i, c in enumerate(layout.charger_cells)]
+        self.shelves = [ShelfAgent(model, s, int(c), []) for s, c in enumerate(layout.shelf_cells)]
+        self.robots: list[RobotAgent] = []
+        e = cfg.energy
+        batteries = model.rng.uniform(e.initial_min_pct, e.initial_max_pct, size=cfg.fleet.n_robots)
+        for i, c in enumerate(layout.robot_cells):
+            self.robots.append(self.add(RobotAgent(model, i, c, batteries[i])))
+        del skus_per_shelf
+        self._fixed = AgentSet([*self.stations, *self.chargers], random=model.random)
+        self._robots = AgentSet(self.robots, random=model.random)
+
+    def _step(self) -> None:
+        self._fixed.do("step")
+        self._robots.do("step")

@@ -1,0 +1,30 @@
+"""Scheduling layer (paper Section 2, layer 2): information management, environment, picking (allocation).
+
+Activation order each tick: the information-management agent (time by state), the environment
+agent (deadlocks, congestion), then the picking agent, which calls the policy.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from layers.base import Layer
+from rmfs_agents.agents.scheduling import EnvironmentAgent, InformationManagementAgent, PickingAgent
+
+if TYPE_CHECKING:
+    from rmfs_agents.model import RMFSModel
+
+
+class SchedulingLayer(Layer):
+    """Owns the information-management, environment and picking agents."""
+
+    name = "scheduling"
+
+    def __init__(self, model: RMFSModel, policy) -> None:
+        super().__init__(model)
+        cfg = model.config
+        self.info = self.add(
+            InformationManagementAgent(model, cfg.fleet.n_robots, len(model.layout.station_cells))
+        )
+        self.env = self.add(EnvironmentAgent(model))
+        self.picking = self.add(PickingAgent(model, policy))

@@ -1,0 +1,113 @@
+"""The policy protocol and the name registry.
+
+Every allocation policy - heuristics, auctions, learning agents - is a plain object with a
+``decide(context) -> Decision`` method (see :mod:`rmfs_agents.decision`), plus optional hooks that a
+learning policy or a planning policy needs. Policies are registered by name so that a config file,
+the CLI and ``mesa.batch_run`` can choose one with a string::
+
+    @register_policy("my_policy")
+    class MyPolicy(BasePolicy):
+        def decide(self, ctx):
+            ...
+
+The same policy object serves simulation, training and evaluation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What the scheduling layer calls. Only ``name`` and ``decide`` are required."""
+
+    name: str
+
+    def decide(self, ctx: DecisionContext) -> Decision:
+        """Return the (robot, task) pairs this policy accepts in this epoch."""
+        ...
+
+
+class BasePolicy:
+    """Convenience base class with no-op hooks. Subclasses implement :meth:`decide`.
+
+    Hooks, called by the model:
+        * :meth:`reset` when a model (episode) starts using the policy;
+        * :meth:`observe` after every decision epoch, with the record (context, answer, executed
+          assignment, Eq. 7 rewards) - a learning policy builds its transitions here;
+        * :meth:`end_episode` when the allocation cycle is complete.
+    """
+
+    name: str = "base"
+    #: Whether the policy learns from :meth:`observe` (training mode).
+    learning: bool = False
+
+    def reset(self, model: Any) -> None:
+        """Called once when a model starts using this policy."""
+
+    def decide(self, ctx: DecisionContext) -> Decision:  # pragma: no cover - abstract
+        """Return the (robot, task) pairs this policy accepts in this epoch."""
+        raise NotImplementedError
+
+    def observe(self, record: DecisionRecord) -> None:
+        """Called after the scheduling layer executed the decision of an epoch."""
+
+    def end_episode(self, model: Any) -> None:
+        """Called when the allocation cycle of ``model`` is complete (or the model stops)."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r})"
+
+
+_REGISTRY: dict[str, Callable[..., Policy]] = {}
+
+
+def register_policy(name: str) -> Callable[[Callable[..., Policy]], Callable[..., Policy]]:
+    """Class decorator: make a policy constructible by ``name``."""
+
+    def deco(factory: Callable[..., Policy]) -> Callable[..., Policy]:
+        if name in _REGISTRY and _REGISTRY[name] is not factory:
+            raise ValueError(f"policy name {name!r} is already registered by {_REGISTRY[name]!r}")
+        _REGISTRY[name] = factory
+        if isinstance(factory, type):
+            factory.name = name
+        return factory
+
+    return deco
+
+
+def registered_policies() -> list[str]:
+    """Names of all registered policies, sorted."""
+    _load_builtin()
+    return sorted(_REGISTRY)
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    """Build the policy registered as ``name``.
+
+    Raises:
+        ValueError: ``name`` is not registered; the message lists the known names.
+    """
+    _load_builtin()
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}") from None
+    return factory(**kwargs)
+
+
+def _load_builtin() -> None:
+    """Import the modules that register the built-in policies (lazy, to keep torch off the import path)."""
+    import importlib
+
+    for mod in ("policies.heuristics", "policies.market", "policies.ssi", "policies.dqn"):
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:  # a module not written yet must not break the others
+            if exc.name != mod:
+                raise

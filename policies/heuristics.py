@@ -1,0 +1,76 @@
+"""Baseline allocation heuristics: ``random``, ``greedy`` and ``hungarian``.
+
+* ``random``: every free robot, in random order, accepts a random feasible task.
+* ``greedy``: tasks in creation order (FIFO) each take the nearest free robot that may do them.
+* ``hungarian``: the optimal one-task-per-robot matching of each epoch on total task time
+  (``scipy.optimize.linear_sum_assignment``): no robot idles while a feasible task is open.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from policies.base import BasePolicy, register_policy
+from rmfs_agents.decision import Decision, DecisionContext
+
+
+@register_policy("random")
+class RandomPolicy(BasePolicy):
+    """A random feasible matching (seeded from the model)."""
+
+    def __init__(self, seed: int | None = None) -> None:
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, model: Any) -> None:
+        """Draw this run's stream from the model's seed (unless a seed was given)."""
+        if self._seed is None:
+            self.rng = np.random.default_rng(int(model.rng.integers(2**63)))
+
+    def decide(self, ctx: DecisionContext) -> Decision:
+        """Each robot in random order takes a random feasible, untaken task."""
+        taken = np.zeros(ctx.n_tasks, dtype=bool)
+        accepts = []
+        for i in self.rng.permutation(ctx.n_robots):
+            options = np.flatnonzero(ctx.feasible[i] & ~taken)
+            if len(options):
+                k = int(self.rng.choice(options))
+                taken[k] = True
+                accepts.append((int(i), k))
+        return Decision(accepts)
+
+
+@register_policy("greedy")
+class GreedyPolicy(BasePolicy):
+    """FIFO tasks, each to the nearest free feasible robot (by travel time to the shelf)."""
+
+    def decide(self, ctx: DecisionContext) -> Decision:
+        """Walk tasks oldest first; give each the nearest robot not yet used."""
+        cost = np.where(ctx.feasible, ctx.to_shelf_s, np.inf)
+        used = np.zeros(ctx.n_robots, dtype=bool)
+        accepts = []
+        for k in range(ctx.n_tasks):  # the context lists tasks in creation order
+            col = np.where(used, np.inf, cost[:, k])
+            i = int(np.argmin(col))
+            if np.isfinite(col[i]):
+                used[i] = True
+                accepts.append((i, k))
+                if used.all():
+                    break
+        return Decision(accepts, scores=-ctx.to_shelf_s)
+
+
+@register_policy("hungarian")
+class HungarianPolicy(BasePolicy):
+    """Minimum total task time matching of free robots to open tasks in each epoch."""
+
+    def decide(self, ctx: DecisionContext) -> Decision:
+        """Solve the rectangular assignment on ``travel_s`` with infeasible pairs forbidden."""
+        big = float(ctx.travel_s.max(initial=0.0)) * 10 + 1e6
+        cost = np.where(ctx.feasible, ctx.travel_s, big)
+        rows, cols = linear_sum_assignment(cost)
+        accepts = [(int(i), int(k)) for i, k in zip(rows, cols, strict=True) if ctx.feasible[i, k]]
+        return Decision(accepts, scores=-ctx.travel_s)

@@ -1,0 +1,64 @@
+"""The Q-network shared by all robots, and the target-network update.
+
+One small MLP maps the observation of a (robot, task) pair to the two action values of Eq. 5:
+output 0 is ``Q(s, refuse)`` and output 1 is ``Q(s, accept)``. All robots share the network (the
+paper's shared decision-making strategy); the target network of DQN is a second copy refreshed by
+:func:`hard_update`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["ACCEPT", "REFUSE", "QNetwork", "hard_update"]
+
+#: Action indices (Eq. 5): a = 0 refuses the task, a = 1 accepts it.
+REFUSE = 0
+ACCEPT = 1
+
+
+class QNetwork(nn.Module):
+    """MLP with ReLU activations giving ``[Q(refuse), Q(accept)]`` for each observation.
+
+    Args:
+        obs_dim: Length of one (robot, task) observation.
+        hidden: Widths of the hidden layers.
+    """
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int] = (64, 64)) -> None:
+        super().__init__()
+        if obs_dim < 1:
+            raise ValueError(f"QNetwork: obs_dim must be >= 1, got {obs_dim}")
+        self.obs_dim = int(obs_dim)
+        self.hidden = tuple(int(h) for h in hidden)
+        layers: list[nn.Module] = []
+        width = self.obs_dim
+        for h in self.hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers.append(nn.Linear(width, 2))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Return Q-values of shape ``[..., 2]`` for observations of shape ``[..., obs_dim]``."""
+        return self.net(obs)
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Numpy convenience for acting: float32 Q-values ``[..., 2]`` computed without gradients.
+
+        Args:
+            obs: Observations of shape ``[..., obs_dim]`` (a single observation is fine).
+        """
+        param = next(self.parameters())
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=param.device)
+        return self.forward(x).cpu().numpy().astype(np.float32, copy=False)
+
+
+def hard_update(target: nn.Module, online: nn.Module) -> None:
+    """Copy the weights of ``online`` into ``target`` (DQN's periodic target-network refresh)."""
+    target.load_state_dict(online.state_dict())

@@ -1,0 +1,105 @@
+"""Joint action selection from per-pair Q-values: the shared utilitarian mechanism and the independent one.
+
+For every free robot ``i`` and open task ``k`` the shared Q-network gives ``Q(s_ik, accept)`` and
+``Q(s_ik, refuse)``. All functions here work on matrices of shape ``[n_robots, n_tasks]``:
+
+* :func:`utilitarian_assignment` is the improved DQN's shared utilitarian selection (Eq. 10-12): the joint
+  accept/refuse action that maximises the sum of all agents' Q-values under the constraints that a robot
+  takes at most one task (Eq. 2) and a task goes to at most one robot (Eq. 3);
+* :func:`independent_argmax` is the original DQN's choice, where each robot decides on its own (Eq. 8) and
+  two robots can accept the same task - the "inconsistent information" problem of section 4.1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+__all__ = ["independent_argmax", "joint_value", "utilitarian_assignment"]
+
+
+def _feasibility(shape: tuple[int, ...], feasible: np.ndarray | None) -> np.ndarray:
+    if feasible is None:
+        return np.ones(shape, dtype=bool)
+    feasible = np.asarray(feasible, dtype=bool)
+    if feasible.shape != shape:
+        raise ValueError(f"selection: feasible has shape {feasible.shape}, expected {shape}")
+    return feasible
+
+
+def utilitarian_assignment(
+    advantage: np.ndarray, feasible: np.ndarray | None = None
+) -> list[tuple[int, int]]:
+    """Shared utilitarian selection (Eq. 11-12) as a linear assignment on the advantage matrix.
+
+    Every robot refusing every task is the baseline; switching pair ``(i, k)`` to accept changes the sum of
+    all agents' Q (Eq. 10) by ``A[i, k] = Q(accept) - Q(refuse)``. Maximising that sum under Eq. 2-3 is a
+    maximum-weight *partial* matching that may only use feasible pairs (Eq. 4, the energy budget) with
+    ``A > 0``. It is solved as a full assignment on ``max(A, 0)`` with infeasible pairs set to 0, keeping
+    only the chosen pairs with ``A > 0``: a zero-weight pair is the same as leaving robot and task
+    unmatched. Solving on the raw ``A`` and dropping the negative pairs afterwards is wrong, because a full
+    assignment must match ``min(n_robots, n_tasks)`` pairs and so may give up a good pair to avoid a very
+    negative one that would have been dropped anyway.
+
+    Args:
+        advantage: ``A[i, k] = Q_i(s_ik, accept) - Q_i(s_ik, refuse)``, shape ``[n_robots, n_tasks]``.
+        feasible: Bool mask of the same shape (e.g. battery covers the task); None means all feasible.
+
+    Returns:
+        The accepted ``(robot, task)`` pairs, sorted by robot; every other pair is refused.
+
+    Raises:
+        ValueError: Shapes disagree, or a feasible advantage is not finite.
+    """
+    advantage = np.asarray(advantage, dtype=np.float64)
+    if advantage.ndim != 2:
+        raise ValueError(f"selection: advantage must be 2-D, got shape {advantage.shape}")
+    feasible = _feasibility(advantage.shape, feasible)
+    if advantage.size == 0:
+        return []
+    gain = np.where(feasible, advantage, 0.0)
+    if not np.all(np.isfinite(gain)):
+        raise ValueError("selection: advantages of feasible pairs must be finite")
+    gain = np.maximum(gain, 0.0)  # Eq. 12: refusing (gain 0) is always allowed
+    rows, cols = linear_sum_assignment(gain, maximize=True)
+    keep = gain[rows, cols] > 0  # implies feasible and A > 0
+    return [(int(i), int(k)) for i, k in zip(rows[keep], cols[keep], strict=True)]
+
+
+def independent_argmax(
+    q_accept: np.ndarray, q_refuse: np.ndarray, feasible: np.ndarray | None = None
+) -> list[tuple[int, int]]:
+    """Choose like the original DQN: each robot decides on its own (Eq. 8), without coordination.
+
+    Robot ``i`` accepts the feasible task ``k`` with the largest advantage ``Q(accept) - Q(refuse)`` -
+    the choice that maximises its own sum of Q over its pairs - provided that ``Q(accept) > Q(refuse)``
+    there; otherwise it refuses everything. Several robots may accept the same task; resolving those
+    conflicts is the caller's business (and the reason for :func:`utilitarian_assignment`).
+
+    Args:
+        q_accept: ``Q_i(s_ik, accept)``, shape ``[n_robots, n_tasks]``.
+        q_refuse: ``Q_i(s_ik, refuse)``, same shape.
+        feasible: Bool mask of the same shape; None means all feasible.
+
+    Returns:
+        ``(robot, task)`` pairs, at most one per robot, sorted by robot; tasks may repeat.
+    """
+    advantage = np.asarray(q_accept, dtype=np.float64) - np.asarray(q_refuse, dtype=np.float64)
+    if advantage.ndim != 2:
+        raise ValueError(f"selection: Q matrices must be 2-D, got shape {advantage.shape}")
+    feasible = _feasibility(advantage.shape, feasible)
+    if advantage.size == 0:
+        return []
+    masked = np.where(feasible, advantage, -np.inf)
+    best = np.argmax(masked, axis=1)
+    rows = np.arange(advantage.shape[0])
+    accept = masked[rows, best] > 0  # Eq. 8: argmax_a Q, accept only if it beats refuse
+    return [(int(i), int(k)) for i, k in zip(rows[accept], best[accept], strict=True)]
+
+
+def joint_value(advantage: np.ndarray, pairs: list[tuple[int, int]]) -> float:
+    """Sum of ``A`` over ``pairs``: the gain of the joint action over all-refuse (Eq. 10)."""
+    if not pairs:
+        return 0.0
+    rows, cols = np.asarray(pairs, dtype=np.int64).T
+    return float(np.asarray(advantage, dtype=np.float64)[rows, cols].sum())

@@ -1,0 +1,1 @@
+"""rmfs-agents."""

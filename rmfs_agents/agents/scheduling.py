@@ -1,0 +1,453 @@
+"""Scheduling-layer agents (paper Section 2, layer 2): picking, information management, environment.
+
+* :class:`InformationManagementAgent` holds the system-wide view every other agent queries: the
+  fleet registry (position, state, battery of each robot, one numpy row each), the task and order
+  records, station queues. It learns task status from the bus.
+* :class:`EnvironmentAgent` owns roads and locations: the one-robot-per-cell occupancy, waits,
+  congestion (published as ``CONGESTION_UPDATE`` when the hot spots change) and deadlock detection
+  and resolution (a cycle of robots each waiting for the next one's cell).
+* :class:`PickingAgent` allocates: each tick with free robots and open tasks it builds a
+  :class:`~rmfs_agents.decision.DecisionContext`, calls ``policy.decide``, enforces Eq. 2-4 on the
+  answer, computes the Eq. 7 reward of the executed joint action and publishes the assignments.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import TYPE_CHECKING
+
+import numpy as np
+from mesa import Agent
+
+from rmfs_agents.agents.execution import FREE_STATES, RobotState
+from rmfs_agents.bus import Message, Topic
+from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
+from rmfs_agents.entities import Order, Task, TaskState
+from rmfs_agents.mdp import eq7_reward
+
+if TYPE_CHECKING:
+    from rmfs_agents.agents.execution import RobotAgent
+    from rmfs_agents.model import RMFSModel
+
+_FREE_CODES = np.array(sorted(int(s) for s in FREE_STATES))
+
+
+class InformationManagementAgent(Agent):
+    """The registry of all agents' state (the paper's information-management agent).
+
+    Attributes:
+        pos: Flat cell of each robot, shape (I,).
+        battery: Battery of each robot in percent, shape (I,).
+        state: :class:`RobotState` code of each robot, shape (I,).
+        state_time: Seconds each robot spent in each state, shape (I, len(RobotState)).
+        tasks: Every task of the cycle by id.
+        orders: Every order of the cycle by id.
+        station_bound: Tasks per station assigned but not yet picked.
+    """
+
+    def __init__(self, model: RMFSModel, n_robots: int, n_stations: int) -> None:
+        super().__init__(model)
+        self.pos = np.zeros(n_robots, dtype=np.int64)
+        self.battery = np.zeros(n_robots, dtype=np.float64)
+        self.state = np.zeros(n_robots, dtype=np.int8)
+        self.state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        self.tasks: dict[int, Task] = {}
+        self.orders: dict[int, Order] = {}
+        self.station_bound = np.zeros(n_stations, dtype=np.int64)
+        self._rows = np.arange(n_robots)
+        bus = model.bus
+        bus.subscribe(Topic.TASK_ASSIGNED, self._on_assigned)
+        bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
+
+    def report_robot(self, robot: RobotAgent) -> None:
+        """A robot reports its own position, battery and state (its row of the registry)."""
+        i = robot.idx
+        self.pos[i] = robot.c
+        self.battery[i] = robot.battery
+        self.state[i] = robot.state
+
+    def _on_assigned(self, msg: Message) -> None:
+        task = self.tasks[msg.payload["task"]]
+        self.station_bound[task.station] += 1
+
+    def _on_pick_done(self, msg: Message) -> None:
+        task = self.tasks[msg.payload["task"]]
+        self.station_bound[task.station] -= 1
+
+    def free_robots(self) -> np.ndarray:
+        """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
+        thr = self.model.config.energy.threshold_pct
+        mask = np.isin(self.state, _FREE_CODES) & (self.battery >= thr)
+        return np.flatnonzero(mask)
+
+    def choose_charger(self, robot: RobotAgent) -> int:
+        """The charger with the least (drive + queue) time for ``robot``."""
+        model = self.model
+        best, best_cost = 0, float("inf")
+        expected = 100.0 / model.config.energy.charge_pct_per_s
+        for j, ch in enumerate(model.chargers):
+            d = model.layout.distance(robot.c, ch.c, robot.loaded)
+            cost = d * model.config.tick_s + expected * (len(ch.queue) + (ch.charging is not None))
+            if cost < best_cost:
+                best, best_cost = j, cost
+        return best
+
+    def step(self) -> None:
+        """Accumulate time by state (vectorised over the fleet)."""
+        self.state_time[self._rows, self.state] += self.model.config.tick_s
+
+    def __repr__(self) -> str:
+        counts = np.bincount(self.state, minlength=len(RobotState))
+        states = ", ".join(f"{RobotState(i).name.lower()}={n}" for i, n in enumerate(counts) if n)
+        open_tasks = sum(1 for t in self.tasks.values() if t.state is not TaskState.DONE)
+        return f"InformationManagement(tasks={len(self.tasks)}, open={open_tasks}, robots: {states})"
+
+
+class EnvironmentAgent(Agent):
+    """Roads, congestion and locations (the paper's environment agent).
+
+    Attributes:
+        occupant: Registry row of the robot on each flat cell, -1 if none (one robot per cell).
+        waits: Robot-ticks spent blocked.
+        replans: Detours planned around blockages.
+        deadlocks: Wait-for cycles detected and resolved.
+        hot_spots: Cells with the most waits in the last congestion window.
+    """
+
+    def __init__(self, model: RMFSModel, congestion_window: int = 60, hot_spots: int = 5) -> None:
+        super().__init__(model)
+        self.occupant: list[int] = [-1] * model.layout.n_cells
+        # Stations and chargers are queue lanes: several robots, up to a capacity, share that cell.
+        self.capacity: dict[int, int] = {c: model.config.stations.buffer for c in model.layout.station_cells}
+        self.capacity.update({c: model.config.energy.charger_buffer for c in model.layout.charger_cells})
+        self.inside: dict[int, int] = dict.fromkeys(self.capacity, 0)
+        self.waiting_for: dict[int, int] = {}
+        self.waits = 0
+        self.replans = 0
+        self.deadlocks = 0
+        self._window = congestion_window
+        self._n_hot = hot_spots
+        self._window_waits: dict[int, int] = {}
+        self.hot_spots: list[tuple[int, int]] = []
+        self.wait_heat = np.zeros(model.layout.n_cells, dtype=np.int64)
+
+    def place(self, robot: RobotAgent) -> None:
+        """Put a robot on its start cell."""
+        if self.occupant[robot.c] >= 0:
+            raise ValueError(f"fleet.positions: two robots on cell {self.model.layout.xy(robot.c)}")
+        self.occupant[robot.c] = robot.idx
+
+    def try_move(self, robot: RobotAgent, to: int) -> bool:
+        """Reserve ``to`` for ``robot`` and release its current cell, if ``to`` has room."""
+        occ = self.occupant
+        inside = self.inside
+        if to in inside:
+            if inside[to] >= self.capacity[to]:
+                return False
+            inside[to] += 1
+        elif occ[to] >= 0:
+            return False
+        else:
+            occ[to] = robot.idx
+        if robot.c in inside:
+            inside[robot.c] -= 1
+        else:
+            occ[robot.c] = -1
+        return True
+
+    def note_wait(self, robot: RobotAgent, cell: int) -> None:
+        """A robot could not enter ``cell`` this tick."""
+        self.waits += 1
+        self.waiting_for[robot.idx] = cell
+        self._window_waits[cell] = self._window_waits.get(cell, 0) + 1
+
+    def clear_wait(self, robot: RobotAgent) -> None:
+        """A robot moved again."""
+        self.waiting_for.pop(robot.idx, None)
+
+    def step(self) -> None:
+        """Detect and resolve deadlocks; publish congestion when the hot spots change."""
+        model = self.model
+        if self.waiting_for:
+            self._deadlocks()
+        if model.steps % self._window == 0 and self._window_waits:
+            for c, n in self._window_waits.items():
+                self.wait_heat[c] += n
+            top = sorted(self._window_waits.items(), key=lambda kv: (-kv[1], kv[0]))[: self._n_hot]
+            hot = [(model.layout.xy(c), n) for c, n in top]
+            if [h[0] for h in hot] != [h[0] for h in self.hot_spots]:
+                model.bus.publish(Topic.CONGESTION_UPDATE, self.unique_id, hot_spots=hot)
+            self.hot_spots = hot
+            self._window_waits = {}
+
+    def _deadlocks(self) -> None:
+        robots = self.model.robots
+        patience = self.model.config.fleet.wait_patience
+        seen: set[int] = set()
+        for a in sorted(self.waiting_for):
+            if a in seen or robots[a].wait < 2 * patience:
+                continue
+            chain = [a]
+            cur = a
+            while True:
+                cell = self.waiting_for.get(cur)
+                nxt = self.occupant[cell] if cell is not None and cell not in self.inside else -1
+                if nxt < 0 or nxt in seen:
+                    break
+                if nxt in chain:
+                    cycle = chain[chain.index(nxt) :]
+                    self._resolve(cycle)
+                    seen.update(cycle)
+                    break
+                chain.append(nxt)
+                cur = nxt
+            seen.add(a)
+
+    def _resolve(self, cycle: list[int]) -> None:
+        """Ask the robot of a wait-for cycle with the least right of way (highest id) to back off."""
+        self.deadlocks += 1
+        robots = self.model.robots
+        ids = [robots[i].unique_id for i in cycle]
+        self.model.bus.publish(Topic.DEADLOCK, self.unique_id, robots=ids)
+        self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, max(ids), force=True)
+
+    def __repr__(self) -> str:
+        return f"Environment(waits={self.waits}, replans={self.replans}, deadlocks={self.deadlocks}, hot={self.hot_spots})"
+
+
+class PickingAgent(Agent):
+    """Allocates tasks to robots by calling the policy (the paper's picking agent).
+
+    Attributes:
+        policy: The allocation policy (see :mod:`policies.base`).
+        open_tasks: Tasks not yet assigned, in creation order.
+        decisions: Records of the latest decision epochs (bounded).
+        conflicts: Accepts dropped because two robots wanted one task (or one robot two tasks).
+        infeasible: Accepts dropped for breaking the energy budget or a busy shelf.
+        completed: Tasks completed.
+        total_reward: Sum of the Eq. 7 rewards of all executed assignments.
+    """
+
+    def __init__(self, model: RMFSModel, policy, history: int = 2000) -> None:
+        super().__init__(model)
+        self.policy = policy
+        self.open_tasks: dict[int, Task] = {}
+        self._open_by_shelf: dict[int, set[int]] = {}
+        self.busy_shelves: set[int] = set()
+        self.decisions: deque[DecisionRecord] = deque(maxlen=history)
+        self.epochs = 0
+        self.conflicts = 0
+        self.infeasible = 0
+        self.completed = 0
+        self.total_reward = 0.0
+        self.decision_seconds = 0.0
+        self.last_completion_s = 0.0
+        bus = model.bus
+        bus.subscribe(Topic.TASK_CREATED, self._on_created)
+        bus.subscribe(Topic.TASK_COMPLETED, self._on_completed)
+        bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
+
+    # ----------------------------------------------------------------------------- bus handlers
+    def _on_created(self, msg: Message) -> None:
+        task = self.model.info.tasks[msg.payload["task"]]
+        self.open_tasks[task.id] = task
+        self._open_by_shelf.setdefault(task.shelf, set()).add(task.id)
+
+    def _on_pick_done(self, msg: Message) -> None:
+        model = self.model
+        task = model.info.tasks[msg.payload["task"]]
+        task.picked_s = model.time_s
+        for line in task.lines:
+            order = model.info.orders[line.order]
+            order.done_lines += 1
+            if order.done_lines == len(order.lines):
+                order.done_s = model.time_s
+
+    def _on_completed(self, msg: Message) -> None:
+        model = self.model
+        task = model.info.tasks[msg.payload["task"]]
+        if task.state is TaskState.DONE:
+            model.invariant_violation(f"task {task.id} completed twice (Eq. 3)")
+            return
+        task.mark(TaskState.DONE, model.time_s)
+        task.done_s = model.time_s
+        self.completed += 1
+        self.last_completion_s = model.time_s
+        if not msg.payload.get("handover"):
+            self.busy_shelves.discard(task.shelf)
+
+    def has_open_task_on_shelf(self, shelf: int) -> bool:
+        """Whether an unassigned task needs ``shelf`` (a robot holding it may chain that task)."""
+        return bool(self._open_by_shelf.get(shelf))
+
+    # ----------------------------------------------------------------------------- allocation
+    def step(self) -> None:
+        """One allocation epoch if there are free robots and open tasks."""
+        if not self.open_tasks:
+            return
+        rows = self.model.info.free_robots()
+        if len(rows) == 0:
+            return
+        ctx = self.build_context(rows)
+        if ctx is None:
+            return
+        t0 = time.perf_counter()
+        decision = self.policy.decide(ctx)
+        seconds = time.perf_counter() - t0
+        self.decision_seconds += seconds
+        record = self.execute(ctx, decision, seconds)
+        if getattr(self.policy, "learning", False):
+            self.policy.observe(record)
+
+    def build_context(self, rows: np.ndarray) -> DecisionContext | None:
+        """The decision epoch for the free robots ``rows`` and all open tasks (vectorised)."""
+        model = self.model
+        cfg = model.config
+        layout = model.layout
+        info = model.info
+        robots = [model.robots[i] for i in rows]
+        holding = np.array([r.shelf for r in robots], dtype=np.int64)
+        tasks = list(self.open_tasks.values())
+        n_r, n_t = len(robots), len(tasks)
+        pos = info.pos[rows]
+        battery = info.battery[rows]
+        shelf = np.fromiter((t.shelf for t in tasks), dtype=np.int64, count=n_t)
+        station = np.fromiter((t.station for t in tasks), dtype=np.int64, count=n_t)
+        shelf_cell = layout.shelf_cells[shelf]
+        carry = np.fromiter((t.carry_cells for t in tasks), dtype=np.float64, count=n_t)
+        pick_s = np.fromiter((model.pick_seconds(t) for t in tasks), dtype=np.float64, count=n_t)
+        # Travel of an unloaded robot to each task's shelf (Manhattan is exact without walls).
+        if layout.has_walls:
+            to_shelf = np.stack([layout.field(int(c), False)[pos] for c in shelf_cell], axis=1).astype(np.float64)
+        else:
+            to_shelf = layout.manhattan(pos[:, None], shelf_cell[None, :]).astype(np.float64)
+        carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
+        lifts = np.full((n_r, n_t), 2.0)
+        busy = np.fromiter((s in self.busy_shelves for s in shelf), dtype=bool, count=n_t)
+        same = holding[:, None] == shelf[None, :]
+        holder_rows = np.flatnonzero(holding >= 0)
+        for i in holder_rows:  # a robot holding a shelf at a station: only tasks on that shelf
+            to_shelf[i] = 0.0
+            lifts[i] = 1.0
+            for k in np.flatnonzero(same[i]):
+                carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
+        feasible = np.where(holding[:, None] >= 0, same, ~busy[None, :])
+        tick = cfg.tick_s
+        travel = (to_shelf + carry_m + carry) * tick + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s) + pick_s
+        e = cfg.energy
+        energy = to_shelf * e.move_pct + (carry_m + carry) * e.move_loaded_pct + lifts * e.lift_pct
+        feasible &= battery[:, None] >= energy  # Eq. 4: B_i >= G_k
+        if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
+            kth = cfg.max_candidates_per_robot
+            masked = np.where(feasible, travel, np.inf)
+            nearest = np.argpartition(masked, kth - 1, axis=1)[:, :kth]
+            keep = np.zeros_like(feasible)
+            np.put_along_axis(keep, nearest, True, axis=1)
+            feasible &= keep
+        if not feasible.any():
+            return None
+        revenue = np.fromiter((t.revenue for t in tasks), dtype=np.float64, count=n_t)
+        reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
+        return DecisionContext(
+            step=model.steps,
+            time_s=model.time_s,
+            robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
+            robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
+            robot_battery=battery.copy(),
+            robot_free=np.ones(n_r, dtype=np.int8),
+            robot_shelf=holding,
+            task_ids=np.fromiter((t.id for t in tasks), dtype=np.int64, count=n_t),
+            task_revenue=revenue,
+            task_station=station,
+            task_shelf=shelf,
+            task_items=np.fromiter((t.items for t in tasks), dtype=np.int64, count=n_t),
+            task_pick_s=pick_s,
+            task_age_s=model.time_s - np.fromiter((t.created_s for t in tasks), dtype=np.float64, count=n_t),
+            station_queue=info.station_bound[station].copy(),
+            to_shelf_s=to_shelf * tick,
+            travel_s=travel,
+            energy=energy,
+            reward=reward,
+            feasible=feasible,
+            info={"rows": rows, "n_stations": len(model.stations), "time_scale_s": model.time_scale_s},
+        )
+
+    def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
+        """Enforce Eq. 2-4 on the policy's answer, assign, publish and record the epoch."""
+        model = self.model
+        bus = model.bus
+        scores = decision.scores
+        accepts = list(dict.fromkeys((int(i), int(k)) for i, k in decision.accepts))
+        infeasible = [p for p in accepts if not (0 <= p[0] < ctx.n_robots and 0 <= p[1] < ctx.n_tasks)]
+        accepts = [p for p in accepts if p not in infeasible]
+        bad = [p for p in accepts if not ctx.feasible[p]]
+        n_infeasible = len(infeasible) + len(bad)
+        accepts = [p for p in accepts if ctx.feasible[p]]
+
+        def rank(p: tuple[int, int]) -> tuple[float, int, int]:
+            s = float(scores[p]) if scores is not None else 0.0
+            return (-s, p[0], p[1])
+
+        robot_taken: set[int] = set()
+        task_taken: set[int] = set()
+        shelf_taken: set[int] = set()
+        assigned: list[tuple[int, int]] = []
+        conflicts = 0
+        for i, k in sorted(accepts, key=rank):
+            sh = int(ctx.task_shelf[k])
+            if i in robot_taken or k in task_taken:  # Eq. 2 and Eq. 3
+                conflicts += 1
+                continue
+            if sh in shelf_taken:  # one shelf, one trip at a time
+                n_infeasible += 1
+                continue
+            robot_taken.add(i)
+            task_taken.add(k)
+            shelf_taken.add(sh)
+            assigned.append((i, k))
+        assigned.sort()
+        rewards = np.zeros((ctx.n_robots, ctx.n_tasks))
+        step = model.steps
+        for i in range(ctx.n_robots):
+            offered = np.flatnonzero(ctx.feasible[i])
+            bus.publish(Topic.TASK_OFFERED, self.unique_id, int(ctx.robot_ids[i]), tasks=ctx.task_ids[offered].tolist())
+        for i, k in assigned:
+            task = self.open_tasks.pop(int(ctx.task_ids[k]))
+            self._open_by_shelf[task.shelf].discard(task.id)
+            self.busy_shelves.add(task.shelf)
+            rid = int(ctx.robot_ids[i])
+            rewards[i, k] = ctx.reward[i, k]  # Eq. 7
+            task.robot = rid
+            task.assigned_s = model.time_s
+            task.reward = float(ctx.reward[i, k])
+            task.energy = float(ctx.energy[i, k])
+            task.mark(TaskState.ASSIGNED, model.time_s)
+            bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
+            bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=rid)
+        accepted_rows = {i for i, _ in assigned}
+        for i in range(ctx.n_robots):
+            if i not in accepted_rows:
+                bus.publish(Topic.TASK_REFUSED, int(ctx.robot_ids[i]), self.unique_id, step=step)
+        self.epochs += 1
+        self.conflicts += conflicts
+        self.infeasible += n_infeasible
+        self.total_reward += float(rewards.sum())
+        record = DecisionRecord(
+            context=ctx,
+            decision=decision,
+            assigned=assigned,
+            conflicts=conflicts,
+            infeasible=n_infeasible,
+            rewards=rewards,
+            policy=getattr(self.policy, "name", type(self.policy).__name__),
+            seconds=seconds,
+        )
+        self.decisions.append(record)
+        return record
+
+    def __repr__(self) -> str:
+        return (
+            f"PickingAgent(policy={getattr(self.policy, 'name', self.policy)!r}, open={len(self.open_tasks)}, "
+            f"epochs={self.epochs}, completed={self.completed}, conflicts={self.conflicts})"
+        )

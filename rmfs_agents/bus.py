@@ -1,0 +1,159 @@
+"""The message bus: how the agents of the three layers talk (paper Section 2, Fig. 2).
+
+Every interaction of the allocation cycle is a typed :class:`Message` on a :class:`Topic`. Agents
+subscribe to topics (publish/subscribe) or read their direct mailbox (``recipient=<agent id>``).
+Delivery is synchronous into mailboxes; an agent handles its mail when it steps, so no agent mutates
+another agent's state directly. A bounded history keeps the latest messages for inspection and can
+be queried by step, agent and topic.
+
+Messages are only sent when something happens (no per-tick chatter), so the bus stays off the hot
+path of a large fleet.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict, deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+
+class Topic(str, Enum):
+    """Message topics of the allocation cycle, in the order a task meets them."""
+
+    ORDER_ARRIVED = "order_arrived"
+    TASK_CREATED = "task_created"
+    TASK_OFFERED = "task_offered"
+    TASK_ACCEPTED = "task_accepted"
+    TASK_REFUSED = "task_refused"
+    TASK_ASSIGNED = "task_assigned"
+    SHELF_PICKED_UP = "shelf_picked_up"
+    ARRIVED_AT_STATION = "arrived_at_station"
+    PICK_STARTED = "pick_started"
+    PICK_DONE = "pick_done"
+    SHELF_RETURNED = "shelf_returned"
+    TASK_COMPLETED = "task_completed"
+    BATTERY_LOW = "battery_low"
+    CHARGE_REQUESTED = "charge_requested"
+    CHARGE_GRANTED = "charge_granted"
+    CHARGING_STARTED = "charging_started"
+    CHARGING_DONE = "charging_done"
+    CONGESTION_UPDATE = "congestion_update"
+    DEADLOCK = "deadlock"
+    MAKE_WAY = "make_way"
+    ROBOT_FAULT = "robot_fault"
+    ROBOT_REPAIRED = "robot_repaired"
+    ROBOT_STATE = "robot_state"
+    CYCLE_COMPLETE = "cycle_complete"
+
+
+@dataclass(slots=True)
+class Message:
+    """One message.
+
+    Attributes:
+        topic: What happened.
+        sender: Unique id of the sending agent.
+        step: Model step at which it was sent.
+        recipient: Unique id of the addressee for a direct message, ``None`` for a broadcast.
+        payload: Topic-specific data (task id, robot id, station, ...).
+        seq: Sequence number on the bus (total order).
+    """
+
+    topic: Topic
+    sender: int
+    step: int
+    recipient: int | None = None
+    payload: dict[str, Any] = field(default_factory=dict)
+    seq: int = 0
+
+    def __repr__(self) -> str:
+        to = f" -> {self.recipient}" if self.recipient is not None else ""
+        body = ", ".join(f"{k}={v}" for k, v in self.payload.items())
+        return f"<#{self.seq} step {self.step} {self.topic.value}: {self.sender}{to} ({body})>"
+
+
+Handler = Callable[[Message], None]
+
+
+class MessageBus:
+    """Topic publish/subscribe plus per-agent mailboxes, with a bounded, queryable history.
+
+    Args:
+        history_size: Messages kept for inspection (oldest dropped first); 0 keeps none.
+    """
+
+    def __init__(self, history_size: int = 5000) -> None:
+        self._subscribers: dict[Topic, list[Handler]] = defaultdict(list)
+        self._mailboxes: dict[int, deque[Message]] = defaultdict(deque)
+        self._history: deque[Message] = deque(maxlen=history_size or None) if history_size else deque(maxlen=0)
+        self.counts: dict[Topic, int] = defaultdict(int)
+        self._seq = 0
+        self.step = 0
+
+    def subscribe(self, topic: Topic, handler: Handler) -> None:
+        """Call ``handler(message)`` for every message published on ``topic``."""
+        self._subscribers[topic].append(handler)
+
+    def publish(self, topic: Topic, sender: int, recipient: int | None = None, **payload: Any) -> Message:
+        """Send a message: to ``recipient``'s mailbox if given, and to every subscriber of ``topic``."""
+        self._seq += 1
+        msg = Message(topic, sender, self.step, recipient, payload, self._seq)
+        self.counts[topic] += 1
+        self._history.append(msg)
+        if recipient is not None:
+            self._mailboxes[recipient].append(msg)
+        for handler in self._subscribers.get(topic, ()):
+            handler(msg)
+        return msg
+
+    def receive(self, agent_id: int) -> Iterator[Message]:
+        """Drain and yield the mailbox of ``agent_id`` in arrival order."""
+        box = self._mailboxes.get(agent_id)
+        while box:
+            yield box.popleft()
+
+    def pending(self, agent_id: int) -> int:
+        """Messages waiting in the mailbox of ``agent_id``."""
+        box = self._mailboxes.get(agent_id)
+        return len(box) if box else 0
+
+    def history(
+        self,
+        step: int | tuple[int, int] | None = None,
+        topic: Topic | str | None = None,
+        agent: int | None = None,
+        **payload: Any,
+    ) -> list[Message]:
+        """Messages still in the history that match all given filters.
+
+        Args:
+            step: One step, or an inclusive ``(first, last)`` range.
+            topic: A topic (or its string value).
+            agent: Sender or recipient id.
+            **payload: Payload fields that must be equal (e.g. ``task=12``).
+        """
+        if isinstance(topic, str) and not isinstance(topic, Topic):
+            topic = Topic(topic)
+        lo, hi = (step, step) if isinstance(step, int) else (step or (None, None))
+        out = []
+        for m in self._history:
+            if lo is not None and not (lo <= m.step <= hi):
+                continue
+            if topic is not None and m.topic is not topic:
+                continue
+            if agent is not None and m.sender != agent and m.recipient != agent:
+                continue
+            if payload and any(m.payload.get(k) != v for k, v in payload.items()):
+                continue
+            out.append(m)
+        return out
+
+    def __len__(self) -> int:
+        return len(self._history)
+
+    def __repr__(self) -> str:
+        top = sorted(self.counts.items(), key=lambda kv: -kv[1])[:4]
+        counts = ", ".join(f"{t.value}={n}" for t, n in top)
+        return f"MessageBus(sent={self._seq}, kept={len(self._history)}, {counts})"

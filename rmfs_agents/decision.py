@@ -1,0 +1,146 @@
+"""What the picking agent hands a policy, and what a policy answers.
+
+A :class:`DecisionContext` is one *decision epoch* of the paper's MDP (Section 3.3): the free robots
+with their state ``s_i = [f_i, B_i]`` and position, the open tasks with their features, per-pair
+estimates (travel time, energy ``G_k``), the Eq. 7 reward each accept would earn, and the feasibility
+mask (``B_i >= G_k``, Eq. 4). A policy answers with a :class:`Decision`: the (robot, task) pairs it
+*accepts*; every other offered pair is *refused* (Eq. 1 and Eq. 5). The scheduling layer enforces
+Eq. 2-4 on whatever the policy answers, so a policy cannot break the constraints.
+
+All arrays are indexed by position in ``robot_ids`` (rows, ``i``) and ``task_ids`` (columns, ``k``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class DecisionContext:
+    """One decision epoch: free robots x open tasks.
+
+    Attributes:
+        step: Model step (tick) at which the decision is taken.
+        time_s: Simulated time in seconds.
+        robot_ids: Unique ids of the free robots, shape (R,).
+        robot_pos: Grid cells (x, y) of the free robots, shape (R, 2).
+        robot_battery: Battery level B_i in percent, shape (R,).
+        robot_free: Working state f_i (1 free, 0 busy), shape (R,). Robots offered are free.
+        robot_shelf: Id of the shelf a robot already holds (-1 if none), shape (R,). A robot that holds
+            a shelf after a pick may only chain a task on that same shelf.
+        task_ids: Ids of the open tasks, shape (T,).
+        task_revenue: Execution revenue omega_k, shape (T,).
+        task_station: Picking-station index of each task, shape (T,).
+        task_shelf: Shelf id of each task, shape (T,).
+        task_items: Number of items to pick, shape (T,).
+        task_pick_s: Picking time at the station in seconds, shape (T,).
+        task_age_s: Seconds since the task was created, shape (T,).
+        station_queue: Robots queued or bound for each task's station, shape (T,).
+        to_shelf_s: Travel time robot -> shelf (0 if the robot holds it), shape (R, T).
+        travel_s: Estimated total time of the task for the robot (to shelf, lift, carry, pick, return,
+            set down), shape (R, T).
+        energy: Estimated energy G_k of the task for the robot, percent of battery, shape (R, T).
+        reward: Eq. 7 reward of accepting each pair, shape (R, T).
+        feasible: Pairs that may be accepted (Eq. 4 energy budget, shelf available), shape (R, T).
+        info: Free-form extras (e.g. the station loads) for policies that want more.
+    """
+
+    step: int
+    time_s: float
+    robot_ids: np.ndarray
+    robot_pos: np.ndarray
+    robot_battery: np.ndarray
+    robot_free: np.ndarray
+    robot_shelf: np.ndarray
+    task_ids: np.ndarray
+    task_revenue: np.ndarray
+    task_station: np.ndarray
+    task_shelf: np.ndarray
+    task_items: np.ndarray
+    task_pick_s: np.ndarray
+    task_age_s: np.ndarray
+    station_queue: np.ndarray
+    to_shelf_s: np.ndarray
+    travel_s: np.ndarray
+    energy: np.ndarray
+    reward: np.ndarray
+    feasible: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_robots(self) -> int:
+        """Number of free robots R offered in this epoch."""
+        return len(self.robot_ids)
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of open tasks T offered in this epoch."""
+        return len(self.task_ids)
+
+    def __repr__(self) -> str:
+        return (
+            f"DecisionContext(step={self.step}, robots={self.n_robots}, tasks={self.n_tasks}, "
+            f"feasible_pairs={int(self.feasible.sum())})"
+        )
+
+
+@dataclass
+class Decision:
+    """A policy's answer for one epoch.
+
+    Attributes:
+        accepts: (i, k) index pairs into the context that the policy accepts. May contain conflicts
+            (two robots on one task, as independent DQN produces); the scheduling layer resolves them
+            deterministically by ``scores`` (highest first, then lowest index) and counts them.
+        scores: Optional (R, T) matrix the policy based its choice on (Q advantages, negated bids,
+            negated travel times), shown by the inspection helpers.
+        info: Optional extras for inspection (Q-values, bids, ...).
+    """
+
+    accepts: list[tuple[int, int]]
+    scores: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DecisionRecord:
+    """What happened in one epoch, kept by the picking agent for inspection and learning.
+
+    Attributes:
+        context: The context the policy saw.
+        decision: The policy's raw answer.
+        assigned: (i, k) pairs that survived Eq. 2-4 and were assigned.
+        conflicts: Accepts dropped because another robot got the same task, or the robot got another task.
+        infeasible: Accepts dropped because they broke the energy budget or the shelf was not available.
+        rewards: Eq. 7 reward of every offered pair under the executed joint action, shape (R, T);
+            zero for refused pairs (Eq. 7 "otherwise").
+        policy: Name of the policy.
+        seconds: Wall time the policy took to decide.
+    """
+
+    context: DecisionContext
+    decision: Decision
+    assigned: list[tuple[int, int]]
+    conflicts: int
+    infeasible: int
+    rewards: np.ndarray
+    policy: str
+    seconds: float
+
+    @property
+    def total_reward(self) -> float:
+        """Sum of the Eq. 7 rewards earned in this epoch."""
+        return float(self.rewards.sum())
+
+    def __repr__(self) -> str:
+        pairs = ", ".join(
+            f"robot {int(self.context.robot_ids[i])} <- task {int(self.context.task_ids[k])}" for i, k in self.assigned
+        )
+        return (
+            f"DecisionRecord(step={self.context.step}, policy={self.policy!r}, offered="
+            f"{self.context.n_robots}x{self.context.n_tasks}, assigned=[{pairs}], conflicts={self.conflicts}, "
+            f"reward={self.total_reward:.3f})"
+        )

@@ -1,0 +1,109 @@
+"""Plain records that flow between agents: orders, order lines and picking tasks.
+
+These are data, not agents: the order-processing agent creates them, the picking agent allocates
+tasks, the robots execute them, the information-management agent keeps their status.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+
+class TaskState(str, Enum):
+    """Life of a picking task (one shelf trip to one station)."""
+
+    OPEN = "open"
+    ASSIGNED = "assigned"
+    TO_SHELF = "to_shelf"
+    CARRYING = "carrying"
+    AT_STATION = "at_station"
+    PICKED = "picked"
+    RETURNING = "returning"
+    DONE = "done"
+
+
+@dataclass(slots=True)
+class OrderLine:
+    """One SKU of an order.
+
+    Attributes:
+        order: Order id.
+        sku: Stock-keeping unit.
+        qty: Items to pick.
+        shelf: Shelf that stores the SKU.
+    """
+
+    order: int
+    sku: int
+    qty: int
+    shelf: int
+
+
+@dataclass(slots=True)
+class Order:
+    """A customer order.
+
+    Attributes:
+        id: Order id.
+        lines: Its order lines.
+        arrival_s: When it arrives.
+        station: Picking station it was batched to (-1 until batched).
+        done_lines: Lines picked so far.
+        done_s: When its last line was picked (``None`` while open).
+    """
+
+    id: int
+    lines: list[OrderLine]
+    arrival_s: float
+    station: int = -1
+    done_lines: int = 0
+    done_s: float | None = None
+
+
+@dataclass(slots=True)
+class Task:
+    """A picking task: carry ``shelf`` to ``station``, pick ``items``, return the shelf.
+
+    Attributes:
+        id: Task id k.
+        shelf: Shelf id.
+        station: Picking-station index.
+        lines: Order lines served by this shelf visit.
+        revenue: Execution revenue omega_k.
+        created_s: Creation time.
+        carry_cells: Loaded distance shelf home <-> station (static, cached at creation).
+        state: Current state.
+        robot: Robot unique id once assigned (-1 before).
+        assigned_s: Assignment time.
+        picked_s: Pick completion time.
+        done_s: Completion time (shelf returned or handed to the next task).
+        reward: Eq. 7 reward earned at assignment.
+        energy: G_k estimated at assignment.
+    """
+
+    id: int
+    shelf: int
+    station: int
+    lines: list[OrderLine]
+    revenue: float
+    created_s: float
+    carry_cells: int = 0
+    state: TaskState = TaskState.OPEN
+    robot: int = -1
+    assigned_s: float | None = None
+    picked_s: float | None = None
+    done_s: float | None = None
+    reward: float = 0.0
+    energy: float = 0.0
+    history: list[tuple[float, str]] = field(default_factory=list)
+
+    @property
+    def items(self) -> int:
+        """Items to pick at the station."""
+        return sum(line.qty for line in self.lines)
+
+    def mark(self, state: TaskState, time_s: float) -> None:
+        """Move to ``state`` and remember when."""
+        self.state = state
+        self.history.append((time_s, state.value))

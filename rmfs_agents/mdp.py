@@ -1,0 +1,74 @@
+"""The MDP view of the allocation problem (paper Section 3.3).
+
+* State of agent i: ``s_i = [f_i, B_i]`` (working state, remaining energy).
+* Action: ``a_i in {refuse, accept}`` for an offered task (Eq. 5); the joint action is Eq. 6.
+* Reward: Eq. 7, :func:`eq7_reward`.
+
+A Q-value over ``[f_i, B_i]`` alone cannot tell two tasks apart (every task offered to robot i would
+get the same Q), so a learning policy observes a *pair* ``(i, k)``: ``[f_i, B_i]`` extended with
+normalised task and pair features (:data:`OBS_FEATURES`). The schema is versioned and stored in every
+checkpoint, so a checkpoint cannot silently be used with other features.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rmfs_agents.decision import DecisionContext
+
+#: Names of the observation features of one (robot, task) pair, in order.
+OBS_FEATURES: tuple[str, ...] = (
+    "f_i",  # working state, 1 = free (paper s_i)
+    "B_i",  # battery / 100 (paper s_i)
+    "to_shelf",  # travel time robot -> shelf / time scale
+    "travel",  # whole task time (to shelf, carry, pick, return) / time scale
+    "G_k",  # estimated energy of the task / battery energy scale
+    "omega_k",  # revenue / max revenue
+    "station_queue",  # robots bound for the task's station / 10
+    "age",  # task age / time scale
+    "holds_shelf",  # 1 if the robot already holds this task's shelf
+    "margin",  # (B_i - G_k) / 100: energy left after the task
+)
+OBS_VERSION = 1
+
+
+def eq7_reward(
+    revenue: np.ndarray, energy: np.ndarray, feasible: np.ndarray, alpha: float, beta: float
+) -> np.ndarray:
+    """Eq. 7: ``r = omega_k * alpha - (G_k / omega_k) * beta`` if accepted, free and ``B_i >= G_k``; else 0.
+
+    Args:
+        revenue: omega_k, broadcastable to ``energy``.
+        energy: G_k of each pair.
+        feasible: Pairs where the robot is free and ``B_i >= G_k``.
+        alpha: Normalised gain index.
+        beta: Normalised loss index.
+    """
+    omega = np.broadcast_to(revenue, energy.shape)
+    r = omega * alpha - np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
+    return np.where(feasible, r, 0.0)
+
+
+def observation(ctx: DecisionContext) -> np.ndarray:
+    """Observations of every (robot, task) pair of an epoch, shape (R, T, len(OBS_FEATURES)), float32."""
+    n_r, n_t = ctx.n_robots, ctx.n_tasks
+    scale = float(ctx.info.get("time_scale_s", 100.0))
+    revenue_max = float(ctx.info.get("revenue_max", max(1.0, float(ctx.task_revenue.max(initial=1.0)))))
+    energy_scale = float(ctx.info.get("energy_scale", 1.0))
+    obs = np.empty((n_r, n_t, len(OBS_FEATURES)), dtype=np.float32)
+    obs[..., 0] = ctx.robot_free[:, None]
+    obs[..., 1] = ctx.robot_battery[:, None] / 100.0
+    obs[..., 2] = ctx.to_shelf_s / scale
+    obs[..., 3] = ctx.travel_s / scale
+    obs[..., 4] = ctx.energy / energy_scale
+    obs[..., 5] = ctx.task_revenue[None, :] / revenue_max
+    obs[..., 6] = ctx.station_queue[None, :] / 10.0
+    obs[..., 7] = ctx.task_age_s[None, :] / scale
+    obs[..., 8] = ctx.robot_shelf[:, None] == ctx.task_shelf[None, :]
+    obs[..., 9] = (ctx.robot_battery[:, None] - ctx.energy) / 100.0
+    return obs
+
+
+def observation_schema() -> dict:
+    """What a checkpoint records about the observation, to refuse an incompatible one."""
+    return {"version": OBS_VERSION, "features": list(OBS_FEATURES)}

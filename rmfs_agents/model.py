@@ -1,0 +1,257 @@
+"""The RMFS model: a ``mesa.Model`` that runs the paper's three layers on a message bus.
+
+``RMFSModel()`` is the paper's scenario with the ``greedy`` policy. It works step by step in Python
+(``model.step()``, ``model.explain()``, ``model.bus.history(...)``), for whole allocation cycles
+(``model.run()``, ``model.summary()``), and with ``mesa.batch_run`` on the flat override names::
+
+    from mesa.batch_run import batch_run
+    batch_run(RMFSModel, parameters={"policy": ["greedy", "hungarian"], "n_tasks": [60, 180], "seed": range(5)},
+              iterations=1, max_steps=20_000, number_processes=1)
+
+All randomness flows from one seed (``config.seed`` or ``seed=``): same seed, same results.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import mesa
+import numpy as np
+from mesa import DataCollector
+from mesa.discrete_space import OrthogonalVonNeumannGrid
+
+from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
+from policies.base import Policy, make_policy
+from rmfs_agents.agents.execution import BUSY_STATES, RobotState
+from rmfs_agents.bus import MessageBus, Topic
+from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.entities import TaskState
+from rmfs_agents.layout import LayoutError, build_layout
+from rmfs_agents.metrics import compute_summary
+
+
+class RMFSModel(mesa.Model):
+    """A Robotic Mobile Fulfillment System running one allocation cycle.
+
+    Args:
+        config: A :class:`ScenarioConfig`, a dict, a path to a TOML/YAML/JSON file, or ``None`` (paper).
+        policy: A registered policy name or a policy object; overrides ``config.policy``.
+        seed: Overrides ``config.seed``.
+        checkpoint: Checkpoint for a learning policy (``policy="improved_dqn"``).
+        **overrides: Flat names (``n_robots=50``) or dotted paths (``energy.threshold_pct=20``).
+
+    Attributes:
+        config: The validated scenario.
+        layout: The warehouse grid with cached distance fields.
+        grid: The Mesa ``OrthogonalVonNeumannGrid`` the agents stand on.
+        bus: The message bus.
+        processing, scheduling, execution: The three layers.
+        info, env, picking: The scheduling layer's agents.
+        robots, shelves, stations, chargers: The execution layer's agents.
+        datacollector: Model KPIs every ``config.collect_every`` ticks.
+    """
+
+    def __init__(
+        self,
+        config: ScenarioConfig | dict[str, Any] | str | Path | None = None,
+        *,
+        policy: str | Policy | None = None,
+        seed: int | None = None,
+        checkpoint: str | Path | None = None,
+        **overrides: Any,
+    ) -> None:
+        if seed is not None:
+            overrides["seed"] = int(seed)
+        if isinstance(policy, str):
+            overrides["policy"] = policy
+        if isinstance(config, str | Path):
+            cfg = ScenarioConfig.load(config, **overrides)
+        else:
+            cfg = build_config(config, **overrides)
+        super().__init__(rng=cfg.seed)
+        self.config = cfg
+        try:
+            self.layout = build_layout(cfg)
+        except LayoutError as exc:
+            raise ConfigError(str(exc)) from None
+        if isinstance(policy, str) or policy is None:
+            kwargs = dict(cfg.policy_kwargs)
+            if checkpoint is not None:
+                kwargs["checkpoint"] = checkpoint
+            policy = make_policy(cfg.policy, **kwargs)
+        self.policy = policy
+        self.time_s = 0.0
+        self.time_scale_s = (self.layout.width + self.layout.height) * cfg.tick_s
+        self.violations: list[str] = []
+        self.bus = MessageBus(cfg.history_size)
+        self.grid = OrthogonalVonNeumannGrid((self.layout.width, self.layout.height), torus=False, random=self.random)
+        w = self.layout.width
+        self.cells = [self.grid._cells[(c % w, c // w)] for c in range(self.layout.n_cells)]
+        self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}
+        self._buffer_cells = np.array([*self.layout.station_cells, *self.layout.charger_cells], dtype=np.int64)
+        fr = cfg.fleet.fault_rate_per_h
+        self._fault_mean_ticks = (3600.0 / fr) / cfg.tick_s if fr > 0 else None
+
+        self.scheduling = SchedulingLayer(self, policy)
+        self.info = self.scheduling.info
+        self.env = self.scheduling.env
+        self.picking = self.scheduling.picking
+        self.processing = ProcessingLayer(self)
+        self.order_processing = self.processing.order_processing
+        self.execution = ExecutionLayer(self)
+        self.robots = self.execution.robots
+        self.shelves = self.execution.shelves
+        self.stations = self.execution.stations
+        self.chargers = self.execution.chargers
+        self.layers = (self.processing, self.scheduling, self.execution)
+        for robot in self.robots:
+            self.env.place(robot)
+            self.info.report_robot(robot)
+        for sku, shelf in enumerate(self.order_processing.sku_shelf):
+            self.shelves[int(shelf)].skus.append(sku)
+        self._wall_s = 0.0
+        self.finished = False
+        self.datacollector = DataCollector(
+            model_reporters={
+                "time_s": "time_s",
+                "completed_tasks": lambda m: m.picking.completed,
+                "open_tasks": lambda m: len(m.picking.open_tasks),
+                "revenue": lambda m: m.picking.total_reward,
+                "utilisation": lambda m: float(np.isin(m.info.state, _BUSY_CODES).mean()),
+                "mean_battery": lambda m: float(m.info.battery.mean()),
+                "charging": lambda m: int((m.info.state == RobotState.CHARGING).sum()),
+                "queue_length": lambda m: int(m.info.station_bound.sum()),
+                "waits": lambda m: m.env.waits,
+                "deadlocks": lambda m: m.env.deadlocks,
+            }
+        )
+        self.policy.reset(self) if hasattr(self.policy, "reset") else None
+        self.datacollector.collect(self)
+
+    # ----------------------------------------------------------------------------- helpers
+    def ticks(self, seconds: float) -> int:
+        """Whole ticks that ``seconds`` take (rounded up)."""
+        return math.ceil(seconds / self.config.tick_s - 1e-9)
+
+    def pick_seconds(self, task) -> float:
+        """Picker time for a task: set-up plus seconds per item."""
+        st = self.config.stations
+        return st.pick_setup_s + st.pick_s_per_item * task.items
+
+    def fault_ticks_sample(self) -> float:
+        """Ticks until a robot's next fault (exponential), or infinity if faults are off."""
+        if self._fault_mean_ticks is None:
+            return math.inf
+        return self.steps + max(1, int(self.rng.exponential(self._fault_mean_ticks)))
+
+    def invariant_violation(self, what: str) -> None:
+        """Record a broken invariant (they are counted in the summary; tests demand zero)."""
+        self.violations.append(f"step {self.steps}: {what}")
+
+    @property
+    def tasks(self):
+        """All tasks of the cycle by id (the information-management agent's records)."""
+        return self.info.tasks
+
+    @property
+    def decisions(self):
+        """Records of the latest decision epochs (context, answer, assignment, Eq. 7 rewards)."""
+        return self.picking.decisions
+
+    @property
+    def cycle_complete(self) -> bool:
+        """Every order arrived and every task done (shelves back home)."""
+        return (
+            self.order_processing.all_released
+            and not self.picking.open_tasks
+            and self.picking.completed == len(self.info.tasks)
+        )
+
+    # ----------------------------------------------------------------------------- stepping
+    def step(self) -> None:
+        """One tick: processing layer, scheduling layer, execution layer, invariants, data."""
+        t0 = time.perf_counter()
+        self.bus.step = self.steps
+        self.time_s = self.steps * self.config.tick_s
+        for layer in self.layers:
+            layer.step()
+        self.check_invariants()
+        if self.steps % self.config.collect_every == 0:
+            self.datacollector.collect(self)
+        if self.cycle_complete:
+            self._finish()
+        elif self.steps >= self.config.max_ticks:
+            self._finish()
+        self._wall_s += time.perf_counter() - t0
+
+    def _finish(self) -> None:
+        if self.finished:
+            return
+        self.finished = True
+        self.running = False
+        self.datacollector.collect(self)
+        self.bus.publish(Topic.CYCLE_COMPLETE, self.picking.unique_id, completed=self.picking.completed)
+        if hasattr(self.policy, "end_episode"):
+            self.policy.end_episode(self)
+
+    def run(self, max_ticks: int | None = None, progress: Any = None) -> dict[str, Any]:
+        """Step until the cycle is complete (or ``max_ticks``) and return :meth:`summary`.
+
+        Args:
+            max_ticks: Stop after this many ticks (default ``config.max_ticks``).
+            progress: Optional callable ``progress(model)`` called every 100 ticks.
+        """
+        limit = max_ticks or self.config.max_ticks
+        while self.running and self.steps < limit:
+            self.step()
+            if progress is not None and self.steps % 100 == 0:
+                progress(self)
+        if self.running:
+            self._finish()
+        return self.summary()
+
+    def check_invariants(self) -> None:
+        """Eq. 2-4 and the physics, checked every tick (cheap, vectorised)."""
+        info = self.info
+        pos = info.pos[~np.isin(info.pos, self._buffer_cells)]
+        if len(np.unique(pos)) != len(pos):
+            self.invariant_violation("two robots on one cell")
+        for c, n in self.env.inside.items():
+            if n > self.env.capacity[c]:
+                self.invariant_violation(f"queue lane {self.layout.xy(c)} over capacity")
+        if info.battery.min(initial=0.0) < 0:
+            self.invariant_violation("battery below zero")
+
+    def summary(self) -> dict[str, Any]:
+        """KPIs of the run (see :mod:`rmfs_agents.metrics`)."""
+        return compute_summary(self)
+
+    def explain(self) -> str:
+        """What happened in the last tick: per layer, the messages, and the allocation decision."""
+        from rmfs_agents.inspect import explain
+
+        return explain(self)
+
+    def close(self) -> None:
+        """Free the model's memory in long loops (Mesa 3.3 keeps finished models alive otherwise)."""
+        from mesa import Agent
+
+        Agent._ids.pop(self, None)
+        for cell in self.cells:
+            cell.__dict__.pop("_neighborhood_cache", None)
+        self.cells = []
+        self.grid = None
+
+    def __repr__(self) -> str:
+        return (
+            f"RMFSModel(step={self.steps}, time={self.time_s:.0f}s, policy={getattr(self.policy, 'name', '?')!r}, "
+            f"robots={len(self.robots)}, tasks done={self.picking.completed}/{len(self.info.tasks)}, "
+            f"running={self.running})"
+        )
+
+
+_BUSY_CODES = np.array(sorted(int(s) for s in BUSY_STATES))
+_ = TaskState

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# One-stop set-up: creates .venv at the repository root (or reuses it) and installs rmfs-agents with
+# everything the main job and the tests need. Safe to run again; it only does what is missing.
+#   scripts/setup.sh          core + viz + dev dependencies
+#   RMFS_SKIP_BROWSER=1 ...   do not install Debian chromium (browser test then fails, it never skips)
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+py="${PYTHON:-python3.11}"
+command -v "$py" >/dev/null 2>&1 || py=python3
+stamp=".venv/.rmfs-setup-$(sha1sum pyproject.toml scripts/setup.sh | sha1sum | cut -c1-12)"
+if [ ! -x .venv/bin/python ]; then
+  "$py" -m venv .venv
+fi
+if [ ! -f "$stamp" ]; then
+  pipopts=(-q --disable-pip-version-check)
+  [ -d /opt/wheels ] && pipopts+=(--find-links /opt/wheels)
+  # The CPU build of torch: pinned so that pip never pulls a multi-GB CUDA build.
+  .venv/bin/python -m pip install "${pipopts[@]}" "torch==2.13.0"
+  .venv/bin/python -m pip install "${pipopts[@]}" -e ".[viz,dev]"
+  rm -f .venv/.rmfs-setup-*
+  touch "$stamp"
+fi
+# Solara's JavaScript comes from a CDN, which is unreachable offline: fill its cache from npm.
+.venv/bin/python scripts/fill_solara_cdn.py
+if [ "${RMFS_SKIP_BROWSER:-0}" != 1 ] && ! command -v chromium >/dev/null 2>&1; then
+  if command -v apt-get >/dev/null 2>&1; then
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
+      || echo "setup: could not install Debian chromium; the browser test will fail" >&2
+  fi
+fi

@@ -1,0 +1,60 @@
+"""Tests for the shared Q-network and the target-network update."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from policies.networks import ACCEPT, REFUSE, QNetwork, hard_update
+
+
+def test_shapes_and_dtypes():
+    torch.manual_seed(0)
+    net = QNetwork(5, hidden=(16, 8))
+    assert net(torch.zeros(7, 5)).shape == (7, 2)
+    assert net(torch.zeros(3, 4, 5)).shape == (3, 4, 2)
+    q = net.q_values(np.random.default_rng(0).normal(size=(6, 5)))  # float64 input is fine
+    assert q.shape == (6, 2) and q.dtype == np.float32
+    assert net.q_values(np.zeros(5)).shape == (2,)
+    assert (REFUSE, ACCEPT) == (0, 1)
+    linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(5, 16), (16, 8), (8, 2)]
+
+
+def test_q_values_matches_forward_without_grad():
+    torch.manual_seed(1)
+    net = QNetwork(4)
+    obs = np.random.default_rng(1).normal(size=(10, 4)).astype(np.float32)
+    q = net.q_values(obs)
+    np.testing.assert_array_equal(q, net(torch.from_numpy(obs)).detach().numpy())
+    assert all(p.grad is None for p in net.parameters())
+
+
+def test_deterministic_under_manual_seed():
+    obs = np.random.default_rng(2).normal(size=(8, 6))
+    torch.manual_seed(42)
+    a = QNetwork(6)
+    torch.manual_seed(42)
+    b = QNetwork(6)
+    np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))
+    torch.manual_seed(43)
+    c = QNetwork(6)
+    assert not np.array_equal(a.q_values(obs), c.q_values(obs))
+
+
+def test_hard_update_copies_weights():
+    torch.manual_seed(3)
+    online, target = QNetwork(4), QNetwork(4)
+    obs = np.random.default_rng(3).normal(size=(5, 4))
+    assert not np.array_equal(online.q_values(obs), target.q_values(obs))
+    hard_update(target, online)
+    np.testing.assert_array_equal(online.q_values(obs), target.q_values(obs))
+    with torch.no_grad():  # a copy, not shared storage
+        next(online.parameters()).add_(1.0)
+    assert not np.array_equal(online.q_values(obs), target.q_values(obs))
+
+
+def test_rejects_bad_obs_dim():
+    with pytest.raises(ValueError):
+        QNetwork(0)
