@@ -15,11 +15,11 @@ from __future__ import annotations
 from collections import defaultdict, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 
-class Topic(str, Enum):
+class Topic(StrEnum):
     """Message topics of the allocation cycle, in the order a task meets them."""
 
     ORDER_ARRIVED = "order_arrived"

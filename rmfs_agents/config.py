@@ -122,11 +122,11 @@ class EnergyConfig(_Strict):
     charge_target_pct: float = Field(95.0, ge=0, le=100)
     initial_min_pct: float = Field(15.0, ge=0, le=100)
     initial_max_pct: float = Field(100.0, ge=0, le=100)
-    move_pct: float = Field(0.05, ge=0, le=100)
-    move_loaded_pct: float = Field(0.08, ge=0, le=100)
-    lift_pct: float = Field(0.1, ge=0, le=100)
-    idle_pct_per_s: float = Field(0.001, ge=0, le=100)
-    charge_pct_per_s: float = Field(0.5, gt=0, le=100)
+    move_pct: float = Field(0.01, ge=0, le=100)
+    move_loaded_pct: float = Field(0.015, ge=0, le=100)
+    lift_pct: float = Field(0.05, ge=0, le=100)
+    idle_pct_per_s: float = Field(0.0005, ge=0, le=100)
+    charge_pct_per_s: float = Field(0.1, gt=0, le=100)
     charger_buffer: int = Field(3, ge=1, le=100)
 
     @model_validator(mode="after")
@@ -412,10 +412,7 @@ def build_config(base: ScenarioConfig | dict[str, Any] | None = None, **override
     Raises:
         ConfigError: an unknown key or an invalid value; the message names both.
     """
-    if isinstance(base, ScenarioConfig):
-        data = base.model_dump()
-    else:
-        data = dict(base or {})
+    data = base.model_dump() if isinstance(base, ScenarioConfig) else dict(base or {})
     for key, value in overrides.items():
         path = FLAT_OVERRIDES.get(key, key)
         parts = path.split(".")

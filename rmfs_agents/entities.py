@@ -7,10 +7,10 @@ tasks, the robots execute them, the information-management agent keeps their sta
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 
-class TaskState(str, Enum):
+class TaskState(StrEnum):
     """Life of a picking task (one shelf trip to one station)."""
 
     OPEN = "open"
@@ -72,7 +72,9 @@ class Task:
         lines: Order lines served by this shelf visit.
         revenue: Execution revenue omega_k.
         created_s: Creation time.
-        carry_cells: Loaded distance shelf home <-> station (static, cached at creation).
+        carry_cells: Loaded distance shelf home -> station (static, cached at creation).
+        return_cells: Loaded distance station -> shelf home (one-way aisles make it differ).
+        reserve: Battery needed to reach the nearest charger from the shelf home afterwards.
         state: Current state.
         robot: Robot unique id once assigned (-1 before).
         assigned_s: Assignment time.
@@ -89,6 +91,8 @@ class Task:
     revenue: float
     created_s: float
     carry_cells: int = 0
+    return_cells: int = 0
+    reserve: float = 0.0
     state: TaskState = TaskState.OPEN
     robot: int = -1
     assigned_s: float | None = None

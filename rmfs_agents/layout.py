@@ -137,8 +137,11 @@ class Layout:
         return out
 
     def _build_loaded_neighbors(self, flat_lanes: np.ndarray) -> list[list[int]]:
-        """Moves a loaded robot may make: along its lane's directions from a floor cell; any way out of
-        a start-only cell (shelf, station, charger); into a destination cell from any side."""
+        """Moves a loaded robot may make.
+
+        Along its lane's directions from a floor cell; any way out of a start-only cell (shelf,
+        station, charger); into a destination cell from any side.
+        """
         w = self.width
         through = self.through_loaded
         lanes = flat_lanes.tolist()
@@ -176,8 +179,10 @@ class Layout:
 
     # ----------------------------------------------------------------------------- distances
     def _bfs(self, goal: int, loaded: bool) -> np.ndarray:
-        """Distance (cells) from every cell to ``goal`` along allowed moves, through-cells only in between
-        (a breadth-first search on the reversed move graph, in C via scipy)."""
+        """Distance (cells) from every cell to ``goal`` along allowed moves, through-cells in between.
+
+        A breadth-first search on the reversed move graph, in C via scipy.
+        """
         from scipy.sparse.csgraph import dijkstra
 
         graph, preds = self._rev[1 if loaded else 0]
@@ -474,8 +479,10 @@ def _charger_rule(n: int, width: int, height: int) -> list[tuple[int, int]]:
 
 
 def _robot_rule(n: int, kinds: np.ndarray, taken: set[tuple[int, int]]) -> list[tuple[int, int]]:
-    """Robots: the parking column x = width - 2 at y = 5, 7, 9, ... (the paper's (26,5) ... (26,23)) while
-    it has room; larger fleets park under shelves, spread evenly, as real RMFS robots idle."""
+    """Robots: the parking column x = width - 2 at y = 5, 7, 9, ... (the paper's (26,5) ... (26,23)).
+
+    Larger fleets than the column holds park under shelves, spread evenly, as real RMFS robots idle.
+    """
     height, width = kinds.shape
     x = width - 2
     column = [(x, y) for y in range(5, height - 3, 2) if kinds[y, x] == FLOOR and (x, y) not in taken]

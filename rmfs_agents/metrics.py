@@ -12,9 +12,11 @@
 
 from __future__ import annotations
 
+import bisect
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from mesa import DataCollector
 
 from rmfs_agents.agents.execution import BUSY_STATES, RobotState
 from rmfs_agents.entities import TaskState
@@ -80,3 +82,80 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
     }
+
+
+def _makespan(m: RMFSModel) -> float:
+    return float(m.picking.last_completion_s)
+
+
+def _throughput(m: RMFSModel) -> float:
+    t = m.picking.last_completion_s
+    return float(m.picking.completed * 3600.0 / t) if t > 0 else 0.0
+
+
+def _utilisation_so_far(m: RMFSModel) -> float:
+    st = m.info.state_time
+    total = st.sum()
+    return float(st[:, _BUSY_COLS].sum() / total) if total else 0.0
+
+
+_BUSY_COLS = sorted(int(s) for s in BUSY_STATES)
+
+#: Model reporters of the DataCollector (cheap: counters, no scans of tasks). ``mesa.batch_run``
+#: returns these for the final step, so a sweep gets the KPIs directly.
+MODEL_REPORTERS = {
+    "time_s": lambda m: m.time_s,
+    "n_tasks": lambda m: len(m.info.tasks),
+    "completed_tasks": lambda m: m.picking.completed,
+    "open_tasks": lambda m: len(m.info.tasks) - m.picking.completed,
+    "complete": lambda m: bool(m.cycle_complete),
+    "makespan_s": _makespan,
+    "throughput_tasks_per_h": _throughput,
+    "total_revenue": lambda m: m.picking.total_reward,
+    "utilisation": _utilisation_so_far,
+    "busy_now": lambda m: float(np.isin(m.info.state, _BUSY_COLS).mean()),
+    "mean_battery": lambda m: float(m.info.battery.mean()),
+    "charging": lambda m: int((m.info.state == int(RobotState.CHARGING)).sum()),
+    "queue_length": lambda m: int(m.info.station_bound.sum()),
+    "waits": lambda m: m.env.waits,
+    "deadlocks": lambda m: m.env.deadlocks,
+    "conflicts": lambda m: m.picking.conflicts,
+    "invariant_violations": lambda m: len(m.violations),
+}
+
+
+class _StepSeries(list):
+    """Values collected every few ticks, readable by tick.
+
+    ``series[i]`` is the latest value collected at or before tick ``i + 1`` (Mesa's batch runner
+    reads ``values[model.steps - 1]`` for the final state, and a collection period larger than one
+    would otherwise index the wrong entry).
+    """
+
+    def __init__(self, steps: list[int]) -> None:
+        super().__init__()
+        self._steps = steps
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice) or i < 0:
+            return list.__getitem__(self, i)
+        j = bisect.bisect_right(self._steps, i + 1) - 1
+        return list.__getitem__(self, max(j, 0))
+
+
+class KPICollector(DataCollector):
+    """Mesa DataCollector of :data:`MODEL_REPORTERS`, collected every ``every`` ticks and at the end."""
+
+    def __init__(self, every: int) -> None:
+        super().__init__(model_reporters=MODEL_REPORTERS)
+        self.every = every
+        self.steps: list[int] = []
+        for name in self.model_vars:
+            self.model_vars[name] = _StepSeries(self.steps)
+
+    def collect(self, model: RMFSModel) -> None:
+        """Collect now (the model calls this every ``every`` ticks and once at the end)."""
+        if self.steps and self.steps[-1] == model.steps:
+            return
+        self.steps.append(model.steps)
+        super().collect(model)

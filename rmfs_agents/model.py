@@ -20,17 +20,14 @@ from typing import Any
 
 import mesa
 import numpy as np
-from mesa import DataCollector
 from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
 from policies.base import Policy, make_policy
-from rmfs_agents.agents.execution import BUSY_STATES, RobotState
 from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
-from rmfs_agents.entities import TaskState
 from rmfs_agents.layout import LayoutError, build_layout
-from rmfs_agents.metrics import compute_summary
+from rmfs_agents.metrics import KPICollector, compute_summary
 
 
 class RMFSModel(mesa.Model):
@@ -85,6 +82,8 @@ class RMFSModel(mesa.Model):
         self.policy = policy
         self.time_s = 0.0
         self.time_scale_s = (self.layout.width + self.layout.height) * cfg.tick_s
+        # Battery of a long task (there and back across the warehouse, loaded): feature normalisation.
+        self.energy_scale = 2 * (self.layout.width + self.layout.height) * cfg.energy.move_loaded_pct + 2 * cfg.energy.lift_pct
         self.violations: list[str] = []
         self.bus = MessageBus(cfg.history_size)
         self.grid = OrthogonalVonNeumannGrid((self.layout.width, self.layout.height), torus=False, random=self.random)
@@ -114,21 +113,9 @@ class RMFSModel(mesa.Model):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
         self.finished = False
-        self.datacollector = DataCollector(
-            model_reporters={
-                "time_s": "time_s",
-                "completed_tasks": lambda m: m.picking.completed,
-                "open_tasks": lambda m: len(m.picking.open_tasks),
-                "revenue": lambda m: m.picking.total_reward,
-                "utilisation": lambda m: float(np.isin(m.info.state, _BUSY_CODES).mean()),
-                "mean_battery": lambda m: float(m.info.battery.mean()),
-                "charging": lambda m: int((m.info.state == RobotState.CHARGING).sum()),
-                "queue_length": lambda m: int(m.info.station_bound.sum()),
-                "waits": lambda m: m.env.waits,
-                "deadlocks": lambda m: m.env.deadlocks,
-            }
-        )
-        self.policy.reset(self) if hasattr(self.policy, "reset") else None
+        self.datacollector = KPICollector(cfg.collect_every)
+        if hasattr(self.policy, "reset"):
+            self.policy.reset(self)
         self.datacollector.collect(self)
 
     # ----------------------------------------------------------------------------- helpers
@@ -181,9 +168,7 @@ class RMFSModel(mesa.Model):
         self.check_invariants()
         if self.steps % self.config.collect_every == 0:
             self.datacollector.collect(self)
-        if self.cycle_complete:
-            self._finish()
-        elif self.steps >= self.config.max_ticks:
+        if self.cycle_complete or self.steps >= self.config.max_ticks:
             self._finish()
         self._wall_s += time.perf_counter() - t0
 
@@ -252,6 +237,3 @@ class RMFSModel(mesa.Model):
             f"running={self.running})"
         )
 
-
-_BUSY_CODES = np.array(sorted(int(s) for s in BUSY_STATES))
-_ = TaskState

@@ -115,6 +115,18 @@ class RobotAgent(CellAgent):
         return self.state in FREE_STATES and self.battery >= self.model.config.energy.threshold_pct
 
     @property
+    def priority(self) -> tuple[bool, int]:
+        """Right of way in a conflict (higher wins): loaded robots first, then the lower id."""
+        return (self.shelf >= 0, -self.idx)
+
+    def can_step_aside(self) -> bool:
+        """Whether a free neighbouring cell exists that this robot may enter."""
+        layout = self.model.layout
+        through = layout.through_loaded if self.loaded else layout.through_unloaded
+        occ = self.model.env.occupant
+        return any(through[n] and occ[n] < 0 for n in layout.neighbors[self.c])
+
+    @property
     def loaded(self) -> bool:
         """Whether the robot carries a shelf (loaded robots use aisles only)."""
         return self.shelf >= 0
@@ -172,8 +184,9 @@ class RobotAgent(CellAgent):
 
         * A robot standing still (idle, picking, charging) is driven around; an idle one is asked to
           make way.
-        * Two moving robots in each other's way (head-on in an aisle): the lower id has right of way;
-          the other plans a detour that avoids the winner's next cells, or backs off and waits.
+        * Two moving robots in each other's way: the one with right of way (:attr:`priority`: loaded
+          before unloaded, then lower id) waits; the other plans a detour that avoids the winner's
+          next cells, or backs off and waits.
         """
         env = self.model.env
         blocker = env.occupant[self.path[-1]]
@@ -183,7 +196,7 @@ class RobotAgent(CellAgent):
             if not other.path:
                 if other.state in (RobotState.IDLE, RobotState.HOLDING):
                     self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, other.unique_id, cell=self.path[-1])
-            elif other.idx < self.idx:
+            elif self.priority < other.priority:
                 avoid = {other.c, *other.path[-8:]}
             else:
                 return  # right of way: the other robot yields

@@ -133,8 +133,13 @@ class OrderProcessingAgent(Agent):
         tid = len(model.info.tasks)
         revenue = float(model.rng.uniform(cfg.orders.revenue_min, cfg.orders.revenue_max))
         shelf_cell = int(model.layout.shelf_cells[line.shelf])
-        carry = model.layout.distance(shelf_cell, model.layout.station_cells[station], True)
-        task = Task(tid, line.shelf, station, [line], revenue, model.time_s, carry_cells=carry)
+        layout = model.layout
+        station_cell = layout.station_cells[station]
+        carry = layout.distance(shelf_cell, station_cell, True)
+        back = layout.distance(station_cell, shelf_cell, True)
+        reserve = cfg.energy.move_pct * min(layout.distance(shelf_cell, c, False) for c in layout.charger_cells)
+        task = Task(tid, line.shelf, station, [line], revenue, model.time_s, carry_cells=carry, return_cells=back,
+                    reserve=reserve)
         task.mark(task.state, model.time_s)
         model.info.tasks[tid] = task
         self._open_key[key] = task

@@ -205,12 +205,12 @@ class EnvironmentAgent(Agent):
             seen.add(a)
 
     def _resolve(self, cycle: list[int]) -> None:
-        """Ask the robot of a wait-for cycle with the least right of way (highest id) to back off."""
+        """Ask the robot of a wait-for cycle with the least right of way that can move to back off."""
         self.deadlocks += 1
-        robots = self.model.robots
-        ids = [robots[i].unique_id for i in cycle]
-        self.model.bus.publish(Topic.DEADLOCK, self.unique_id, robots=ids)
-        self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, max(ids), force=True)
+        members = sorted((self.model.robots[i] for i in cycle), key=lambda r: r.priority)
+        self.model.bus.publish(Topic.DEADLOCK, self.unique_id, robots=[r.unique_id for r in members])
+        mover = next((r for r in members if r.can_step_aside()), members[0])
+        self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, mover.unique_id, force=True)
 
     def __repr__(self) -> str:
         return f"Environment(waits={self.waits}, replans={self.replans}, deadlocks={self.deadlocks}, hot={self.hot_spots})"
@@ -316,6 +316,8 @@ class PickingAgent(Agent):
         station = np.fromiter((t.station for t in tasks), dtype=np.int64, count=n_t)
         shelf_cell = layout.shelf_cells[shelf]
         carry = np.fromiter((t.carry_cells for t in tasks), dtype=np.float64, count=n_t)
+        back = np.fromiter((t.return_cells for t in tasks), dtype=np.float64, count=n_t)
+        reserve = np.fromiter((t.reserve for t in tasks), dtype=np.float64, count=n_t)
         pick_s = np.fromiter((model.pick_seconds(t) for t in tasks), dtype=np.float64, count=n_t)
         # Travel of an unloaded robot to each task's shelf (Manhattan is exact without walls).
         if layout.has_walls:
@@ -334,10 +336,11 @@ class PickingAgent(Agent):
                 carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
         feasible = np.where(holding[:, None] >= 0, same, ~busy[None, :])
         tick = cfg.tick_s
-        travel = (to_shelf + carry_m + carry) * tick + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s) + pick_s
+        travel = (to_shelf + carry_m + back) * tick + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s) + pick_s
         e = cfg.energy
-        energy = to_shelf * e.move_pct + (carry_m + carry) * e.move_loaded_pct + lifts * e.lift_pct
-        feasible &= battery[:, None] >= energy  # Eq. 4: B_i >= G_k
+        energy = to_shelf * e.move_pct + (carry_m + back) * e.move_loaded_pct + lifts * e.lift_pct
+        # Eq. 4: B_i >= G_k, keeping the reserve to reach a charger afterwards (energy never below zero)
+        feasible &= battery[:, None] >= energy + reserve[None, :]
         if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
             kth = cfg.max_candidates_per_robot
             masked = np.where(feasible, travel, np.inf)
@@ -370,7 +373,13 @@ class PickingAgent(Agent):
             energy=energy,
             reward=reward,
             feasible=feasible,
-            info={"rows": rows, "n_stations": len(model.stations), "time_scale_s": model.time_scale_s},
+            info={
+                "rows": rows,
+                "n_stations": len(model.stations),
+                "time_scale_s": model.time_scale_s,
+                "energy_scale": model.energy_scale,
+                "revenue_max": cfg.orders.revenue_max,
+            },
         )
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:

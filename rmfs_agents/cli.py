@@ -1,0 +1,259 @@
+"""The ``rmfs`` command line.
+
+``rmfs run`` runs one allocation cycle and prints the KPIs; ``rmfs train``, ``rmfs compare`` and
+``rmfs viz`` train the learning policies, compare policies and start the teaching app. Bad input
+exits with status 2 and one readable paragraph (no traceback); nothing already written is lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_USAGE = 2
+
+
+class CLIError(Exception):
+    """A user error: printed as one paragraph, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one paragraph, exit 2 (argparse's default prints usage too)
+        raise CLIError(f"{self.prog}: {message}. See '{self.prog} --help'.")
+
+
+def _overrides(pairs: list[str]) -> dict[str, Any]:
+    from rmfs_agents.config import parse_value
+
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise CLIError(f"--set expects key=value, got {pair!r}")
+        key, value = pair.split("=", 1)
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def build_scenario(args: argparse.Namespace):
+    """The scenario config of a command: ``--config`` file, then ``--set`` overrides, ``--policy``, ``--seed``."""
+    from rmfs_agents.config import ScenarioConfig, build_config
+
+    overrides = _overrides(getattr(args, "set", []))
+    if getattr(args, "policy", None):
+        overrides["policy"] = args.policy
+    if getattr(args, "seed", None) is not None:
+        overrides["seed"] = args.seed
+    if getattr(args, "config", None):
+        return ScenarioConfig.load(args.config, **overrides)
+    return build_config(None, **overrides)
+
+
+def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
+    p.add_argument("--config", metavar="FILE", help="scenario file (.toml, .yaml or .json); default: the paper's scenario")
+    if policy:
+        p.add_argument("--policy", metavar="NAME", help="allocation policy (see 'rmfs policies'); default: greedy")
+    p.add_argument("--seed", type=int, metavar="N", help="the one seed all randomness flows from")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="override a setting: a flat name (n_robots=50, n_tasks=300, batching=shelf_affinity) or a dotted "
+        "path (energy.threshold_pct=20); repeatable",
+    )
+
+
+def _kpi_table(summary: dict[str, Any]) -> str:
+    rows = [
+        ("policy", summary["policy"]),
+        ("seed", summary["seed"]),
+        ("robots / stations", f"{summary['n_robots']} / {summary['n_stations']}"),
+        ("tasks done", f"{summary['completed_tasks']} / {summary['n_tasks']} ({summary['n_order_lines']} order lines)"),
+        ("makespan", f"{summary['makespan_s']:.0f} s"),
+        ("throughput", f"{summary['throughput_tasks_per_h']:.1f} tasks/h, {summary['throughput_lines_per_h']:.1f} lines/h"),
+        ("task cycle time", f"mean {summary['cycle_time_mean_s']:.0f} s, p95 {summary['cycle_time_p95_s']:.0f} s"),
+        ("robot utilisation", f"{100 * summary['utilisation']:.1f} %"),
+        ("station idle share", f"{100 * summary['station_idle_share']:.1f} %"),
+        ("distance / energy", f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery"),
+        ("charging events", summary["charging_events"]),
+        ("total revenue (Eq. 7)", f"{summary['total_revenue']:.2f}"),
+        ("waits / replans / deadlocks", f"{summary['waits']} / {summary['replans']} / {summary['deadlocks']}"),
+        ("conflicts", summary["conflicts"]),
+        ("decision time", f"{summary['decision_ms_per_epoch']:.3f} ms per epoch ({summary['decision_epochs']} epochs)"),
+        ("invariant violations", summary["invariant_violations"]),
+        ("wall time", f"{summary['wall_s']:.2f} s"),
+    ]
+    if "lower_bound_s" in summary:
+        rows.insert(5, ("lower bound / gap", f"{summary['lower_bound_s']:.0f} s / {100 * summary['gap']:.1f} %"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``rmfs run``: one allocation cycle."""
+    from rmfs_agents.model import RMFSModel
+
+    cfg = build_scenario(args)
+    model = RMFSModel(cfg, checkpoint=args.checkpoint)
+    bar = None
+    if not args.quiet and sys.stderr.isatty() or args.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(model.order_processing.pending), unit="order", desc="orders", file=sys.stderr)
+
+    def progress(m) -> None:
+        if bar is not None:
+            bar.total = max(bar.total, len(m.tasks))
+            bar.set_description(f"t={m.time_s:.0f}s tasks")
+            bar.n = m.picking.completed
+            bar.refresh()
+
+    if bar is not None:
+        bar.total = cfg.orders.n_tasks
+    if args.animate:
+        from rmfs_agents.animate import animate
+
+        animate(model, args.animate, fps=args.fps, max_frames=args.frames)
+        summary = model.summary()
+    else:
+        summary = model.run(progress=progress)
+    if bar is not None:
+        bar.close()
+    summary = _with_bound(model, summary)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    if not args.quiet:
+        print(f"rmfs run: {cfg.name} scenario, {summary['policy']} policy")
+        print(_kpi_table(summary))
+    return 0
+
+
+def _with_bound(model, summary: dict[str, Any]) -> dict[str, Any]:
+    try:
+        from rmfs_agents.bound import makespan_lower_bound
+    except ModuleNotFoundError:
+        return summary
+    bound = makespan_lower_bound(model)
+    summary["lower_bound_s"] = float(bound["bound"])
+    summary["gap"] = float(summary["makespan_s"] / bound["bound"] - 1) if bound["bound"] > 0 else 0.0
+    return summary
+
+
+def cmd_policies(args: argparse.Namespace) -> int:
+    """``rmfs policies``: list the registered policies."""
+    from policies.base import registered_policies
+
+    print("\n".join(registered_policies()))
+    return 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    """``rmfs config``: print or write the (validated) scenario config."""
+    cfg = build_scenario(args)
+    if args.out:
+        cfg.save(args.out)
+    else:
+        print(json.dumps(cfg.to_dict(), indent=2))
+    return 0
+
+
+def cmd_layout(args: argparse.Namespace) -> int:
+    """``rmfs layout``: print the scenario's ASCII map."""
+    from rmfs_agents.config import ConfigError
+    from rmfs_agents.layout import LayoutError, build_layout
+
+    cfg = build_scenario(args)
+    try:
+        text = build_layout(cfg).to_ascii()
+    except LayoutError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        print(text, end="")
+    return 0
+
+
+def _delegate(module: str, func: str, argv: list[str]) -> int:
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name == module:
+            raise CLIError(f"this command needs {module}, which is not installed in this version") from None
+        raise
+    return int(getattr(mod, func)(argv) or 0)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``rmfs`` (every option documented in ``--help``)."""
+    p = _Parser(prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    r = sub.add_parser("run", help="run one allocation cycle and print its KPIs")
+    _add_scenario_args(r)
+    r.add_argument("--checkpoint", metavar="PATH", help="checkpoint of a learning policy (improved_dqn, dqn)")
+    r.add_argument("--json", metavar="PATH", help="also write the KPI summary as JSON")
+    r.add_argument("--animate", metavar="GIF", help="write an animation of the run (matplotlib + Pillow)")
+    r.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10)")
+    r.add_argument("--frames", type=int, default=300, help="animation frames at most (default 300)")
+    r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
+    r.add_argument("--quiet", action="store_true", help="print nothing (use with --json)")
+    r.set_defaults(func=cmd_run)
+    pol = sub.add_parser("policies", help="list the registered allocation policies")
+    pol.set_defaults(func=cmd_policies)
+    c = sub.add_parser("config", help="print or save the scenario config with all defaults")
+    _add_scenario_args(c)
+    c.add_argument("--out", metavar="FILE", help="write it (.toml, .yaml or .json) instead of printing")
+    c.set_defaults(func=cmd_config)
+    lay = sub.add_parser("layout", help="print the scenario's warehouse map as ASCII")
+    _add_scenario_args(lay, policy=False)
+    lay.add_argument("--out", metavar="FILE", help="write the map to a file")
+    lay.set_defaults(func=cmd_layout)
+    for name, module, func, text in (
+        ("train", "policies.training", "train_main", "train dqn / improved_dqn inside the simulation"),
+        ("compare", "rmfs_agents.compare", "compare_main", "compare policies over order sizes and seeds (Fig. 8)"),
+        ("viz", "rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
+    ):
+        d = sub.add_parser(name, help=text, add_help=False)
+        d.set_defaults(func=None, delegate=(module, func))
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``rmfs`` console script."""
+    from pydantic import ValidationError
+
+    from rmfs_agents.config import ConfigError, format_validation_error
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = make_parser()
+    try:
+        if argv and argv[0] in ("train", "compare", "viz"):
+            sub = parser._subparsers._group_actions[0].choices[argv[0]]  # noqa: SLF001
+            return _delegate(*sub.get_default("delegate"), argv[1:])
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        return args.func(args)
+    except CLIError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    except ConfigError as exc:
+        print(f"rmfs: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ValidationError as exc:
+        print(f"rmfs: {format_validation_error(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"rmfs: {exc.strerror}: {exc.filename!r}", file=sys.stderr)
+        return EXIT_USAGE
+    except ValueError as exc:  # e.g. an unknown policy name or an incompatible checkpoint
+        print(f"rmfs: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
