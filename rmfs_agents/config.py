@@ -114,6 +114,8 @@ class EnergyConfig(_Strict):
         idle_pct_per_s: Battery per second standing.
         charge_pct_per_s: Charging rate.
         charger_buffer: Robots a charger's queue lane holds (the one charging included).
+        energy_margin: A task is feasible if B_i >= margin * (G_k + energy to the nearest charger
+            afterwards): Eq. 4 with room for detours and waits, so that energy never reaches zero.
     """
 
     n_chargers: int = Field(2, ge=1, le=2000)
@@ -128,6 +130,7 @@ class EnergyConfig(_Strict):
     idle_pct_per_s: float = Field(0.0005, ge=0, le=100)
     charge_pct_per_s: float = Field(0.1, gt=0, le=100)
     charger_buffer: int = Field(3, ge=1, le=100)
+    energy_margin: float = Field(1.25, ge=1, le=10)
 
     @model_validator(mode="after")
     def _ordered(self) -> EnergyConfig:

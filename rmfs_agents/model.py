@@ -4,7 +4,7 @@
 (``model.step()``, ``model.explain()``, ``model.bus.history(...)``), for whole allocation cycles
 (``model.run()``, ``model.summary()``), and with ``mesa.batch_run`` on the flat override names::
 
-    from mesa.batch_run import batch_run
+    from mesa import batch_run
     batch_run(RMFSModel, parameters={"policy": ["greedy", "hungarian"], "n_tasks": [60, 180], "seed": range(5)},
               iterations=1, max_steps=20_000, number_processes=1)
 

@@ -207,7 +207,6 @@ class GridRenderer:
         self.image = self.ax.imshow(
             self._frame, origin="lower", interpolation="nearest", extent=(-0.5, w - 0.5, -0.5, h - 0.5)
         )
-        self.image.set_animated(False)
         cell_pt = fig_w * 72.0 / w  # one cell in points
         self._marker_area = (0.78 * cell_pt) ** 2
         self.robots = self.ax.scatter(
@@ -246,6 +245,12 @@ class GridRenderer:
                 columnspacing=0.8,
                 borderaxespad=0.1,
             )
+        self._animated = [self.image, self.robots, *self._station_text]
+        if self._title is not None:
+            self._animated.append(self._title)
+        for artist in self._animated:
+            artist.set_animated(True)
+        self._static = None  # pixels of everything that does not move, cached on the first render
         self.frames = 0
         self.update(model)
 
@@ -280,13 +285,24 @@ class GridRenderer:
         self.frames += 1
         return self
 
+    def render(self) -> None:
+        """Render the current frame into the canvas (blitting: static parts are drawn once and cached)."""
+        if self._static is None:
+            self.canvas.draw()  # animated artists are skipped: this is the static layer (legend, frame)
+            self._static = self.canvas.copy_from_bbox(self.fig.bbox)
+        else:
+            self.canvas.restore_region(self._static)
+        renderer = self.canvas.get_renderer()
+        for artist in self._animated:
+            artist.draw(renderer)
+
     def to_array(self) -> np.ndarray:
         """Render the figure and return its pixels.
 
         Returns:
             ``(H, W, 3)`` uint8 RGB array (row 0 is the top of the image).
         """
-        self.canvas.draw()
+        self.render()
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
     def to_png(self) -> bytes:
@@ -367,9 +383,14 @@ class KpiPlotter:
         for ax in self.axes[2:]:
             ax.set_xlabel("simulated time (s)", fontsize=6)
         self.fig.subplots_adjust(left=0.11, right=0.98, top=0.93, bottom=0.12, hspace=0.35, wspace=0.28)
+        self._key: tuple[int, int] | None = None
+        self._png: bytes | None = None
 
     def update(self, model: RMFSModel) -> KpiPlotter:
         """Set the lines to the model's collected KPIs so far.
+
+        The datacollector gains a row only every ``config.collect_every`` ticks, so an update that finds no
+        new row keeps the last picture (and :meth:`to_png` returns it without drawing again).
 
         Args:
             model: The model (its ``datacollector`` must hold ``time_s`` and the panel columns).
@@ -378,6 +399,10 @@ class KpiPlotter:
             ``self``.
         """
         data = model.datacollector.model_vars
+        key = (id(model), len(data.get("time_s", ())))
+        if key == self._key:
+            return self
+        self._key, self._png = key, None
         t = np.asarray(data.get("time_s", []), dtype=np.float64)
         for ax, line, (column, _) in zip(self.axes, self.lines, self.panels, strict=False):
             y = np.asarray(data.get(column, []), dtype=np.float64)
@@ -396,8 +421,10 @@ class KpiPlotter:
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
     def to_png(self) -> bytes:
-        """Render and return PNG bytes."""
-        return _png_bytes(self.to_array())
+        """Render and return PNG bytes (cached until :meth:`update` sees new data)."""
+        if self._png is None:
+            self._png = _png_bytes(self.to_array())
+        return self._png
 
 
 # ----------------------------------------------------------------------------- decision and bus tables

@@ -189,7 +189,7 @@ class RobotAgent(CellAgent):
           next cells, or backs off and waits.
         """
         env = self.model.env
-        blocker = env.occupant[self.path[-1]]
+        blocker = env.blocker(self.path[-1])
         avoid: frozenset[int] | set[int] = frozenset()
         if blocker >= 0:
             other = self.model.robots[blocker]

@@ -122,6 +122,7 @@ class EnvironmentAgent(Agent):
         self.capacity: dict[int, int] = {c: model.config.stations.buffer for c in model.layout.station_cells}
         self.capacity.update({c: model.config.energy.charger_buffer for c in model.layout.charger_cells})
         self.inside: dict[int, int] = dict.fromkeys(self.capacity, 0)
+        self.inside_robots: dict[int, set[int]] = {c: set() for c in self.capacity}
         self.waiting_for: dict[int, int] = {}
         self.waits = 0
         self.replans = 0
@@ -146,15 +147,29 @@ class EnvironmentAgent(Agent):
             if inside[to] >= self.capacity[to]:
                 return False
             inside[to] += 1
+            self.inside_robots[to].add(robot.idx)
         elif occ[to] >= 0:
             return False
         else:
             occ[to] = robot.idx
         if robot.c in inside:
             inside[robot.c] -= 1
+            self.inside_robots[robot.c].discard(robot.idx)
         else:
             occ[robot.c] = -1
         return True
+
+    def blocker(self, cell: int) -> int:
+        """Registry row of the robot that keeps ``cell`` blocked (-1 if it has room).
+
+        For a full queue lane that is a robot inside it which is itself waiting to get out.
+        """
+        if cell not in self.inside:
+            return self.occupant[cell]
+        if self.inside[cell] < self.capacity[cell]:
+            return -1
+        waiting = sorted(i for i in self.inside_robots[cell] if i in self.waiting_for)
+        return waiting[0] if waiting else -1
 
     def note_wait(self, robot: RobotAgent, cell: int) -> None:
         """A robot could not enter ``cell`` this tick."""
@@ -192,7 +207,7 @@ class EnvironmentAgent(Agent):
             cur = a
             while True:
                 cell = self.waiting_for.get(cur)
-                nxt = self.occupant[cell] if cell is not None and cell not in self.inside else -1
+                nxt = self.blocker(cell) if cell is not None else -1
                 if nxt < 0 or nxt in seen:
                     break
                 if nxt in chain:
@@ -339,8 +354,8 @@ class PickingAgent(Agent):
         travel = (to_shelf + carry_m + back) * tick + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s) + pick_s
         e = cfg.energy
         energy = to_shelf * e.move_pct + (carry_m + back) * e.move_loaded_pct + lifts * e.lift_pct
-        # Eq. 4: B_i >= G_k, keeping the reserve to reach a charger afterwards (energy never below zero)
-        feasible &= battery[:, None] >= energy + reserve[None, :]
+        # Eq. 4: B_i >= G_k, with a margin for detours and the reserve to reach a charger afterwards
+        feasible &= battery[:, None] >= e.energy_margin * (energy + reserve[None, :])
         if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
             kth = cfg.max_candidates_per_robot
             masked = np.where(feasible, travel, np.inf)

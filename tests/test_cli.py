@@ -1,0 +1,61 @@
+"""The rmfs command line: exit codes, one-paragraph errors, JSON summary keys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from rmfs_agents.cli import main
+
+REQUIRED = {"n_tasks", "completed_tasks", "makespan_s", "throughput_tasks_per_h", "total_revenue", "deadlocks",
+            "invariant_violations", "policy", "seed"}
+SMALL = ["--set", "n_robots=3", "--set", "n_tasks=15", "--set", "block_rows=2", "--set", "block_cols=3",
+         "--set", "n_stations=2"]
+
+
+def test_run_writes_summary_json(tmp_path, capsys) -> None:
+    out = tmp_path / "s.json"
+    assert main(["run", "--policy", "hungarian", "--seed", "4", "--json", str(out), *SMALL]) == 0
+    data = json.loads(out.read_text())
+    assert REQUIRED <= set(data)
+    assert data["policy"] == "hungarian" and data["seed"] == 4 and data["completed_tasks"] == data["n_tasks"]
+    assert "makespan" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["run", "--set", "n_robots=0"], ["fleet.n_robots", "0"]),
+        (["run", "--policy", "nope"], ["policy", "nope"]),
+        (["run", "--set", "wheels=4"], ["wheels"]),
+        (["run", "--set", "nonsense"], ["key=value", "nonsense"]),
+        (["run", "--seed", "abc"], ["--seed", "abc"]),
+        (["run", "--config", "/no/such/file.toml"], ["/no/such/file.toml"]),
+        (["run", "--bogus"], ["--bogus"]),
+    ],
+)
+def test_bad_input_exits_2_with_one_paragraph(argv: list[str], words: list[str], capsys) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and "\n\n" not in err
+    for w in words:
+        assert w in err
+
+
+def test_console_script_help_and_exit_codes(tmp_path) -> None:
+    exe = [sys.executable, "-m", "rmfs_agents.cli"]
+    helped = subprocess.run([*exe, "run", "--help"], capture_output=True, text=True, check=True)
+    for opt in ("--config", "--policy", "--seed", "--set", "--json", "--checkpoint", "--animate"):
+        assert opt in helped.stdout
+    bad = subprocess.run([*exe, "run", "--set", "n_tasks=-3"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "orders.n_tasks" in bad.stderr
+    out = tmp_path / "layout.txt"
+    assert subprocess.run([*exe, "layout", "--out", str(out)], check=True).returncode == 0
+    assert out.read_text().count("P") == 6
+    cfg = tmp_path / "c.yaml"
+    assert main(["config", "--set", "n_robots=7", "--out", str(cfg)]) == 0
+    assert main(["run", "--config", str(cfg), "--quiet", "--json", str(tmp_path / "o.json"), "--set", "n_tasks=10"]) == 0
+    assert json.loads((tmp_path / "o.json").read_text())["n_robots"] == 7

@@ -1,0 +1,100 @@
+"""Property-style tests: the paper's constraints (Eq. 2-4) and the physics hold on many random scenarios."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from rmfs_agents.agents.execution import RobotState
+from rmfs_agents.bus import Topic
+from rmfs_agents.entities import TaskState
+from rmfs_agents.model import RMFSModel
+
+
+def _random_scenario(rng: np.random.Generator) -> dict:
+    block_cols = int(rng.integers(2, 6))
+    return {
+        "n_robots": int(rng.integers(1, 9)),
+        "n_tasks": int(rng.integers(5, 60)),
+        "block_rows": int(rng.integers(1, 5)),
+        "block_cols": block_cols,
+        "n_stations": int(rng.integers(1, block_cols + 1)),
+        "n_chargers": int(rng.integers(1, 3)),
+        "batching": str(rng.choice(["round_robin", "least_loaded", "shelf_affinity"])),
+        "seed": int(rng.integers(0, 10_000)),
+        "policy": str(rng.choice(["greedy", "hungarian", "random"])),
+        "energy.initial_min_pct": 15.0,
+        "energy.move_pct": float(rng.choice([0.01, 0.1])),  # 0.1: robots must charge mid-cycle
+    }
+
+
+def _check_tick(model: RMFSModel, holders: dict[int, int]) -> None:
+    buffers = set(model.layout.station_cells) | set(model.layout.charger_cells)
+    on_grid = [r.c for r in model.robots if r.c not in buffers]
+    assert len(on_grid) == len(set(on_grid)), "two robots in one cell"
+    for r in model.robots:
+        assert r.battery >= 0.0, "energy below zero"
+        assert model.env.occupant[r.c] in (-1, r.idx) or r.c in buffers
+    # Eq. 2: a robot holds at most one task; Eq. 3: a task is held by at most one robot.
+    held = [r.task.id for r in model.robots if r.task is not None]
+    assert len(held) == len(set(held))
+    for r in model.robots:
+        if r.task is not None:
+            assert model.tasks[r.task.id].robot == r.unique_id
+            holders.setdefault(r.task.id, r.unique_id)
+            assert holders[r.task.id] == r.unique_id, "a task moved between robots"
+
+
+@pytest.mark.parametrize("case", range(24))
+def test_random_scenarios_keep_every_invariant(case: int) -> None:
+    params = _random_scenario(np.random.default_rng(1000 + case))
+    model = RMFSModel(**params)
+    holders: dict[int, int] = {}
+    while model.running and model.steps < 20_000:
+        model.step()
+        _check_tick(model, holders)
+    s = model.summary()
+    assert model.violations == []
+    assert s["complete"], f"cycle not complete: {s['open_tasks']} open tasks, params {params}"
+    # Eq. 3: every task executed exactly once.
+    completed = Counter(m.payload["task"] for m in model.bus.history(topic=Topic.TASK_COMPLETED))
+    assert sorted(completed) == sorted(model.tasks)
+    assert set(completed.values()) == {1}
+    assert all(t.state is TaskState.DONE for t in model.tasks.values())
+    # Nothing lost: every order line of the cycle is in exactly one task, every order completed.
+    lines = [id(line) for t in model.tasks.values() for line in t.lines]
+    assert len(lines) == len(set(lines)) == s["n_order_lines"] == params["n_tasks"]
+    assert all(o.done_s is not None for o in model.info.orders.values())
+    # Shelves are home again, nobody carries one.
+    assert all(sh.at_home for sh in model.shelves)
+    assert all(r.shelf == -1 for r in model.robots)
+
+
+def test_low_batteries_charge_and_never_take_a_task_below_threshold() -> None:
+    model = RMFSModel(n_robots=4, n_tasks=40, block_rows=3, block_cols=4, n_stations=2, seed=5,
+                      **{"energy.move_pct": 0.3, "energy.move_loaded_pct": 0.3, "energy.initial_max_pct": 40.0})
+    thr = model.config.energy.threshold_pct
+    while model.running and model.steps < 50_000:
+        model.step()
+        for rec in list(model.decisions)[-1:]:
+            if rec.context.step == model.steps:
+                for i, _ in rec.assigned:
+                    assert rec.context.robot_battery[i] >= thr
+    s = model.summary()
+    assert s["complete"] and s["invariant_violations"] == 0
+    assert s["charging_events"] > 0
+    assert model.bus.history(topic=Topic.CHARGING_DONE)
+    assert s["min_battery_pct"] >= 0
+
+
+def test_faults_stop_robots_and_they_resume() -> None:
+    model = RMFSModel(seed=2, n_tasks=60, **{"fleet.fault_rate_per_h": 20.0, "fleet.repair_s": 30.0})
+    seen_fault = False
+    while model.running and model.steps < 20_000:
+        model.step()
+        seen_fault |= any(r.state is RobotState.FAULT for r in model.robots)
+    s = model.summary()
+    assert seen_fault and model.bus.history(topic=Topic.ROBOT_REPAIRED)
+    assert s["complete"] and s["invariant_violations"] == 0
