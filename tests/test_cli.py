@@ -20,7 +20,7 @@ def test_run_writes_summary_json(tmp_path, capsys) -> None:
     out = tmp_path / "s.json"
     assert main(["run", "--policy", "hungarian", "--seed", "4", "--json", str(out), *SMALL]) == 0
     data = json.loads(out.read_text())
-    assert REQUIRED <= set(data)
+    assert set(data) >= REQUIRED
     assert data["policy"] == "hungarian" and data["seed"] == 4 and data["completed_tasks"] == data["n_tasks"]
     assert "makespan" in capsys.readouterr().out
 

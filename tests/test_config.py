@@ -5,7 +5,14 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from rmfs_agents.config import FLAT_OVERRIDES, PAPER_ROBOTS, PAPER_STATIONS, ConfigError, ScenarioConfig, build_config
+from rmfs_agents.config import (
+    FLAT_OVERRIDES,
+    PAPER_ROBOTS,
+    PAPER_STATIONS,
+    ConfigError,
+    ScenarioConfig,
+    build_config,
+)
 from rmfs_agents.layout import build_layout
 from rmfs_agents.model import RMFSModel
 

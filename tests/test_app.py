@@ -1,0 +1,127 @@
+"""Browser test of the SolaraViz app (examples/app.py) in headless Chromium, offline.
+
+The app is served by ``solara run`` with its CDN cut off. The test presses Step and Play, checks that the
+step counter advances, and compares the grid image the browser shows with the grid the renderer draws for
+the same model state (same seed, same number of steps) computed here. It also checks that a second
+browser session gets its own model, and that the decision and bus panels fill in.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+from browser_util import launch_browser, solara_server, wait_for_solara_app, watch_requests
+from PIL import Image
+
+from rmfs_agents.app import DEFAULTS, VizModel
+from rmfs_agents.viz import GridRenderer
+
+ROOT = Path(__file__).resolve().parents[1]
+APP = ROOT / "examples" / "app.py"
+
+_FETCH_GRID = """async () => {
+    const img = document.querySelector('img.rmfs-grid');
+    const blob = await (await fetch(img.src)).blob();
+    const buf = new Uint8Array(await blob.arrayBuffer());
+    let s = ''; for (let i = 0; i < buf.length; i++) s += String.fromCharCode(buf[i]);
+    return btoa(s);
+}"""
+_COUNT_FRAMES = """() => { window.__frames = 0; const img = document.querySelector('img.rmfs-grid');
+    new MutationObserver(() => { window.__frames++; }).observe(img, {attributes: true, attributeFilter: ['src']}); }"""
+
+
+def _steps(page) -> int:
+    text = page.locator("text=/Step: \\d+/").first.inner_text()
+    return int(re.search(r"Step: (\d+)", text).group(1))
+
+
+def _grid_pixels(page) -> np.ndarray:
+    data = base64.b64decode(page.evaluate(_FETCH_GRID))
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), dtype=np.int16)
+
+
+def _expected_grid(steps: int) -> np.ndarray:
+    model = VizModel(**DEFAULTS)
+    for _ in range(steps):
+        model.step()
+    return GridRenderer(model).to_array().astype(np.int16)
+
+
+def _wait_grid_matches(page, steps: int, timeout: float = 15.0) -> np.ndarray:
+    """Poll the browser's grid image until it shows the state after ``steps`` steps; return it."""
+    expected = _expected_grid(steps)
+    deadline = time.monotonic() + timeout
+    diff = np.inf
+    while time.monotonic() < deadline:
+        shown = _grid_pixels(page)
+        if shown.shape == expected.shape:
+            diff = float(np.abs(shown - expected).mean())
+            if diff < 0.5:
+                return shown
+        time.sleep(0.25)
+    raise AssertionError(f"the grid in the browser does not show the model after {steps} steps (mean |diff| {diff})")
+
+
+def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
+    with solara_server(APP, log_path=tmp_path / "server.log") as url, launch_browser() as browser:
+        page = browser.new_page(viewport={"width": 1400, "height": 1300})
+        requests = watch_requests(page)
+        page.goto(url, wait_until="load", timeout=60_000)
+        wait_for_solara_app(page, requests=requests)
+        page.get_by_text("Step: 0").wait_for(timeout=30_000)
+        page.wait_for_selector("img.rmfs-grid", timeout=30_000)
+
+        # the grid is drawn, not blank, and is the renderer's picture of the fresh model
+        first = _wait_grid_matches(page, 0)
+        assert first.std() > 20, "the grid image looks blank"
+        assert len(np.unique(first.reshape(-1, 3), axis=0)) > 8
+
+        step = page.get_by_role("button", name="Step")
+        for n in (1, 2, 3):
+            step.click()
+            page.get_by_text(f"Step: {n}", exact=True).wait_for(timeout=30_000)
+        after_steps = _wait_grid_matches(page, 3)
+        assert np.abs(after_steps - first).mean() > 0.05, "the grid did not change after three steps"
+
+        # panels: the last decision (step 1 assigns every robot a task) and the bus messages
+        page.locator(".rmfs-decision").get_by_text("assigned").first.wait_for(timeout=15_000)
+        assert "policy greedy" in page.locator(".rmfs-decision").inner_text()
+        assert "task_assigned" in page.locator(".rmfs-bus").inner_text()
+
+        # Play: the counter runs and the grid image is replaced frame by frame
+        page.evaluate(_COUNT_FRAMES)
+        page.get_by_role("button", name="▶").click()
+        t0 = time.monotonic()
+        s0 = _steps(page)
+        page.wait_for_function(
+            "() => /Step: (\\d+)/.test(document.body.innerText) && "
+            "+document.body.innerText.match(/Step: (\\d+)/)[1] >= 30",
+            timeout=30_000,
+        )
+        frames = page.evaluate("() => window.__frames")
+        fps = frames / (time.monotonic() - t0)
+        page.get_by_role("button", name="❚❚").click()
+        page.get_by_role("button", name="Step").and_(page.locator(":not([disabled])")).wait_for(timeout=15_000)
+        time.sleep(0.5)
+        played = _steps(page)
+        assert played >= 30 > s0
+        assert fps >= 3.0, f"only {fps:.1f} frames/s while playing"
+        shot = page.screenshot(full_page=True)
+        _wait_grid_matches(page, played)
+
+        # a second session has its own model, still at step 0
+        other = browser.new_page(viewport={"width": 1200, "height": 900})
+        other.goto(url, wait_until="load", timeout=60_000)
+        wait_for_solara_app(other)
+        other.get_by_text("Step: 0").wait_for(timeout=30_000)
+        _wait_grid_matches(other, 0)
+        assert _steps(page) == played
+
+    pixels = np.asarray(Image.open(io.BytesIO(shot)).convert("L"), dtype=np.float64)
+    assert pixels.std() > 10.0
+    requests.assert_clean()

@@ -1,0 +1,170 @@
+"""Tests for the DQN / improved-DQN learner, driven directly on hand-built decision epochs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
+from rmfs_agents.decision import DecisionContext, DecisionRecord
+from rmfs_agents.mdp import eq7_reward
+
+torch.set_num_threads(1)
+
+FAST = {"learning_starts": 64, "batch_size": 64, "epsilon_start": 0.3, "epsilon_increment": 2e-3,
+        "target_update": 50, "replay_size": 2000, "hidden": [32, 32]}
+
+
+def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> DecisionContext:
+    """A random R x T assignment problem whose pair values are the Eq. 7 rewards."""
+    revenue = rng.uniform(1, 10, n_t)
+    energy = rng.uniform(0.2, 6.0, (n_r, n_t))
+    feasible = rng.random((n_r, n_t)) < 0.9
+    reward = eq7_reward(revenue[None, :], energy, feasible, 1.0, 1.0)
+    travel = rng.uniform(10, 100, (n_r, n_t))
+    return DecisionContext(
+        step=0, time_s=0.0, robot_ids=np.arange(n_r), robot_pos=np.zeros((n_r, 2), dtype=np.int64),
+        robot_battery=rng.uniform(20, 100, n_r), robot_free=np.ones(n_r, dtype=np.int8),
+        robot_shelf=np.full(n_r, -1), task_ids=np.arange(n_t), task_revenue=revenue,
+        task_station=np.zeros(n_t, dtype=np.int64), task_shelf=np.arange(n_t), task_items=np.ones(n_t, dtype=np.int64),
+        task_pick_s=np.full(n_t, 12.0), task_age_s=np.zeros(n_t), station_queue=np.zeros(n_t, dtype=np.int64),
+        to_shelf_s=travel / 2, travel_s=travel, energy=energy, reward=reward, feasible=feasible,
+        info={"time_scale_s": 100.0, "revenue_max": 10.0},
+    )
+
+
+def execute(ctx: DecisionContext, decision) -> DecisionRecord:
+    """A minimal scheduler: first accept per robot and per task wins, Eq. 7 reward paid."""
+    rewards = np.zeros((ctx.n_robots, ctx.n_tasks))
+    rows, cols, assigned = set(), set(), []
+    order = sorted(decision.accepts, key=lambda p: (-decision.scores[p], p))
+    for i, k in order:
+        if i in rows or k in cols or not ctx.feasible[i, k]:
+            continue
+        rows.add(i)
+        cols.add(k)
+        assigned.append((i, k))
+        rewards[i, k] = ctx.reward[i, k]
+    return DecisionRecord(ctx, decision, sorted(assigned), len(decision.accepts) - len(assigned), 0, rewards, "t", 0.0)
+
+
+def optimal_value(ctx: DecisionContext) -> float:
+    gain = np.maximum(np.where(ctx.feasible, ctx.reward, 0.0), 0.0)
+    r, c = linear_sum_assignment(gain, maximize=True)
+    return float(gain[r, c].sum())
+
+
+def test_assignment_bandit_reaches_95_percent_of_optimum():
+    agent = ImprovedDQNPolicy(learning=True, training=FAST, seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(1500):  # one-step episodes
+        ctx = bandit_context(rng)
+        agent.observe(execute(ctx, agent.decide(ctx)))
+        agent.end_episode()
+    assert agent.updates > 1000
+    eval_rng = np.random.default_rng(99)
+    got = best = 0.0
+    for _ in range(200):
+        ctx = bandit_context(eval_rng)
+        record = execute(ctx, agent.act(ctx, explore=False))
+        assert record.conflicts == 0  # utilitarian selection never conflicts
+        got += record.total_reward
+        best += optimal_value(ctx)
+    assert got / best >= 0.95, got / best
+
+
+def test_decision_is_inspectable_and_scores_are_advantages():
+    agent = ImprovedDQNPolicy(learning=False, training=FAST, seed=0, checkpoint=None)
+    ctx = bandit_context(np.random.default_rng(0))
+    d = agent.decide(ctx)
+    np.testing.assert_allclose(d.scores, d.info["q_accept"] - d.info["q_refuse"], rtol=1e-6)
+    assert d.info["advantage"] is d.scores and d.info["assignment"] == d.accepts
+    assert all(ctx.feasible[p] for p in d.accepts)
+    assert len({k for _, k in d.accepts}) == len(d.accepts)
+
+
+def test_independent_dqn_explores_and_may_conflict():
+    agent = DQNPolicy(learning=True, training=FAST, seed=0)
+    assert not agent.utilitarian and not agent.prioritized
+    rng = np.random.default_rng(3)
+    conflicts = 0
+    for _ in range(100):
+        ctx = bandit_context(rng, n_r=4, n_t=2)
+        record = execute(ctx, agent.decide(ctx))
+        conflicts += record.conflicts
+        agent.observe(record)
+        agent.end_episode()
+    assert conflicts > 0  # independent argmax lets two robots accept one task
+    assert agent.greedy_prob == pytest.approx(0.3 + 100 * 2e-3)
+
+
+def test_transitions_chain_to_next_epoch_and_end_done():
+    agent = ImprovedDQNPolicy(learning=True, training={**FAST, "learning_starts": 10_000, "max_next": 3}, seed=0)
+    rng = np.random.default_rng(4)
+    for _ in range(2):
+        ctx = bandit_context(rng, n_r=2, n_t=6)
+        ctx.feasible[:] = True
+        agent.observe(execute(ctx, agent.decide(ctx)))
+    buf = agent.buffer
+    assert len(buf) == 2 and not buf.done[:2].any() and buf.next_mask[:2].sum() == 6  # K = 3 candidates each
+    agent.end_episode()
+    assert len(buf) == 4 and buf.done[2:4].all() and not buf.next_mask[2:4].any()
+
+
+def test_target_network_unchanged_between_copies():
+    agent = ImprovedDQNPolicy(learning=True, training={**FAST, "target_update": 40}, seed=0)
+    rng = np.random.default_rng(5)
+    copies = 0
+    for _ in range(400):
+        before = [p.detach().clone() for p in agent.target.parameters()]
+        ctx = bandit_context(rng)
+        agent.observe(execute(ctx, agent.decide(ctx)))  # at most one gradient step
+        agent.end_episode()
+        same = all(torch.equal(a, b) for a, b in zip(before, agent.target.parameters(), strict=True))
+        copied = agent.updates > 0 and agent.updates % 40 == 0 and agent.losses and len(agent.losses) == agent.updates
+        if copied and not same:
+            copies += 1
+            assert all(torch.equal(a, b) for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True))
+        else:
+            assert same
+    assert agent.updates > 200 and copies == agent.updates // 40
+    assert not all(torch.equal(a, b) for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True))
+
+
+def test_checkpoint_round_trip(tmp_path):
+    agent = ImprovedDQNPolicy(learning=True, training=FAST, seed=0)
+    rng = np.random.default_rng(6)
+    for _ in range(120):
+        ctx = bandit_context(rng)
+        agent.observe(execute(ctx, agent.decide(ctx)))
+        agent.end_episode()
+    path = agent.save(tmp_path / "a.pt")
+    clone = ImprovedDQNPolicy(path, learning=True)
+    for a, b in zip(agent.online.parameters(), clone.online.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert (clone.steps, clone.updates, len(clone.buffer)) == (agent.steps, agent.updates, len(agent.buffer))
+    np.testing.assert_array_equal(clone.buffer.tree.tree, agent.buffer.tree.tree)
+    ctx = bandit_context(rng)  # identical future: same exploration draws, same replay samples
+    assert agent.decide(ctx).accepts == clone.decide(ctx).accepts
+    assert agent.update() == clone.update()
+    greedy = ImprovedDQNPolicy(path)
+    assert not greedy.learning and greedy.decide(ctx).accepts == agent.act(ctx).accepts
+
+
+def test_incompatible_checkpoint_is_refused(tmp_path):
+    agent = DQNLearner(training=FAST)
+    state = agent.state_dict(include_replay=False)
+    bad = dict(state, observation_schema={"version": 0, "features": ["f_i", "B_i"]})
+    save_atomic(bad, tmp_path / "schema.pt")
+    with pytest.raises(ValueError, match="observation schema mismatch"):
+        load_checkpoint(tmp_path / "schema.pt")
+    save_atomic(dict(state, format_version=99), tmp_path / "v.pt")
+    with pytest.raises(ValueError, match="format version 99"):
+        ImprovedDQNPolicy(tmp_path / "v.pt")
+    with pytest.raises(ValueError, match="does not exist"):
+        ImprovedDQNPolicy(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="cannot be read"):
+        ImprovedDQNPolicy(tmp_path / "junk.pt")
