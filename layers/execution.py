@@ -12,6 +12,7 @@ from mesa.agent import AgentSet
 
 from layers.base import Layer
 from rmfs_agents.agents.execution import ChargingStationAgent, PickingStationAgent, RobotAgent, ShelfAgent
+from rmfs_agents.bus import Topic
 
 if TYPE_CHECKING:
     from rmfs_agents.model import RMFSModel
@@ -26,7 +27,6 @@ class ExecutionLayer(Layer):
         super().__init__(model)
         layout = model.layout
         cfg = model.config
-        skus_per_shelf = cfg.orders.skus_per_shelf
         self.stations = [self.add(PickingStationAgent(model, i, c)) for i, c in enumerate(layout.station_cells)]
         self.chargers = [self.add(ChargingStationAgent(model, i, c)) for i, c in enumerate(layout.charger_cells)]
         self.shelves = [ShelfAgent(model, s, int(c), []) for s, c in enumerate(layout.shelf_cells)]
@@ -35,7 +35,13 @@ class ExecutionLayer(Layer):
         batteries = model.rng.uniform(e.initial_min_pct, e.initial_max_pct, size=cfg.fleet.n_robots)
         for i, c in enumerate(layout.robot_cells):
             self.robots.append(self.add(RobotAgent(model, i, c, batteries[i])))
-        del skus_per_shelf
+        by_id = {sh.unique_id: sh for sh in self.shelves}
+
+        def to_shelf(msg) -> None:  # one subscription routes to the addressed shelf
+            by_id[msg.recipient].receive(msg)
+
+        model.bus.subscribe(Topic.SHELF_PICKED_UP, to_shelf)
+        model.bus.subscribe(Topic.SHELF_RETURNED, to_shelf)
         self._fixed = AgentSet([*self.stations, *self.chargers], random=model.random)
         self._robots = AgentSet(self.robots, random=model.random)
 

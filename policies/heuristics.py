@@ -52,12 +52,12 @@ class GreedyPolicy(BasePolicy):
         cost = np.where(ctx.feasible, ctx.to_shelf_s, np.inf)
         used = np.zeros(ctx.n_robots, dtype=bool)
         accepts = []
-        for k in range(ctx.n_tasks):  # the context lists tasks in creation order
+        for k in np.flatnonzero(ctx.feasible.any(axis=0)):  # the context lists tasks in creation order
             col = np.where(used, np.inf, cost[:, k])
             i = int(np.argmin(col))
             if np.isfinite(col[i]):
                 used[i] = True
-                accepts.append((i, k))
+                accepts.append((i, int(k)))
                 if used.all():
                     break
         return Decision(accepts, scores=-ctx.to_shelf_s)

@@ -416,12 +416,9 @@ class ShelfAgent(CellAgent):
         self.carried_by: int | None = None
         self.trips = 0
         self.cell = model.cells[cell]
-        model.bus.subscribe(Topic.SHELF_PICKED_UP, self._on_bus)
-        model.bus.subscribe(Topic.SHELF_RETURNED, self._on_bus)
 
-    def _on_bus(self, msg: Message) -> None:
-        if msg.recipient != self.unique_id:
-            return
+    def receive(self, msg: Message) -> None:
+        """React to ``SHELF_PICKED_UP`` / ``SHELF_RETURNED`` addressed to this shelf (shelves do not step)."""
         if msg.topic is Topic.SHELF_PICKED_UP:
             self.carried_by = msg.sender
             self.trips += 1

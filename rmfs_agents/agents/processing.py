@@ -128,6 +128,7 @@ class OrderProcessingAgent(Agent):
         task = self._open_key.get(key)
         if cfg.orders.merge_lines and task is not None and task.id in model.picking.open_tasks:
             task.lines.append(line)
+            model.picking.update_task(task)
             return
         self.station_load_s[station] += cfg.stations.pick_setup_s
         tid = len(model.info.tasks)

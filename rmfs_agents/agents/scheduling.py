@@ -258,16 +258,46 @@ class PickingAgent(Agent):
         self.total_reward = 0.0
         self.decision_seconds = 0.0
         self.last_completion_s = 0.0
+        ints = ("shelf", "station", "items")
+        self.table: dict[str, np.ndarray] = {
+            c: np.zeros(0, dtype=np.int64 if c in ints else np.float64) for c in self._COLUMNS
+        }
         bus = model.bus
         bus.subscribe(Topic.TASK_CREATED, self._on_created)
         bus.subscribe(Topic.TASK_COMPLETED, self._on_completed)
         bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
 
     # ----------------------------------------------------------------------------- bus handlers
+    _COLUMNS = ("shelf", "station", "carry", "back", "reserve", "pick_s", "revenue", "created", "items")
+
     def _on_created(self, msg: Message) -> None:
         task = self.model.info.tasks[msg.payload["task"]]
         self.open_tasks[task.id] = task
         self._open_by_shelf.setdefault(task.shelf, set()).add(task.id)
+        self._row(task)
+
+    def update_task(self, task: Task) -> None:
+        """An open task changed (an order line joined it): refresh its row of the task table."""
+        self._row(task)
+
+    def _row(self, task: Task) -> None:
+        """Write a task's static features into the task table (numpy columns indexed by task id)."""
+        t = self.table
+        if task.id >= len(t["shelf"]):
+            for name, col in t.items():
+                grown = np.zeros(max(64, 2 * len(col), task.id + 1), dtype=col.dtype)
+                grown[: len(col)] = col
+                t[name] = grown
+        i = task.id
+        t["shelf"][i] = task.shelf
+        t["station"][i] = task.station
+        t["carry"][i] = task.carry_cells
+        t["back"][i] = task.return_cells
+        t["reserve"][i] = task.reserve
+        t["pick_s"][i] = self.model.pick_seconds(task)
+        t["revenue"][i] = task.revenue
+        t["created"][i] = task.created_s
+        t["items"][i] = task.items
 
     def _on_pick_done(self, msg: Message) -> None:
         model = self.model
@@ -323,17 +353,18 @@ class PickingAgent(Agent):
         info = model.info
         robots = [model.robots[i] for i in rows]
         holding = np.array([r.shelf for r in robots], dtype=np.int64)
-        tasks = list(self.open_tasks.values())
-        n_r, n_t = len(robots), len(tasks)
+        n_r, n_t = len(robots), len(self.open_tasks)
+        ids = np.fromiter(self.open_tasks, dtype=np.int64, count=n_t)  # creation order
+        table = self.table
         pos = info.pos[rows]
         battery = info.battery[rows]
-        shelf = np.fromiter((t.shelf for t in tasks), dtype=np.int64, count=n_t)
-        station = np.fromiter((t.station for t in tasks), dtype=np.int64, count=n_t)
+        shelf = table["shelf"][ids]
+        station = table["station"][ids]
         shelf_cell = layout.shelf_cells[shelf]
-        carry = np.fromiter((t.carry_cells for t in tasks), dtype=np.float64, count=n_t)
-        back = np.fromiter((t.return_cells for t in tasks), dtype=np.float64, count=n_t)
-        reserve = np.fromiter((t.reserve for t in tasks), dtype=np.float64, count=n_t)
-        pick_s = np.fromiter((model.pick_seconds(t) for t in tasks), dtype=np.float64, count=n_t)
+        carry = table["carry"][ids]
+        back = table["back"][ids]
+        reserve = table["reserve"][ids]
+        pick_s = table["pick_s"][ids]
         # Travel of an unloaded robot to each task's shelf (Manhattan is exact without walls).
         if layout.has_walls:
             to_shelf = np.stack([layout.field(int(c), False)[pos] for c in shelf_cell], axis=1).astype(np.float64)
@@ -341,7 +372,7 @@ class PickingAgent(Agent):
             to_shelf = layout.manhattan(pos[:, None], shelf_cell[None, :]).astype(np.float64)
         carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
         lifts = np.full((n_r, n_t), 2.0)
-        busy = np.fromiter((s in self.busy_shelves for s in shelf), dtype=bool, count=n_t)
+        busy = np.isin(shelf, np.fromiter(self.busy_shelves, dtype=np.int64, count=len(self.busy_shelves)))
         same = holding[:, None] == shelf[None, :]
         holder_rows = np.flatnonzero(holding >= 0)
         for i in holder_rows:  # a robot holding a shelf at a station: only tasks on that shelf
@@ -365,7 +396,7 @@ class PickingAgent(Agent):
             feasible &= keep
         if not feasible.any():
             return None
-        revenue = np.fromiter((t.revenue for t in tasks), dtype=np.float64, count=n_t)
+        revenue = table["revenue"][ids]
         reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
         return DecisionContext(
             step=model.steps,
@@ -375,13 +406,13 @@ class PickingAgent(Agent):
             robot_battery=battery.copy(),
             robot_free=np.ones(n_r, dtype=np.int8),
             robot_shelf=holding,
-            task_ids=np.fromiter((t.id for t in tasks), dtype=np.int64, count=n_t),
+            task_ids=ids,
             task_revenue=revenue,
             task_station=station,
             task_shelf=shelf,
-            task_items=np.fromiter((t.items for t in tasks), dtype=np.int64, count=n_t),
+            task_items=table["items"][ids],
             task_pick_s=pick_s,
-            task_age_s=model.time_s - np.fromiter((t.created_s for t in tasks), dtype=np.float64, count=n_t),
+            task_age_s=model.time_s - table["created"][ids],
             station_queue=info.station_bound[station].copy(),
             to_shelf_s=to_shelf * tick,
             travel_s=travel,
