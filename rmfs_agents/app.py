@@ -40,7 +40,7 @@ from rmfs_agents.viz import GridRenderer, KpiPlotter, bus_html, decision_html
 DEFAULTS: dict[str, Any] = {"policy": "greedy", "n_robots": 10, "n_tasks": 180, "seed": 0}
 
 #: Milliseconds between steps while playing (Mesa's default is 100).
-PLAY_INTERVAL_MS = 40
+PLAY_INTERVAL_MS = 10
 
 
 class VizModel(RMFSModel):
@@ -112,8 +112,9 @@ def DecisionView(model: RMFSModel) -> solara.Element:
     """The last allocation decision: offered pairs, scores, assigned / dropped / refused."""
     update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
     record = model.decisions[-1] if model.decisions else None
+    text = solara.use_memo(lambda: decision_html(record), [record])
     with solara.Card("Last allocation decision", margin=0) as card:
-        solara.HTML(tag="div", unsafe_innerHTML=decision_html(record), classes=["rmfs-decision"],
+        solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-decision"],
                     style="max-height:520px;overflow:auto")
     return card
 

@@ -119,7 +119,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary = model.run(progress=progress)
     if bar is not None:
         bar.close()
-    summary = _with_bound(model, summary)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -127,17 +126,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"rmfs run: {cfg.name} scenario, {summary['policy']} policy")
         print(_kpi_table(summary))
     return 0
-
-
-def _with_bound(model, summary: dict[str, Any]) -> dict[str, Any]:
-    try:
-        from rmfs_agents.bound import makespan_lower_bound
-    except ModuleNotFoundError:
-        return summary
-    bound = makespan_lower_bound(model)
-    summary["lower_bound_s"] = float(bound["bound"])
-    summary["gap"] = float(summary["makespan_s"] / bound["bound"] - 1) if bound["bound"] > 0 else 0.0
-    return summary
 
 
 def cmd_policies(args: argparse.Namespace) -> int:

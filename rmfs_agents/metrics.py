@@ -81,7 +81,17 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "messages": int(model.bus._seq),
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
+        **_bound_and_gap(model, float(makespan)),
     }
+
+
+def _bound_and_gap(model: RMFSModel, makespan: float) -> dict[str, float]:
+    """The makespan lower bound (:mod:`rmfs_agents.bound`) and the optimality gap = makespan / bound - 1."""
+    from rmfs_agents.bound import bound_reporter
+
+    bound = bound_reporter(model)
+    gap = makespan / bound - 1 if bound and bound == bound and bound > 0 else float("nan")
+    return {"lower_bound_s": float(bound), "gap": float(gap)}
 
 
 def _makespan(m: RMFSModel) -> float:
@@ -105,7 +115,7 @@ _BUSY_COLS = sorted(int(s) for s in BUSY_STATES)
 #: returns these for the final step, so a sweep gets the KPIs directly.
 MODEL_REPORTERS = {
     "time_s": lambda m: m.time_s,
-    "n_tasks": lambda m: len(m.info.tasks),
+    "tasks_created": lambda m: len(m.info.tasks),
     "completed_tasks": lambda m: m.picking.completed,
     "open_tasks": lambda m: len(m.info.tasks) - m.picking.completed,
     "complete": lambda m: bool(m.cycle_complete),
@@ -121,7 +131,17 @@ MODEL_REPORTERS = {
     "deadlocks": lambda m: m.env.deadlocks,
     "conflicts": lambda m: m.picking.conflicts,
     "invariant_violations": lambda m: len(m.violations),
+    "wall_s": lambda m: m._wall_s,
 }
+
+
+def _lower_bound(m: RMFSModel) -> float:
+    from rmfs_agents.bound import bound_reporter
+
+    return bound_reporter(m)
+
+
+MODEL_REPORTERS["lower_bound_s"] = _lower_bound
 
 
 class _StepSeries(list):

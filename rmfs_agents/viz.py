@@ -11,7 +11,8 @@ The same renderer serves the Solara app (:mod:`rmfs_agents.app`), the GIF export
     for _ in range(50):
         model.step()
     renderer.update(model)
-    renderer.fig          # a matplotlib Figure (displays in Jupyter)
+    renderer              # displays the frame in Jupyter (``_repr_png_``)
+    renderer.fig          # the matplotlib Figure
     renderer.to_png()     # PNG bytes
     renderer.to_array()   # (H, W, 3) uint8 pixels
 
@@ -309,6 +310,10 @@ class GridRenderer:
         """Render the figure and return it as PNG bytes (fast, lightly compressed)."""
         return _png_bytes(self.to_array())
 
+    def _repr_png_(self) -> bytes:
+        """Show the current frame in Jupyter."""
+        return self.to_png()
+
     def cell_pixel(self, x: float, y: float) -> tuple[int, int]:
         """Return the ``(row, column)`` pixel of :meth:`to_array` at the centre of grid cell ``(x, y)``.
 
@@ -426,15 +431,20 @@ class KpiPlotter:
             self._png = _png_bytes(self.to_array())
         return self._png
 
+    def _repr_png_(self) -> bytes:
+        """Show the plots in Jupyter."""
+        return self.to_png()
+
 
 # ----------------------------------------------------------------------------- decision and bus tables
 
 
 def decision_rows(record: DecisionRecord, limit: int = 30) -> list[dict[str, Any]]:
-    """Tabulate an allocation decision: one row per offered (robot, task) pair.
+    """Tabulate an allocation decision: one row per offered (robot, task) pair, the most telling first.
 
     Pairs are listed assigned first, then the policy's other accepts (dropped by Eq. 2-4), then refused
-    feasible pairs by score, and infeasible ones last.
+    feasible pairs by descending score, and infeasible ones last. Only the first ``limit`` rows are built,
+    so a 1000 x 1000 epoch costs a few array sorts.
 
     Args:
         record: A :class:`~rmfs_agents.decision.DecisionRecord` (``model.decisions[-1]``).
@@ -447,45 +457,40 @@ def decision_rows(record: DecisionRecord, limit: int = 30) -> list[dict[str, Any
         ``"accepted, dropped"``, ``"refused"`` or ``"infeasible"``.
     """
     ctx, dec = record.context, record.decision
-    assigned = set(map(tuple, record.assigned))
-    accepted = set(map(tuple, dec.accepts))
     shape = (ctx.n_robots, ctx.n_tasks)
+    if 0 in shape:
+        return []
+    rank = np.where(np.asarray(ctx.feasible, dtype=bool), 2, 3).astype(np.int8)
+    for i, k in dec.accepts:
+        rank[i, k] = 1
+    for i, k in record.assigned:
+        rank[i, k] = 0
     extras = {
-        k: np.asarray(v)
+        k: np.asarray(v, dtype=np.float64)
         for k, v in (dec.info or {}).items()
         if isinstance(v, np.ndarray | list) and np.shape(v) == shape
     }
-    scores = dec.scores if dec.scores is not None and np.shape(dec.scores) == shape else None
+    scores = np.asarray(dec.scores, dtype=np.float64) if dec.scores is not None and np.shape(dec.scores) == shape else None
+    key = np.nan_to_num(-scores, nan=np.inf, posinf=np.inf, neginf=-np.inf) if scores is not None else np.zeros(shape)
+    order = np.lexsort((key.ravel(), rank.ravel()))[:limit]
+    names = ("assigned", "accepted, dropped", "refused", "infeasible")
     rows = []
-    for i in range(ctx.n_robots):
-        for k in range(ctx.n_tasks):
-            pair = (i, k)
-            if pair in assigned:
-                status, rank = "assigned", 0
-            elif pair in accepted:
-                status, rank = "accepted, dropped", 1
-            elif bool(ctx.feasible[i, k]):
-                status, rank = "refused", 2
-            else:
-                status, rank = "infeasible", 3
-            score = float(scores[i, k]) if scores is not None else None
-            row = {
+    for flat in order:
+        i, k = divmod(int(flat), ctx.n_tasks)
+        rows.append(
+            {
                 "robot": int(ctx.robot_ids[i]),
                 "task": int(ctx.task_ids[k]),
                 "battery": float(ctx.robot_battery[i]),
                 "travel_s": float(ctx.travel_s[i, k]),
                 "energy": float(ctx.energy[i, k]),
                 "reward": float(ctx.reward[i, k]),
-                "score": score,
+                "score": float(scores[i, k]) if scores is not None else None,
                 **{name: float(arr[i, k]) for name, arr in extras.items()},
-                "status": status,
-                "_rank": (rank, -(score if score is not None and np.isfinite(score) else -np.inf), i, k),
+                "status": names[int(rank[i, k])],
             }
-            rows.append(row)
-    rows.sort(key=lambda r: r["_rank"])
-    for r in rows:
-        del r["_rank"]
-    return rows[:limit]
+        )
+    return rows
 
 
 _STATUS_STYLE = {

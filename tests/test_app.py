@@ -96,13 +96,13 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         # Play: the counter runs and the grid image is replaced frame by frame
         page.evaluate(_COUNT_FRAMES)
         page.get_by_role("button", name="▶").click()
+        page.get_by_role("button", name="❚❚").wait_for(timeout=15_000)  # playing
         t0 = time.monotonic()
         s0 = _steps(page)
-        page.wait_for_function(
-            "() => /Step: (\\d+)/.test(document.body.innerText) && "
-            "+document.body.innerText.match(/Step: (\\d+)/)[1] >= 30",
-            timeout=30_000,
-        )
+        deadline = t0 + 40.0
+        while _steps(page) < 30:
+            assert time.monotonic() < deadline, f"Play did not advance the model (still at step {_steps(page)})"
+            time.sleep(0.2)
         frames = page.evaluate("() => window.__frames")
         fps = frames / (time.monotonic() - t0)
         page.get_by_role("button", name="❚❚").click()

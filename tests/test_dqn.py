@@ -13,8 +13,15 @@ from rmfs_agents.mdp import eq7_reward
 
 torch.set_num_threads(1)
 
-FAST = {"learning_starts": 64, "batch_size": 64, "epsilon_start": 0.3, "epsilon_increment": 2e-3,
-        "target_update": 50, "replay_size": 2000, "hidden": [32, 32]}
+FAST = {
+    "learning_starts": 64,
+    "batch_size": 64,
+    "epsilon_start": 0.3,
+    "epsilon_increment": 2e-3,
+    "target_update": 50,
+    "replay_size": 2000,
+    "hidden": [32, 32],
+}
 
 
 def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> DecisionContext:
@@ -25,12 +32,26 @@ def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> Deci
     reward = eq7_reward(revenue[None, :], energy, feasible, 1.0, 1.0)
     travel = rng.uniform(10, 100, (n_r, n_t))
     return DecisionContext(
-        step=0, time_s=0.0, robot_ids=np.arange(n_r), robot_pos=np.zeros((n_r, 2), dtype=np.int64),
-        robot_battery=rng.uniform(20, 100, n_r), robot_free=np.ones(n_r, dtype=np.int8),
-        robot_shelf=np.full(n_r, -1), task_ids=np.arange(n_t), task_revenue=revenue,
-        task_station=np.zeros(n_t, dtype=np.int64), task_shelf=np.arange(n_t), task_items=np.ones(n_t, dtype=np.int64),
-        task_pick_s=np.full(n_t, 12.0), task_age_s=np.zeros(n_t), station_queue=np.zeros(n_t, dtype=np.int64),
-        to_shelf_s=travel / 2, travel_s=travel, energy=energy, reward=reward, feasible=feasible,
+        step=0,
+        time_s=0.0,
+        robot_ids=np.arange(n_r),
+        robot_pos=np.zeros((n_r, 2), dtype=np.int64),
+        robot_battery=rng.uniform(20, 100, n_r),
+        robot_free=np.ones(n_r, dtype=np.int8),
+        robot_shelf=np.full(n_r, -1),
+        task_ids=np.arange(n_t),
+        task_revenue=revenue,
+        task_station=np.zeros(n_t, dtype=np.int64),
+        task_shelf=np.arange(n_t),
+        task_items=np.ones(n_t, dtype=np.int64),
+        task_pick_s=np.full(n_t, 12.0),
+        task_age_s=np.zeros(n_t),
+        station_queue=np.zeros(n_t, dtype=np.int64),
+        to_shelf_s=travel / 2,
+        travel_s=travel,
+        energy=energy,
+        reward=reward,
+        feasible=feasible,
         info={"time_scale_s": 100.0, "revenue_max": 10.0},
     )
 
@@ -47,7 +68,9 @@ def execute(ctx: DecisionContext, decision) -> DecisionRecord:
         cols.add(k)
         assigned.append((i, k))
         rewards[i, k] = ctx.reward[i, k]
-    return DecisionRecord(ctx, decision, sorted(assigned), len(decision.accepts) - len(assigned), 0, rewards, "t", 0.0)
+    return DecisionRecord(
+        ctx, decision, sorted(assigned), len(decision.accepts) - len(assigned), 0, rewards, "t", 0.0
+    )
 
 
 def optimal_value(ctx: DecisionContext) -> float:
@@ -101,7 +124,9 @@ def test_independent_dqn_explores_and_may_conflict():
 
 
 def test_transitions_chain_to_next_epoch_and_end_done():
-    agent = ImprovedDQNPolicy(learning=True, training={**FAST, "learning_starts": 10_000, "max_next": 3}, seed=0)
+    agent = ImprovedDQNPolicy(
+        learning=True, training={**FAST, "learning_starts": 10_000, "max_next": 3}, seed=0
+    )
     rng = np.random.default_rng(4)
     for _ in range(2):
         ctx = bandit_context(rng, n_r=2, n_t=6)
@@ -123,14 +148,17 @@ def test_target_network_unchanged_between_copies():
         agent.observe(execute(ctx, agent.decide(ctx)))  # at most one gradient step
         agent.end_episode()
         same = all(torch.equal(a, b) for a, b in zip(before, agent.target.parameters(), strict=True))
-        copied = agent.updates > 0 and agent.updates % 40 == 0 and agent.losses and len(agent.losses) == agent.updates
-        if copied and not same:
+        if not same:  # the target moves only on a copy step, and then equals the online network
             copies += 1
-            assert all(torch.equal(a, b) for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True))
-        else:
-            assert same
+            assert agent.updates % 40 == 0
+            assert all(
+                torch.equal(a, b)
+                for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True)
+            )
     assert agent.updates > 200 and copies == agent.updates // 40
-    assert not all(torch.equal(a, b) for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True))
+    assert not all(
+        torch.equal(a, b) for a, b in zip(agent.online.parameters(), agent.target.parameters(), strict=True)
+    )
 
 
 def test_checkpoint_round_trip(tmp_path):

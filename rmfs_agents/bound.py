@@ -1,0 +1,304 @@
+"""A makespan lower bound for an allocation cycle: how far is each policy from the best possible.
+
+The bound relaxes everything a policy cannot avoid losing time to (congestion, waits, queues,
+charging, faults, detours) and keeps only what the simulation's timing model makes unavoidable:
+
+* one tick per cell driven (``tick_s``), ``ceil(lift_s / tick_s)`` ticks to lift a shelf,
+  ``ceil(set_down_s / tick_s)`` to set it down, ``max(1, ceil(pick_s / tick_s))`` ticks of picking per
+  task (``pick_s = pick_setup_s + pick_s_per_item * items``);
+* shortest loaded distances shelf home -> station and station -> shelf home (one-way aisles make them
+  differ), unloaded distances robot start -> shelf, and loaded station -> station legs (a robot that
+  holds a shelf after a pick may chain a task of the same shelf at another station).
+
+Four terms, each a valid lower bound on the makespan (in seconds):
+
+``robot_work_s``
+    Total unavoidable robot work divided among the robots. Every shelf with tasks costs its robot at
+    least one lift, the shorter carry to one of its stations, every pick on it, the legs to reach its
+    other stations, the shorter return and one set-down (``W``); every shelf trip but each robot's
+    first is preceded by at least the drive from the nearest other task shelf (``g``), and each robot
+    needs at least ``a_r`` ticks to reach its first shelf. With ``k`` working robots
+    ``k * M >= W + sum(g) - (k largest g) + (k smallest a_r)``; the bound is the minimum over ``k``.
+``station_s``
+    The busiest station: its picks are sequential; each task's pick cannot start before a robot
+    could have brought its shelf (a release date), so the last pick ends no earlier than
+    ``max_k r_k + sum(P_j for r_j >= r_k)``; then a shelf still has to go home.
+``shelf_s``
+    The longest shelf: all picks of one shelf are sequential, between the first lift and the final
+    set-down, with the carries in between.
+``longest_task_s``
+    The longest single task: reach, lift, carry, pick, return, set down.
+
+``bound = max(...)`` of the four, and ``gap = makespan / bound - 1`` is the optimality gap. The bound
+is tick-exact (it reproduces the simulation's per-tick sequencing: a robot moves in the tick it is
+assigned, the station starts a pick the tick after the robot arrives, the return starts in the tick
+the pick ends) and checked against every policy in ``tests/test_bound.py``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from rmfs_agents.config import ScenarioConfig
+    from rmfs_agents.layout import Layout
+    from rmfs_agents.model import RMFSModel
+
+_BIG = 10**9  # unreachable distances (the layout's INF) are clipped to this, so sums stay finite
+
+
+def ticks(seconds: float | np.ndarray, tick_s: float) -> np.ndarray:
+    """Whole ticks that ``seconds`` take (rounded up), the simulation's rule, vectorised."""
+    return np.ceil(np.asarray(seconds, dtype=np.float64) / tick_s - 1e-9)
+
+
+# --------------------------------------------------------------------------------- geometry
+def loaded_legs(layout: Layout, shelves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Loaded driving distances between shelf homes and stations.
+
+    Args:
+        layout: The warehouse.
+        shelves: Shelf ids, shape (U,).
+
+    Returns:
+        ``(out, back)`` in cells, shape (U, S) each: ``out[u, s]`` shelf home -> station ``s``,
+        ``back[u, s]`` station ``s`` -> shelf home (one BFS per shelf, cached by the layout).
+    """
+    cells = layout.shelf_cells[np.asarray(shelves, dtype=np.int64)]
+    st_cells = np.asarray(layout.station_cells, dtype=np.int64)
+    if len(cells) == 0:
+        return np.zeros((0, len(st_cells))), np.zeros((0, len(st_cells)))
+    out = np.stack([layout.field(int(c), True)[cells] for c in st_cells], axis=1)
+    back = np.stack([layout.field(int(c), True)[st_cells] for c in cells])
+    return np.minimum(out, _BIG).astype(np.float64), np.minimum(back, _BIG).astype(np.float64)
+
+
+def station_legs(layout: Layout) -> np.ndarray:
+    """Loaded distances station ``a`` -> station ``b`` in cells, shape (S, S), zero on the diagonal."""
+    st_cells = np.asarray(layout.station_cells, dtype=np.int64)
+    d = np.stack([layout.field(int(c), True)[st_cells] for c in st_cells], axis=1).astype(np.float64)
+    np.fill_diagonal(d, 0.0)
+    return np.minimum(d, _BIG)
+
+
+def unloaded_distances(layout: Layout, starts: np.ndarray, shelves: np.ndarray) -> np.ndarray:
+    """Unloaded driving distances from cells ``starts`` (N,) to shelf homes ``shelves`` (U,), shape (N, U)."""
+    starts = np.asarray(starts, dtype=np.int64)
+    cells = layout.shelf_cells[np.asarray(shelves, dtype=np.int64)]
+    if not layout.has_walls:
+        return layout.manhattan(starts[:, None], cells[None, :]).astype(np.float64)
+    if len(cells) == 0:
+        return np.zeros((len(starts), 0))
+    d = np.stack([layout.field(int(c), False)[starts] for c in cells], axis=1)
+    return np.minimum(d, _BIG).astype(np.float64)
+
+
+def _min_plus(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Min-plus product ``c[i, j] = min_k a[i, k] + b[k, j]``."""
+    return (a[:, :, None] + b[None, :, :]).min(axis=1)
+
+
+def _closure(d: np.ndarray) -> np.ndarray:
+    """Shortest walks over a small dense distance matrix (Floyd-Warshall by repeated min-plus squaring)."""
+    c = d.copy()
+    for _ in range(max(1, int(np.ceil(np.log2(max(2, len(d))))))):
+        nxt = np.minimum(c, _min_plus(c, c))
+        if np.array_equal(nxt, c):
+            break
+        c = nxt
+    return c
+
+
+# --------------------------------------------------------------------------------- the bound
+def bound_from_tasks(
+    layout: Layout,
+    config: ScenarioConfig,
+    shelf: np.ndarray,
+    station: np.ndarray,
+    pick_s: np.ndarray,
+    created_s: np.ndarray,
+    robot_cells: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The lower bound for a given task set (the pure core of :func:`makespan_lower_bound`).
+
+    Args:
+        layout: The warehouse.
+        config: The scenario (timing: ``tick_s``, ``fleet.lift_s``, ``fleet.set_down_s``).
+        shelf: Shelf id of each task, shape (T,).
+        station: Station index of each task, shape (T,).
+        pick_s: Picking seconds of each task, shape (T,).
+        created_s: Creation time of each task, shape (T,).
+        robot_cells: Start cells of the robots (default: the layout's robot cells).
+
+    Returns:
+        Dict with ``bound`` and the terms ``robot_work_s``, ``station_s``, ``shelf_s``,
+        ``longest_task_s`` (seconds), ``binding`` (the name of the largest term), ``total_work_s``
+        (robot-seconds of unavoidable work) and the counts ``n_tasks``, ``n_shelves``, ``n_robots``.
+    """
+    tick = float(config.tick_s)
+    robots = np.asarray(layout.robot_cells if robot_cells is None else robot_cells, dtype=np.int64)
+    shelf = np.asarray(shelf, dtype=np.int64)
+    station = np.asarray(station, dtype=np.int64)
+    n_t, n_r = len(shelf), len(robots)
+    terms = {"robot_work_s": 0.0, "station_s": 0.0, "shelf_s": 0.0, "longest_task_s": 0.0}
+    if n_t == 0 or n_r == 0:
+        return {**terms, "bound": 0.0, "binding": "none", "total_work_s": 0.0, "n_tasks": n_t, "n_shelves": 0,
+                "n_robots": n_r}
+    lift = float(ticks(config.fleet.lift_s, tick))
+    down = float(ticks(config.fleet.set_down_s, tick))
+    pick = np.maximum(1.0, ticks(pick_s, tick))
+    created = np.rint(np.asarray(created_s, dtype=np.float64) / tick)  # the tick a task appears in
+    uniq, u_of = np.unique(shelf, return_inverse=True)
+    n_u, n_s = len(uniq), len(layout.station_cells)
+
+    out, back = loaded_legs(layout, uniq)  # (U, S)
+    dss = _closure(station_legs(layout))  # shortest station -> station walks (chains)
+    out_w = _min_plus(out, dss)  # shelf -> station, possibly via other stations
+    back_w = _min_plus(dss, back.T).T  # station -> shelf, possibly via other stations: (U, S)
+    reach = unloaded_distances(layout, robots, uniq)  # (R, U)
+    reach_min = reach.min(axis=0)  # (U,)
+
+    # Per shelf: its station set, first appearance, picks.
+    uses = np.zeros((n_u, n_s), dtype=bool)
+    uses[u_of, station] = True
+    m_u = uses.sum(axis=1)
+    first_c = np.full(n_u, np.inf)
+    np.minimum.at(first_c, u_of, created)
+    pick_sum = np.bincount(u_of, weights=pick, minlength=n_u)
+    n_picks = np.bincount(u_of, minlength=n_u)
+    out_min = np.where(uses, out_w, np.inf).min(axis=1)
+    back_min = np.where(uses, back_w, np.inf).min(axis=1)
+    # Each further station of a shelf: a station -> station leg, or home, set down, lift and out again.
+    pair = np.where(uses[:, :, None] & uses[:, None, :] & ~np.eye(n_s, dtype=bool)[None], dss[None], np.inf)
+    dss_min = pair.reshape(n_u, -1).min(axis=1) if n_s > 1 else np.full(n_u, np.inf)
+    legs = (m_u - 1) * np.minimum(dss_min, back_min + down + lift + out_min)
+    legs = np.where(m_u > 1, legs, 0.0)
+
+    # Longest single task and longest shelf (arrival at the shelf: not before the task exists, nor
+    # before the nearest robot could drive there).
+    arrive_t = np.maximum(created, reach_min[u_of])
+    task_t = arrive_t + lift + out_w[u_of, station] + pick + back_w[u_of, station] - 1 + down
+    arrive_u = np.maximum(first_c, reach_min)
+    shelf_t = arrive_u + lift + out_min + pick_sum + legs + back_min - 1 + down
+
+    # Robot work: W per shelf after the robot's arrival (a pick's first tick may overlap the arrival move).
+    work_u = lift + out_min + (pick_sum - n_picks) + legs + back_min + down
+    if n_u > 1:
+        between = unloaded_distances(layout, layout.shelf_cells[uniq], uniq)
+        np.fill_diagonal(between, np.inf)
+        gap_u = np.maximum(between.min(axis=0), 0.0)
+    else:
+        gap_u = np.zeros(1)
+    a_r = np.sort(np.maximum(created.min(), reach.min(axis=1)))  # each robot's earliest first arrival
+    k = np.arange(1, min(n_r, n_u) + 1)
+    g_desc = np.sort(gap_u)[::-1]
+    total = work_u.sum() + gap_u.sum()
+    robot_t = ((total - np.cumsum(g_desc)[: len(k)] + np.cumsum(a_r)[: len(k)]) / k).min()
+
+    # Stations: release dates r_k (robot arrival at the station), sequential picks, then a shelf goes home.
+    release = arrive_t + lift + out_w[u_of, station]
+    station_t = 0.0
+    for s in range(n_s):
+        ks = np.flatnonzero(station == s)
+        if not len(ks):
+            continue
+        order = np.argsort(release[ks], kind="stable")
+        r, p = release[ks][order], pick[ks][order]
+        tail_p = np.cumsum(p[::-1])[::-1]  # picks released at or after each r (ties: a lower bound still)
+        end = (r + tail_p).max()
+        station_t = max(station_t, end + back_w[u_of[ks], s].min() - 1 + down)
+
+    terms = {
+        "robot_work_s": float(robot_t * tick),
+        "station_s": float(station_t * tick),
+        "shelf_s": float(shelf_t.max() * tick),
+        "longest_task_s": float(task_t.max() * tick),
+    }
+    binding = max(terms, key=terms.get)
+    return {
+        **terms,
+        "bound": terms[binding],
+        "binding": binding,
+        "total_work_s": float(total * tick),
+        "n_tasks": n_t,
+        "n_shelves": n_u,
+        "n_robots": n_r,
+    }
+
+
+def _task_arrays(model: RMFSModel) -> tuple[np.ndarray, ...]:
+    tasks = list(model.info.tasks.values())
+    n = len(tasks)
+    return (
+        np.fromiter((t.shelf for t in tasks), dtype=np.int64, count=n),
+        np.fromiter((t.station for t in tasks), dtype=np.int64, count=n),
+        np.fromiter((model.pick_seconds(t) for t in tasks), dtype=np.float64, count=n),
+        np.fromiter((t.created_s for t in tasks), dtype=np.float64, count=n),
+    )
+
+
+def _scenario_model(config: Any, **overrides: Any) -> RMFSModel:
+    """A throw-away model of the scenario whose whole batch of tasks has been created (one tick)."""
+    from rmfs_agents.model import RMFSModel
+
+    model = RMFSModel(config, **{"policy": "greedy", "policy_kwargs": {}, **overrides})
+    if model.config.orders.arrival != "batch":
+        model.close()
+        raise ValueError(
+            "makespan_lower_bound: with orders.arrival = 'poisson' the task set depends on the run "
+            "(lines merge only while a task is open); pass the model after its run instead of a config"
+        )
+    model.step()  # all orders arrive at t = 0 and become tasks in the first tick
+    return model
+
+
+def makespan_lower_bound(model_or_config: RMFSModel | ScenarioConfig | dict | None = None, **overrides: Any) -> dict:
+    """The makespan lower bound of a scenario or of a model's allocation cycle.
+
+    Args:
+        model_or_config: An :class:`~rmfs_agents.model.RMFSModel` (read only: its tasks once every
+            order has arrived), or a config / dict / ``None`` (the paper) plus flat ``overrides``.
+            For a config the tasks are generated by a throw-away model (batch arrivals only: with
+            Poisson arrivals the task set depends on the run, so pass the finished model).
+        **overrides: Flat or dotted config overrides (``n_tasks=60``), for a config only.
+
+    Returns:
+        See :func:`bound_from_tasks`; with ``bound`` in seconds.
+
+    Raises:
+        ValueError: Poisson arrivals given as a config, or a model whose orders have not all arrived.
+    """
+    from rmfs_agents.model import RMFSModel
+
+    if isinstance(model_or_config, RMFSModel):
+        model = model_or_config
+        if overrides:
+            raise ValueError("makespan_lower_bound: overrides apply to a config, not to a model")
+        if model.info.tasks and model.order_processing.all_released:
+            return bound_from_tasks(model.layout, model.config, *_task_arrays(model))
+        if model.config.orders.arrival != "batch":
+            raise ValueError("makespan_lower_bound: not every order of this model has arrived yet; run it first")
+        model_or_config = model.config
+    scratch = _scenario_model(model_or_config, **overrides)
+    try:
+        return bound_from_tasks(scratch.layout, scratch.config, *_task_arrays(scratch))
+    finally:
+        scratch.close()
+
+
+def bound_reporter(model: RMFSModel) -> float:
+    """DataCollector reporter: the model's lower bound in seconds (cached; NaN until every order arrived).
+
+    Computed once per model, the first time it is collected after the last order arrived, so it is
+    cheap enough for :data:`rmfs_agents.metrics.MODEL_REPORTERS` (``mesa.batch_run`` then returns it).
+    """
+    cached = getattr(model, "_makespan_bound", None)
+    if cached is not None:
+        return cached
+    if not (model.info.tasks and model.order_processing.all_released):
+        return float("nan")
+    value = float(bound_from_tasks(model.layout, model.config, *_task_arrays(model))["bound"])
+    model._makespan_bound = value
+    return value

@@ -1,0 +1,347 @@
+"""Policy comparison over order sizes and seeds on Mesa's batch runner (the paper's Figure 8).
+
+Every (policy, order size, seed) combination runs through ``mesa.batch_run`` on
+:class:`~rmfs_agents.model.RMFSModel` with the flat override names; every policy sees the same seeds
+(a paired design). The results are sorted by run, so parallel processes give the same table as a
+serial run. Outputs in ``out_dir``:
+
+* ``runs.csv``: one tidy row per run (policy, n_tasks, seed, makespan, bound, gap, throughput,
+  revenue, utilisation, conflicts, invariant violations, wall time);
+* ``summary.csv`` and ``summary.md``: mean and 95 % confidence interval (t distribution) per policy
+  and order size, and the paired difference against the reference policy (``market``) with the
+  paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI;
+* ``figure8.png``: completion time against order size, one line per policy, CI bands, the bound.
+
+Python::
+
+    from rmfs_agents.compare import run_compare
+    res = run_compare(["market", "greedy", "hungarian"], [60, 120], range(3), "out", jobs=2)
+
+CLI: ``rmfs compare --policies market,greedy --tasks 60,120,180,240,300 --seeds 5 --out DIR --jobs 4``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Columns of ``runs.csv``.
+RUN_COLUMNS = [
+    "policy", "n_tasks", "seed", "makespan_s", "bound_s", "gap", "throughput_tasks_per_h", "revenue",
+    "utilisation", "conflicts", "invariant_violations", "complete", "steps", "wall_s",
+]
+#: Columns of ``summary.csv``.
+SUMMARY_COLUMNS = [
+    "policy", "n_tasks", "n", "makespan_mean", "makespan_ci95", "bound_mean", "gap_mean", "gap_ci95",
+    "throughput_mean", "revenue_mean", "utilisation_mean", "conflicts_mean", "reference", "diff_mean",
+    "diff_ci95", "improvement_mean", "improvement_ci95", "improvement_of_means",
+]
+_DEFAULT_MAX_STEPS = 200_000
+
+
+def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of the two-sided t confidence interval (half-width NaN for n < 2)."""
+    from scipy import stats
+
+    x = np.asarray([v for v in values if v == v], dtype=np.float64)  # drop NaN
+    if len(x) == 0:
+        return float("nan"), float("nan")
+    mean = float(x.mean())
+    if len(x) < 2:
+        return mean, float("nan")
+    half = float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+    return mean, half
+
+
+def _grid(policies: Sequence[str], tasks: Sequence[int], seeds: Sequence[int], base: dict[str, Any]) -> dict:
+    """batch_run parameters: the three swept axes, every base override as a single value."""
+    params: dict[str, Any] = {"policy": list(policies), "n_tasks": [int(n) for n in tasks],
+                              "seed": [int(s) for s in seeds]}
+    for key, value in base.items():
+        if key in params:
+            raise ValueError(f"compare: {key!r} is swept by compare; do not pass it as an override")
+        params[key] = [value]  # one value, even if it is itself a list or a dict
+    return params
+
+
+def _kwargs_by_run(params: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    """The kwargs of each RunId, in batch_run's order (iterations=1: the product of the values)."""
+    keys = list(params)
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(params[k] for k in keys))]
+
+
+def _bounds(tasks: Iterable[int], seeds: Iterable[int], base: dict[str, Any]) -> dict[tuple[int, int], float]:
+    """Lower bound of every (order size, seed) scenario (policy-independent with batch arrivals)."""
+    from rmfs_agents.bound import makespan_lower_bound
+    from rmfs_agents.config import build_config
+
+    out = {}
+    for n in tasks:
+        for s in seeds:
+            cfg = build_config(None, **{**base, "n_tasks": int(n), "seed": int(s)})
+            if cfg.orders.arrival != "batch":
+                out[(int(n), int(s))] = float("nan")
+                continue
+            out[(int(n), int(s))] = float(makespan_lower_bound(cfg)["bound"])
+    return out
+
+
+def _release_models() -> None:
+    """Free the finished models a serial batch run leaves behind (Mesa 3.3 keeps them alive)."""
+    from mesa import Agent
+
+    from rmfs_agents.model import RMFSModel
+
+    for m in [m for m in list(Agent._ids) if isinstance(m, RMFSModel) and m.finished]:
+        m.close()
+
+
+def _tidy(rows: list[dict[str, Any]], params: dict[str, list[Any]], bounds: dict[tuple[int, int], float]
+          ) -> list[dict[str, Any]]:
+    by_run = _kwargs_by_run(params)
+    out = []
+    for row in sorted(rows, key=lambda r: r["RunId"]):
+        kw = by_run[row["RunId"]]  # the parameters (a reporter may shadow a parameter's name in the row)
+        n, s = int(kw["n_tasks"]), int(kw["seed"])
+        makespan = float(row["makespan_s"])
+        bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
+        complete = bool(row.get("complete", True))
+        gap = makespan / bound - 1 if complete and bound > 0 else float("nan")
+        out.append({
+            "policy": kw["policy"], "n_tasks": n, "seed": s, "makespan_s": makespan, "bound_s": bound, "gap": gap,
+            "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
+            "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
+            "utilisation": float(row.get("utilisation", float("nan"))),
+            "conflicts": int(row.get("conflicts", 0)),
+            "invariant_violations": int(row.get("invariant_violations", 0)),
+            "complete": complete,
+            "steps": int(row["Step"]) + 1,
+            "wall_s": float(row.get("wall_s", float("nan"))),
+        })
+    return out
+
+
+def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dict[str, Any]]:
+    """Per policy and order size: means, 95 % t-CIs, and the paired comparison with ``reference``.
+
+    The paired comparison matches runs by seed: ``diff = T_ref - T_policy`` and the paper's
+    picking-efficiency improvement ``(T_ref - T_policy) / T_ref``, each with its mean and CI over seeds;
+    ``improvement_of_means`` is ``(mean T_ref - mean T_policy) / mean T_ref``.
+    """
+    policies = list(dict.fromkeys(r["policy"] for r in runs))
+    if reference not in policies:
+        reference = policies[0] if policies else reference
+    cell: dict[tuple[str, int], dict[int, dict[str, Any]]] = {}
+    for r in runs:
+        cell.setdefault((r["policy"], r["n_tasks"]), {})[r["seed"]] = r
+    out = []
+    for n in sorted({r["n_tasks"] for r in runs}):
+        ref = cell.get((reference, n), {})
+        for p in policies:
+            rs = cell.get((p, n))
+            if not rs:
+                continue
+            vals = list(rs.values())
+            m, mci = t_interval([v["makespan_s"] for v in vals])
+            g, gci = t_interval([v["gap"] for v in vals])
+            seeds = sorted(set(rs) & set(ref))
+            diff = [ref[s]["makespan_s"] - rs[s]["makespan_s"] for s in seeds]
+            imp = [d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0]
+            d, dci = t_interval(diff)
+            i, ici = t_interval(imp)
+            ref_mean = float(np.mean([ref[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
+            pol_mean = float(np.mean([rs[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
+            out.append({
+                "policy": p, "n_tasks": n, "n": len(vals), "makespan_mean": m, "makespan_ci95": mci,
+                "bound_mean": t_interval([v["bound_s"] for v in vals])[0], "gap_mean": g, "gap_ci95": gci,
+                "throughput_mean": t_interval([v["throughput_tasks_per_h"] for v in vals])[0],
+                "revenue_mean": t_interval([v["revenue"] for v in vals])[0],
+                "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
+                "conflicts_mean": t_interval([v["conflicts"] for v in vals])[0],
+                "reference": reference, "diff_mean": d, "diff_ci95": dci, "improvement_mean": i,
+                "improvement_ci95": ici,
+                "improvement_of_means": (ref_mean - pol_mean) / ref_mean if ref_mean > 0 else float("nan"),
+            })
+    return out
+
+
+def _fmt(x: Any, digits: int = 1, pct: bool = False) -> str:
+    if isinstance(x, float) and x != x:
+        return "-"
+    if pct:
+        return f"{100 * x:.{digits}f} %"
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def summary_markdown(summary: list[dict[str, Any]]) -> str:
+    """The summary as a markdown table (mean +- 95 % CI half-width)."""
+    ref = summary[0]["reference"] if summary else "market"
+    lines = [
+        f"| policy | tasks | n | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
+        f"improvement vs {ref} (95 % CI) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in summary:
+        lines.append(
+            f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
+            f"{_fmt(r['bound_mean'])} | {_fmt(r['gap_mean'], pct=True)} | {_fmt(r['diff_mean'])} +- "
+            f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- {_fmt(r['improvement_ci95'], 2, True)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
+    """Figure-8-style PNG: mean completion time against order size per policy, 95 % CI bands, the bound."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    policies = list(dict.fromkeys(r["policy"] for r in summary))
+    for p in policies:
+        rs = sorted((r for r in summary if r["policy"] == p), key=lambda r: r["n_tasks"])
+        x = np.array([r["n_tasks"] for r in rs], dtype=float)
+        y = np.array([r["makespan_mean"] for r in rs])
+        ci = np.nan_to_num(np.array([r["makespan_ci95"] for r in rs]))
+        (line,) = ax.plot(x, y, marker="o", label=p)
+        ax.fill_between(x, y - ci, y + ci, color=line.get_color(), alpha=0.2, linewidth=0)
+    ns = sorted({r["n_tasks"] for r in summary})
+    bound = [np.nanmax([r["bound_mean"] for r in summary if r["n_tasks"] == n] + [np.nan]) for n in ns]
+    if np.isfinite(bound).any():
+        ax.plot(ns, bound, color="black", linestyle="--", linewidth=1, label="lower bound")
+    ax.set_xlabel("order size (order lines per allocation cycle)")
+    ax.set_ylabel("time to complete all tasks (s)")
+    ax.set_title("Task allocation time by order size (cf. paper Fig. 8)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def run_compare(
+    policies: Sequence[str],
+    tasks: Sequence[int],
+    seeds: Iterable[int],
+    out_dir: str | Path | None,
+    jobs: int = 1,
+    base_overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    max_steps: int | None = None,
+    reference: str = "market",
+) -> dict[str, Any]:
+    """Run every (policy, order size, seed) through ``mesa.batch_run`` and write the comparison.
+
+    Args:
+        policies: Registered policy names.
+        tasks: Order sizes (``n_tasks``: order lines per allocation cycle).
+        seeds: Seeds; every policy runs every seed (paired design).
+        out_dir: Folder for ``runs.csv``, ``summary.csv``, ``summary.md`` and ``figure8.png``
+            (``None``: write nothing).
+        jobs: Processes for ``mesa.batch_run`` (1: serial, in this process).
+        base_overrides: Flat or dotted config overrides applied to every run (``n_robots=20``).
+        progress: Show the batch runner's progress bar.
+        max_steps: Step limit per run (default: the config's ``max_ticks``).
+        reference: The policy the paired differences are taken against.
+
+    Returns:
+        ``{"runs": [...], "summary": [...], "markdown": str, "files": {name: path}}``.
+    """
+    from mesa.batchrunner import batch_run
+
+    from policies.base import registered_policies
+    from rmfs_agents.config import build_config
+    from rmfs_agents.model import RMFSModel
+
+    base = dict(base_overrides or {})
+    seeds = [int(s) for s in seeds]
+    known = registered_policies()
+    unknown = [p for p in policies if p not in known]
+    if unknown:
+        raise ValueError(f"compare: unknown policies {unknown}; known policies: {', '.join(known)}")
+    if not policies or not tasks or not seeds:
+        raise ValueError("compare: need at least one policy, one order size and one seed")
+    params = _grid(policies, tasks, seeds, base)
+    limit = max_steps or build_config(None, **base).max_ticks
+    rows = batch_run(RMFSModel, parameters=params, iterations=1, max_steps=limit, number_processes=jobs,
+                     data_collection_period=-1, display_progress=progress)
+    if jobs == 1:
+        _release_models()
+    bounds = {} if rows and "lower_bound_s" in rows[0] else _bounds(tasks, seeds, base)
+    runs = _tidy(rows, params, bounds)
+    summary = summarise(runs, reference)
+    md = summary_markdown(summary)
+    files: dict[str, Path] = {}
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = {"runs": out / "runs.csv", "summary": out / "summary.csv", "markdown": out / "summary.md",
+                 "figure": out / "figure8.png"}
+        _write_csv(files["runs"], runs, RUN_COLUMNS)
+        _write_csv(files["summary"], summary, SUMMARY_COLUMNS)
+        files["markdown"].write_text(md)
+        plot_figure8(summary, files["figure"])
+    return {"runs": runs, "summary": summary, "markdown": md, "files": files}
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``rmfs compare``."""
+    p = argparse.ArgumentParser(prog="rmfs compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("--policies", default="market,greedy,hungarian",
+                   help="comma-separated policy names (default market,greedy,hungarian)")
+    p.add_argument("--tasks", type=_int_list, default=[60, 120, 180, 240, 300],
+                   help="comma-separated order sizes (default 60,120,180,240,300)")
+    p.add_argument("--seeds", type=int, default=5, help="number of seeds per combination (default 5)")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--reference", default="market", help="policy of the paired differences (default market)")
+    p.add_argument("--max-steps", type=int, default=None, help="step limit per run (default: max_ticks)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override applied to every run (repeatable), e.g. --set n_robots=20")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def compare_main(argv: list[str]) -> int:
+    """Entry point of ``rmfs compare`` (the lead's CLI delegates here)."""
+    from rmfs_agents.config import parse_value
+
+    args = make_parser().parse_args(argv)
+    base = {}
+    for pair in args.set:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"compare: --set expects KEY=VALUE, got {pair!r}")
+        base[key.strip()] = parse_value(value)
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    seeds = range(args.seed_start, args.seed_start + args.seeds)
+    res = run_compare(policies, args.tasks, seeds, args.out, jobs=args.jobs, base_overrides=base,
+                      progress=not args.no_progress, max_steps=args.max_steps, reference=args.reference)
+    print(res["markdown"], end="")
+    print(f"wrote {', '.join(str(p) for p in res['files'].values())}")
+    return 0

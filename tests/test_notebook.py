@@ -1,0 +1,64 @@
+"""The tutorial notebook executes end to end with nbclient, in under 60 s, with no cell errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK = ROOT / "examples" / "tutorial.ipynb"
+KERNEL = "python3"
+
+
+def _ensure_kernel() -> None:
+    """Make sure a ``python3`` kernelspec runs this interpreter (install one into sys.prefix if missing)."""
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    try:
+        spec = KernelSpecManager().get_kernel_spec(KERNEL)
+        argv0 = spec.argv[0]
+        if argv0 in ("python", "python3", sys.executable) or Path(argv0).resolve() == Path(sys.executable).resolve():
+            return
+    except NoSuchKernel:
+        pass
+    subprocess.run(
+        [sys.executable, "-m", "ipykernel", "install", "--sys-prefix", "--name", KERNEL],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+
+
+def test_tutorial_notebook_runs() -> None:
+    _ensure_kernel()
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    client = NotebookClient(
+        nb,
+        timeout=120,
+        kernel_name=KERNEL,
+        resources={"metadata": {"path": str(ROOT)}},
+        allow_errors=False,
+    )
+    t0 = time.perf_counter()
+    client.execute()
+    wall = time.perf_counter() - t0
+    assert wall < 60.0, f"the tutorial took {wall:.1f} s (limit 60 s)"
+
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(images) >= 3, "expected the grid, the policy comparison and the KPI plots"
+    assert "Eq. 7 recomputed matches: True" in text
+    assert "task_completed" in text and "shelf_picked_up" in text
+    assert "observation shape" in text
+    # the training section either ran or said why it was skipped
+    assert "trained 3 episodes" in text or "skipped:" in text
+    html = [o["data"]["text/html"] for o in outputs if "text/html" in o.get("data", {})]
+    assert any("greedy" in h and "hungarian" in h for h in html), "policy comparison table missing"
+    json.dumps(nbformat.writes(nb))  # the executed notebook is still valid JSON

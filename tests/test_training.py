@@ -1,0 +1,127 @@
+"""Tests for the training loop: CSV, plots, checkpoints, resume determinism, incompatibility, use in the model."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from policies.dqn import PRETRAINED_DIR, load_checkpoint
+from policies.training import CSV_FIELDS, train, train_main
+from rmfs_agents.config import build_config
+from rmfs_agents.model import RMFSModel
+
+torch.set_num_threads(1)
+
+TINY = {"n_robots": 3, "n_tasks": 15, "block_rows": 2, "block_cols": 3, "n_stations": 2}
+FAST = {"training.learning_starts": 16, "training.batch_size": 16, "training.target_update": 20}
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def tiny_config(**extra):
+    return build_config(None, **{**TINY, **FAST, **extra})
+
+
+def weights(path: Path) -> dict:
+    return load_checkpoint(path)["online"]
+
+
+def same_weights(a: Path, b: Path) -> bool:
+    wa, wb = weights(a), weights(b)
+    return wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_train_writes_csv_plots_and_checkpoints(tmp_path):
+    out = train(tiny_config(), "dqn", 4, tmp_path, progress=False, checkpoint_every=2)
+    lines = (tmp_path / "history.csv").read_text().splitlines()
+    assert lines[0].split(",") == list(CSV_FIELDS) and len(lines) == 5
+    assert {Path(p).name for p in out["plots"]} == {"loss.png", "revenue.png"}
+    full, slim = load_checkpoint(tmp_path / "checkpoint.pt"), load_checkpoint(tmp_path / "policy.pt")
+    assert full["episode"] == 4 and {"replay", "optimizer", "rng_states"} <= full.keys()
+    assert "replay" not in slim and slim["scenario"]["fleet"]["n_robots"] == 3
+    assert out["updates"] > 0 and not list(tmp_path.glob("*.tmp"))
+
+
+def test_resume_after_stop_matches_straight_run(tmp_path):
+    cfg = tiny_config()
+    train(cfg, "improved_dqn", 6, tmp_path / "straight", progress=False, checkpoint_every=3)
+    train(cfg, "improved_dqn", 3, tmp_path / "split", progress=False)
+    out = train(cfg, "improved_dqn", 6, tmp_path / "split", resume=True, progress=False)
+    assert out["resumed_from"] == 3
+    assert same_weights(tmp_path / "straight" / "checkpoint.pt", tmp_path / "split" / "checkpoint.pt")
+    assert (tmp_path / "split" / "history.csv").read_text().count("\n") == 7
+
+
+def test_resume_after_sigkill_matches_straight_run(tmp_path):
+    args = ["--algo", "improved_dqn", "--episodes", "30", "--checkpoint-every", "1", "--no-progress"]
+    for k, v in {**TINY, **FAST}.items():
+        args += ["--set", f"{k}={v}"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "policies.training", *args, "--out", str(killed)],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.time() + 60
+        while not (killed / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(0.3)  # let it run on past the checkpoint, then kill it mid-episode
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert load_checkpoint(killed / "checkpoint.pt")["episode"] >= 1
+    assert train_main([*args, "--out", str(killed), "--resume"]) == 0
+    assert train_main([*args, "--out", str(tmp_path / "straight")]) == 0
+    assert same_weights(killed / "checkpoint.pt", tmp_path / "straight" / "checkpoint.pt")
+    rows = (killed / "history.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(30))
+
+
+def test_incompatible_resume_names_the_mismatch(tmp_path):
+    train(tiny_config(), "dqn", 1, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="exists; pass resume"):
+        train(tiny_config(), "dqn", 2, tmp_path, progress=False)
+    with pytest.raises(ValueError, match=r"fleet\.n_robots: checkpoint 3 != now 4"):
+        train(tiny_config(n_robots=4), "dqn", 2, tmp_path, resume=True, progress=False)
+    with pytest.raises(ValueError, match="--algo 'dqn', not 'improved_dqn'"):
+        train(tiny_config(), "improved_dqn", 2, tmp_path, resume=True, progress=False)
+    with pytest.raises(ValueError, match=r"reward\.alpha=1\.0, but this scenario has reward\.alpha=2\.0"):
+        RMFSModel(policy="dqn", checkpoint=tmp_path / "policy.pt", alpha=2.0, **TINY)
+
+
+def test_checkpoint_runs_as_policy_in_the_model(tmp_path):
+    train(tiny_config(), "improved_dqn", 3, tmp_path, progress=False)
+    model = RMFSModel(policy="improved_dqn", checkpoint=tmp_path / "policy.pt", seed=7, **TINY)
+    assert not model.policy.learning
+    summary = model.run()
+    assert summary["complete"] and summary["invariant_violations"] == 0 and summary["conflicts"] == 0
+    record = model.decisions[-1]
+    assert {"q_accept", "q_refuse", "advantage", "assignment"} <= record.decision.info.keys()
+    model.close()
+
+
+@pytest.mark.skipif(
+    not (PRETRAINED_DIR / "improved_dqn_paper.pt").is_file(), reason="no pretrained checkpoint"
+)
+def test_shipped_pretrained_checkpoint_loads_by_default():
+    model = RMFSModel(policy="improved_dqn", seed=1, **TINY)
+    assert model.policy.checkpoint_path.endswith("improved_dqn_paper.pt")
+    summary = model.run()
+    assert summary["complete"] and summary["invariant_violations"] == 0
+    model.close()
+
+
+def test_cli_reports_bad_settings(tmp_path, capsys):
+    assert (
+        train_main(["--algo", "dqn", "--episodes", "1", "--set", "training.gamma=7", "--out", str(tmp_path)])
+        == 2
+    )
+    assert "training.gamma" in capsys.readouterr().err
