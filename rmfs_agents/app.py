@@ -25,6 +25,7 @@ This module lives inside the package so that ``rmfs viz`` finds it in an install
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import solara
@@ -39,8 +40,10 @@ from rmfs_agents.viz import GridRenderer, KpiPlotter, bus_html, decision_html
 #: Initial parameter values (the paper's scenario).
 DEFAULTS: dict[str, Any] = {"policy": "greedy", "n_robots": 10, "n_tasks": 180, "seed": 0}
 
-#: Milliseconds between steps while playing (Mesa's default is 100).
-PLAY_INTERVAL_MS = 10
+#: Milliseconds between steps while playing (Mesa's default is 100). It must stay above the time a render
+#: pass takes: Mesa's play thread changes state after every step, and a click that re-renders while that
+#: happens during every pass ends in reacton's "Too many renders triggered".
+PLAY_INTERVAL_MS = 50
 
 
 class VizModel(RMFSModel):
@@ -85,12 +88,28 @@ def model_params() -> dict[str, dict[str, Any]]:
     }
 
 
+class _Locked:
+    """A renderer whose frames are drawn under a lock.
+
+    Mesa's Play loop re-renders the components from its own thread while a button click re-renders them
+    from the UI thread; one matplotlib figure must not be drawn by both at once.
+    """
+
+    def __init__(self, renderer: GridRenderer | KpiPlotter) -> None:
+        self.renderer = renderer
+        self.lock = threading.Lock()
+
+    def png(self, model: RMFSModel) -> bytes:
+        with self.lock:
+            return self.renderer.update(model).to_png()
+
+
 @solara.component
 def GridView(model: RMFSModel) -> solara.Element:
     """The warehouse grid with the robots (one reused matplotlib figure per session and model)."""
     update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
-    renderer = solara.use_memo(lambda: GridRenderer(model), [model])
-    png = renderer.update(model).to_png()
+    renderer = solara.use_memo(lambda: _Locked(GridRenderer(model)), [model])
+    png = solara.use_memo(lambda: renderer.png(model), [renderer, model.steps])
     with solara.Card("Warehouse", margin=0) as card:
         solara.Image(png, format="png", classes=["rmfs-grid"])
     return card
@@ -100,8 +119,8 @@ def GridView(model: RMFSModel) -> solara.Element:
 def KpiView(model: RMFSModel) -> solara.Element:
     """Live KPI plots (redrawn when the datacollector has a new row)."""
     update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
-    plotter = solara.use_memo(KpiPlotter, [model])
-    png = plotter.update(model).to_png()
+    plotter = solara.use_memo(lambda: _Locked(KpiPlotter()), [model])
+    png = solara.use_memo(lambda: plotter.png(model), [plotter, model.steps])
     with solara.Card("KPIs", margin=0) as card:
         solara.Image(png, format="png", classes=["rmfs-kpi"])
     return card
@@ -124,7 +143,8 @@ def BusView(model: RMFSModel) -> solara.Element:
     """The latest messages on the bus."""
     update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
     with solara.Card("Bus messages", margin=0) as card:
-        solara.HTML(tag="div", unsafe_innerHTML=bus_html(model), classes=["rmfs-bus"],
+        text = solara.use_memo(lambda: bus_html(model), [model, model.steps])
+        solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-bus"],
                     style="max-height:520px;overflow:auto")
     return card
 

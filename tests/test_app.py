@@ -36,8 +36,10 @@ _COUNT_FRAMES = """() => { window.__frames = 0; const img = document.querySelect
 
 
 def _steps(page) -> int:
-    text = page.locator("text=/Step: \\d+/").first.inner_text()
-    return int(re.search(r"Step: (\d+)", text).group(1))
+    text = page.evaluate("() => document.body.innerText")
+    found = re.search(r"Step: (\d+)", text)
+    assert found, f"no step counter on the page; its text: {text[-3000:]!r}"
+    return int(found.group(1))
 
 
 def _grid_pixels(page) -> np.ndarray:
