@@ -90,7 +90,8 @@ class RMFSModel(mesa.Model):
         w = self.layout.width
         self.cells = [self.grid._cells[(c % w, c // w)] for c in range(self.layout.n_cells)]
         self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}
-        self._buffer_cells = np.array([*self.layout.station_cells, *self.layout.charger_cells], dtype=np.int64)
+        self._is_buffer = np.zeros(self.layout.n_cells, dtype=bool)  # station and charger queue lanes
+        self._is_buffer[[*self.layout.station_cells, *self.layout.charger_cells]] = True
         fr = cfg.fleet.fault_rate_per_h
         self._fault_mean_ticks = (3600.0 / fr) / cfg.tick_s if fr > 0 else None
 
@@ -201,8 +202,8 @@ class RMFSModel(mesa.Model):
     def check_invariants(self) -> None:
         """Eq. 2-4 and the physics, checked every tick (cheap, vectorised)."""
         info = self.info
-        pos = info.pos[~np.isin(info.pos, self._buffer_cells)]
-        if len(np.unique(pos)) != len(pos):
+        pos = np.sort(info.pos[~self._is_buffer[info.pos]])
+        if (pos[1:] == pos[:-1]).any():
             self.invariant_violation("two robots on one cell")
         for c, n in self.env.inside.items():
             if n > self.env.capacity[c]:

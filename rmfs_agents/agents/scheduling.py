@@ -30,7 +30,8 @@ if TYPE_CHECKING:
     from rmfs_agents.agents.execution import RobotAgent
     from rmfs_agents.model import RMFSModel
 
-_FREE_CODES = np.array(sorted(int(s) for s in FREE_STATES))
+_FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
+_FREE_LUT[[int(s) for s in FREE_STATES]] = True
 
 
 class InformationManagementAgent(Agent):
@@ -78,7 +79,7 @@ class InformationManagementAgent(Agent):
     def free_robots(self) -> np.ndarray:
         """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
         thr = self.model.config.energy.threshold_pct
-        mask = np.isin(self.state, _FREE_CODES) & (self.battery >= thr)
+        mask = _FREE_LUT[self.state] & (self.battery >= thr)
         return np.flatnonzero(mask)
 
     def choose_charger(self, robot: RobotAgent) -> int:
