@@ -351,13 +351,14 @@ class DQNLearner(BasePolicy):
         b = self.buffer.sample(t.batch_size)
         obs = torch.from_numpy(b.obs)
         next_obs = torch.from_numpy(b.next_obs)
-        next_mask = torch.from_numpy(b.next_mask)
+        # Padding candidates get a large negative offset; rows that are terminal or have no next
+        # candidate get factor 0 (prepared in numpy: fewer small torch ops on the hot path).
+        offset = torch.from_numpy(np.where(b.next_mask, np.float32(0), np.float32(-1e9)))
+        factor = torch.from_numpy((~b.done & b.next_mask.any(axis=1)).astype(np.float32))
         with torch.no_grad():
-            q_next = self.target(next_obs).amax(dim=-1).masked_fill(~next_mask, -torch.inf)
+            q_next = self.target(next_obs).amax(dim=-1) + offset
             best = q_next.amax(dim=-1)  # max over s' candidates ~ a*(s'), see module docstring
-            best = torch.where(next_mask.any(dim=-1), best, torch.zeros_like(best))
-            not_done = torch.from_numpy(~b.done).float()
-            y = torch.from_numpy(b.reward) + t.gamma * not_done * best  # line 18, sign fixed
+            y = torch.from_numpy(b.reward) + t.gamma * factor * best  # line 18, sign fixed
         q = self.online(obs).gather(1, torch.from_numpy(b.action)[:, None]).squeeze(1)
         td = y - q  # Eq. 13 delta
         loss = (torch.from_numpy(b.weights) * td.pow(2)).mean()

@@ -39,28 +39,45 @@ __all__ = [
 class SumTree:
     """A vectorised sum tree over ``capacity`` non-negative priorities.
 
-    The tree is one float64 array of size ``2 * P`` where ``P`` is the smallest power of two
-    ``>= capacity``; node 1 is the root, node ``n`` has children ``2n`` and ``2n + 1``, and the leaves
-    (the priorities themselves) are the back half ``tree[P:2P]``. Leaves past ``capacity`` stay 0.
+    The tree has branching factor ``arity`` (16 by default: 4 levels for the paper's 10,000 samples, so a
+    batched search or update is a handful of numpy operations per level instead of one per binary
+    level). It is one float64 array ``tree`` holding the levels from the root down: level ``l`` has
+    ``arity**l`` nodes starting at offset ``(arity**l - 1) / (arity - 1)``, node ``j`` of level ``l`` has
+    the children ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the
+    leaves (the priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
+    Search and update cost O(arity * log_arity N) per item.
 
     Args:
         capacity: Number of leaves (at least 1).
+        arity: Children per node (at least 2).
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, arity: int = 16) -> None:
         if capacity < 1:
             raise ValueError(f"SumTree: capacity must be >= 1, got {capacity}")
+        if arity < 2:
+            raise ValueError(f"SumTree: arity must be >= 2, got {arity}")
         self.capacity = int(capacity)
-        self._depth = int(np.ceil(np.log2(self.capacity))) if self.capacity > 1 else 0
-        self._n_leaves = 1 << self._depth
-        self.tree = np.zeros(2 * self._n_leaves, dtype=np.float64)
+        self.arity = int(arity)
+        depth = 1
+        while self.arity**depth < self.capacity:
+            depth += 1
+        self._depth = depth
+        sizes = [self.arity**level for level in range(depth + 1)]
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.tree = np.zeros(int(offsets[-1]), dtype=np.float64)
+        #: Views of ``tree`` per level (root first), each reshaped as (parents, arity) below the root.
+        self._levels = [self.tree[offsets[lv] : offsets[lv + 1]] for lv in range(depth + 1)]
+        self._blocks = [lv.reshape(-1, self.arity) for lv in self._levels[1:]]
+        self.leaf_offset = int(offsets[depth])
+        self._leaves = self._levels[-1]
         #: Running maximum of every priority ever written (0 before the first write).
         self.max_priority = 0.0
 
     @property
     def total(self) -> float:
         """Sum of all priorities (the root)."""
-        return float(self.tree[1])
+        return float(self.tree[0])
 
     def __len__(self) -> int:
         return self.capacity
@@ -70,7 +87,7 @@ class SumTree:
 
     def priorities(self, indices: np.ndarray | int) -> np.ndarray:
         """Return the priorities stored at leaf ``indices``."""
-        return self.tree[self._n_leaves + self._check_indices(indices)]
+        return self._leaves[self._check_indices(indices)]
 
     def update(self, indices: np.ndarray, priorities: np.ndarray) -> None:
         """Set leaf ``indices`` to ``priorities`` and refresh the sums above them.
@@ -87,16 +104,19 @@ class SumTree:
             return
         if not np.all(np.isfinite(priorities)) or np.any(priorities < 0):
             raise ValueError("SumTree: priorities must be finite and >= 0")
-        # Last write wins: keep the last occurrence of every index.
-        unique, first_in_reversed = np.unique(indices[::-1], return_index=True)
-        values = priorities[::-1][first_in_reversed]
-        nodes = unique + self._n_leaves
-        self.tree[nodes] = values
+        # Last write wins: a stable sort keeps equal indices in write order; keep the last of each run.
+        order = np.argsort(indices, kind="stable")
+        nodes = indices[order]
+        last = np.ones(nodes.size, dtype=bool)
+        last[:-1] = nodes[1:] != nodes[:-1]
+        nodes = nodes[last]
+        values = priorities[order][last]
+        self._leaves[nodes] = values
         self.max_priority = max(self.max_priority, float(values.max()))
-        # Recompute parent = left + right level by level. Duplicate parents all receive the same value.
-        for _ in range(self._depth):
-            nodes = nodes // 2
-            self.tree[nodes] = self.tree[2 * nodes] + self.tree[2 * nodes + 1]
+        # Recompute every ancestor as the sum of its children, level by level (duplicates agree).
+        for level in range(self._depth, 0, -1):
+            nodes = nodes // self.arity
+            self._levels[level - 1][nodes] = self._blocks[level - 1][nodes].sum(axis=1)
 
     def find(self, values: np.ndarray) -> np.ndarray:
         """Prefix-sum search: for each value ``v`` the leaf ``i`` with ``sum(p[:i]) <= v < sum(p[:i+1])``.
@@ -114,7 +134,7 @@ class SumTree:
         Raises:
             ValueError: The tree is empty (total 0) or a value is not finite.
         """
-        total = self.tree[1]
+        total = self.tree[0]
         if not total > 0:
             raise ValueError("SumTree: cannot search a tree whose total priority is 0")
         values = np.asarray(values, dtype=np.float64)
@@ -122,24 +142,39 @@ class SumTree:
             raise ValueError("SumTree: query values must be finite")
         shape = values.shape
         v = np.clip(values.ravel(), 0.0, np.nextafter(total, 0.0))
-        node = np.ones(v.shape, dtype=np.int64)
-        for _ in range(self._depth):
-            left = 2 * node
-            left_sum = self.tree[left]
-            # Invariant: the current node has a positive sum, so at least one child does.
-            go_right = (v >= left_sum) & (self.tree[left + 1] > 0)
-            v = np.where(go_right, v - left_sum, v)
-            node = np.where(go_right, left + 1, left)
-        return (node - self._n_leaves).reshape(shape)
+        node = np.zeros(v.shape, dtype=np.int64)
+        rows = np.arange(v.size)
+        k = self.arity
+        for block in self._blocks:
+            children = block[node]  # (B, arity)
+            prefix = np.cumsum(children, axis=1)
+            # The first child whose prefix sum exceeds v; it is positive by construction.
+            j = (prefix <= v[:, None]).sum(axis=1)
+            over = j >= k  # float round-off left v at or past the node's children: take its last
+            if over.any():  # positive child (the node has a positive sum, so one exists)
+                last_pos = k - 1 - np.argmax(children[over, ::-1] > 0, axis=1)
+                j[over] = last_pos
+                v[over] = np.minimum(v[over], np.nextafter(prefix[over, last_pos], 0.0))
+            v -= np.where(j > 0, prefix[rows, np.maximum(j - 1, 0)], 0.0)
+            np.maximum(v, 0.0, out=v)
+            node = node * k + j
+        return node.reshape(shape)
 
     def state_dict(self) -> dict[str, Any]:
         """Return a copy of the tree's state."""
-        return {"capacity": self.capacity, "tree": self.tree.copy(), "max_priority": self.max_priority}
+        return {
+            "capacity": self.capacity,
+            "arity": self.arity,
+            "tree": self.tree.copy(),
+            "max_priority": self.max_priority,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a state produced by :meth:`state_dict` of a tree with the same capacity."""
         if int(state["capacity"]) != self.capacity:
             raise ValueError(f"SumTree: capacity mismatch ({state['capacity']} != {self.capacity})")
+        if int(state.get("arity", 2)) != self.arity or len(state["tree"]) != len(self.tree):
+            raise ValueError("SumTree: tree layout mismatch (arity or size)")
         self.tree[:] = state["tree"]
         self.max_priority = float(state["max_priority"])
 

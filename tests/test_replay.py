@@ -11,13 +11,15 @@ OBS_DIM = 3
 MAX_NEXT = 4
 
 
-def reference_tree(leaves: np.ndarray, n_leaves: int) -> np.ndarray:
-    """Bottom-up sums of a plain leaf array, laid out like SumTree.tree."""
-    tree = np.zeros(2 * n_leaves)
-    tree[n_leaves : n_leaves + len(leaves)] = leaves
-    for node in range(n_leaves - 1, 0, -1):
-        tree[node] = tree[2 * node] + tree[2 * node + 1]
-    return tree
+def reference_tree(leaves: np.ndarray, tree: SumTree) -> np.ndarray:
+    """Bottom-up sums of a plain leaf array, laid out like SumTree.tree (levels from the root down)."""
+    k = tree.arity
+    level = np.zeros(len(tree.tree) - tree.leaf_offset)
+    level[: len(leaves)] = leaves
+    levels = [level]
+    while len(levels[0]) > 1:
+        levels.insert(0, levels[0].reshape(-1, k).sum(axis=1))
+    return np.concatenate(levels)
 
 
 def make_batch(rng: np.random.Generator, batch: int, start: float = 0.0, k: int = MAX_NEXT):
@@ -43,10 +45,11 @@ def filled_prioritized(n: int = 10, capacity: int = 16, seed: int = 0, **kwargs)
 # ---------------------------------------------------------------------------------------------- sum tree
 
 
-@pytest.mark.parametrize("capacity", [1, 2, 5, 8, 13, 64])
-def test_sum_tree_matches_plain_array_after_batched_updates(capacity):
+@pytest.mark.parametrize("arity", [2, 3, 16])
+@pytest.mark.parametrize("capacity", [1, 2, 5, 8, 13, 64, 300])
+def test_sum_tree_matches_plain_array_after_batched_updates(capacity, arity):
     rng = np.random.default_rng(capacity)
-    tree = SumTree(capacity)
+    tree = SumTree(capacity, arity=arity)
     plain = np.zeros(capacity)
     for _ in range(200):
         idx = rng.integers(0, capacity, size=rng.integers(1, 2 * capacity + 2))  # many duplicates
@@ -55,7 +58,7 @@ def test_sum_tree_matches_plain_array_after_batched_updates(capacity):
         tree.update(idx, prio.astype(float))
         plain[idx] = prio  # the semantics SumTree must reproduce: last write wins
         np.testing.assert_array_equal(tree.priorities(np.arange(capacity)), plain)
-        np.testing.assert_array_equal(tree.tree, reference_tree(plain, tree._n_leaves))
+        np.testing.assert_array_equal(tree.tree, reference_tree(plain, tree))
         assert tree.total == plain.sum()
         if plain.sum() == 0:
             continue
@@ -336,6 +339,6 @@ def test_state_dict_is_a_copy():
     state = buf.state_dict()
     buf.add(**make_batch(np.random.default_rng(0), 4))
     buf.update_priorities(np.arange(4), np.full(4, 9.0))
-    assert state["size"] == 4 and state["tree"]["tree"][buf.tree._n_leaves] == 1.0
+    assert state["size"] == 4 and state["tree"]["tree"][buf.tree.leaf_offset] == 1.0
     with pytest.raises(ValueError):
         UniformReplayBuffer(32, OBS_DIM, max_next=MAX_NEXT).load_state_dict(state)
