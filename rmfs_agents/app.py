@@ -104,26 +104,26 @@ class _Locked:
             return self.renderer.update(model).to_png()
 
 
+def _image_card(model: RMFSModel, title: str, make, css: str) -> solara.Element:
+    """A card showing a PNG drawn by a per-session drawer, redrawn on every Mesa step."""
+    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
+    drawer = solara.use_memo(lambda: _Locked(make(model)), [model])
+    png = solara.use_memo(lambda: drawer.png(model), [drawer, model.steps])
+    with solara.Card(title, margin=0) as card:
+        solara.Image(png, format="png", classes=[css])
+    return card
+
+
 @solara.component
 def GridView(model: RMFSModel) -> solara.Element:
     """The warehouse grid with the robots (one reused matplotlib figure per session and model)."""
-    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
-    renderer = solara.use_memo(lambda: _Locked(GridRenderer(model)), [model])
-    png = solara.use_memo(lambda: renderer.png(model), [renderer, model.steps])
-    with solara.Card("Warehouse", margin=0) as card:
-        solara.Image(png, format="png", classes=["rmfs-grid"])
-    return card
+    return _image_card(model, "Warehouse", GridRenderer, "rmfs-grid")
 
 
 @solara.component
 def KpiView(model: RMFSModel) -> solara.Element:
     """Live KPI plots (redrawn when the datacollector has a new row)."""
-    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
-    plotter = solara.use_memo(lambda: _Locked(KpiPlotter()), [model])
-    png = solara.use_memo(lambda: plotter.png(model), [plotter, model.steps])
-    with solara.Card("KPIs", margin=0) as card:
-        solara.Image(png, format="png", classes=["rmfs-kpi"])
-    return card
+    return _image_card(model, "KPIs", lambda _m: KpiPlotter(), "rmfs-kpi")
 
 
 @solara.component

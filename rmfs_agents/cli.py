@@ -113,8 +113,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.animate:
         from rmfs_agents.animate import animate
 
-        animate(model, args.animate, fps=args.fps, max_frames=args.frames)
-        summary = model.summary()
+        animate(model, args.animate, fps=args.fps, max_frames=args.frames, every=args.every)
+        summary = model.run(progress=progress)  # the animation may stop early: finish the cycle
     else:
         summary = model.run(progress=progress)
     if bar is not None:
@@ -186,6 +186,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--animate", metavar="GIF", help="write an animation of the run (matplotlib + Pillow)")
     r.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10)")
     r.add_argument("--frames", type=int, default=300, help="animation frames at most (default 300)")
+    r.add_argument("--every", type=int, default=10, help="model steps per animation frame (default 10)")
     r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
     r.add_argument("--quiet", action="store_true", help="print nothing (use with --json)")
     r.set_defaults(func=cmd_run)
