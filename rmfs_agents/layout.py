@@ -522,12 +522,36 @@ def _check_cells(
 _KIND_NAME = {FLOOR: "floor cell", SHELF: "shelf", STATION: "picking station", CHARGER: "charger", WALL: "wall"}
 
 
+_LAYOUTS: OrderedDict[str, Layout] = OrderedDict()
+
+
 def build_layout(cfg: ScenarioConfig) -> Layout:
     """Build the layout of a scenario: the ASCII map if given, else the block generator plus placement rules.
+
+    Layouts are immutable once built, so models with the same layout settings share one (a training run
+    builds hundreds of models of one warehouse); the few most recent are kept.
 
     Raises:
         LayoutError: a position off the grid, on a shelf or wall, shared by two objects, or counts that do not fit.
     """
+    import json
+
+    key = json.dumps(
+        [cfg.layout.model_dump(), cfg.fleet.n_robots, cfg.fleet.positions, cfg.stations.n_stations,
+         cfg.stations.positions, cfg.energy.n_chargers, cfg.energy.charger_positions]
+    )
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = _build_layout(cfg)
+        _LAYOUTS[key] = layout
+        if len(_LAYOUTS) > 4:
+            _LAYOUTS.popitem(last=False)
+    else:
+        _LAYOUTS.move_to_end(key)
+    return layout
+
+
+def _build_layout(cfg: ScenarioConfig) -> Layout:
     n_robots = cfg.fleet.n_robots
     if cfg.layout.ascii_map:
         base = Layout.from_ascii(cfg.layout.ascii_map)

@@ -110,6 +110,8 @@ def _utilisation_so_far(m: RMFSModel) -> float:
 
 
 _BUSY_COLS = sorted(int(s) for s in BUSY_STATES)
+_BUSY_LUT = np.zeros(len(RobotState), dtype=bool)
+_BUSY_LUT[_BUSY_COLS] = True
 
 #: Model reporters of the DataCollector (cheap: counters, no scans of tasks). ``mesa.batch_run``
 #: returns these for the final step, so a sweep gets the KPIs directly.
@@ -123,7 +125,7 @@ MODEL_REPORTERS = {
     "throughput_tasks_per_h": _throughput,
     "total_revenue": lambda m: m.picking.total_reward,
     "utilisation": _utilisation_so_far,
-    "busy_now": lambda m: float(np.isin(m.info.state, _BUSY_COLS).mean()),
+    "busy_now": lambda m: float(_BUSY_LUT[m.info.state].mean()),
     "mean_battery": lambda m: float(m.info.battery.mean()),
     "charging": lambda m: int((m.info.state == int(RobotState.CHARGING)).sum()),
     "queue_length": lambda m: int(m.info.station_bound.sum()),
