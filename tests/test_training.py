@@ -108,12 +108,11 @@ def test_checkpoint_runs_as_policy_in_the_model(tmp_path):
     model.close()
 
 
-@pytest.mark.skipif(
-    not (PRETRAINED_DIR / "improved_dqn_paper.pt").is_file(), reason="no pretrained checkpoint"
-)
-def test_shipped_pretrained_checkpoint_loads_by_default():
-    model = RMFSModel(policy="improved_dqn", seed=1, **TINY)
-    assert model.policy.checkpoint_path.endswith("improved_dqn_paper.pt")
+@pytest.mark.parametrize(("algo", "file"), [("improved_dqn", "improved_dqn_paper.pt"), ("dqn", "dqn_paper.pt")])
+def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
+    assert (PRETRAINED_DIR / file).is_file(), f"the package must ship {file}"
+    model = RMFSModel(policy=algo, seed=1, **TINY)
+    assert model.policy.checkpoint_path.endswith(file)
     summary = model.run()
     assert summary["complete"] and summary["invariant_violations"] == 0
     model.close()
