@@ -67,6 +67,7 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
     lines = [id(line) for t in model.tasks.values() for line in t.lines]
     assert len(lines) == len(set(lines)) == s["n_order_lines"] == params["n_tasks"]
     assert all(o.done_s is not None for o in model.info.orders.values())
+    assert s["open_orders"] == 0 and s["n_orders"] == len(model.info.orders)
     # Shelves are home again, nobody carries one.
     assert all(sh.at_home for sh in model.shelves)
     assert all(r.shelf == -1 for r in model.robots)

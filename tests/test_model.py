@@ -147,6 +147,13 @@ def test_poisson_arrivals_and_batching_rules() -> None:
     assert loads["round_robin"] != loads["least_loaded"]
 
 
+def test_an_unfinished_cycle_reports_its_open_orders(small: dict) -> None:
+    model = RMFSModel(seed=1, **small)
+    s = model.run(max_ticks=50)
+    assert not s["complete"] and s["open_tasks"] > 0 and 0 < s["open_orders"] <= s["n_orders"]
+    assert s["completed_tasks"] + s["open_tasks"] == s["n_tasks"]
+
+
 def test_shelf_affinity_merges_lines_into_fewer_trips() -> None:
     cfg = build_config(n_tasks=120, batching="shelf_affinity", seed=3, **{"orders.sku_popularity": "zipf"})
     m = RMFSModel(cfg)
