@@ -13,7 +13,6 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-
 from bench_training import VARIANTS, convergence_episode
 
 
