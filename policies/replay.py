@@ -36,6 +36,9 @@ __all__ = [
 ]
 
 
+_SCAN_NODES = 4096  # tree levels up to this size are searched with one prefix sum (see SumTree.find)
+
+
 class SumTree:
     """A vectorised sum tree over ``capacity`` non-negative priorities.
 
@@ -45,14 +48,16 @@ class SumTree:
     ``arity**l`` nodes starting at offset ``(arity**l - 1) / (arity - 1)``, node ``j`` of level ``l`` has
     the children ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the
     leaves (the priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
-    Search and update cost O(arity * log_arity N) per item.
+    Search and update cost O(arity * log_arity N) per item; a batched search scans the top of the tree
+    (a level of at most 4096 nodes) with one prefix sum, then descends the levels below.
 
     Args:
         capacity: Number of leaves (at least 1).
         arity: Children per node (at least 2).
+        scan_nodes: Largest tree level searched with one prefix sum in :meth:`find` (1: pure descent).
     """
 
-    def __init__(self, capacity: int, arity: int = 16) -> None:
+    def __init__(self, capacity: int, arity: int = 16, scan_nodes: int = _SCAN_NODES) -> None:
         if capacity < 1:
             raise ValueError(f"SumTree: capacity must be >= 1, got {capacity}")
         if arity < 2:
@@ -71,6 +76,7 @@ class SumTree:
         self._blocks = [lv.reshape(-1, self.arity) for lv in self._levels[1:]]
         self.leaf_offset = int(offsets[depth])
         self._leaves = self._levels[-1]
+        self._scan_level = max(lv for lv in range(depth + 1) if sizes[lv] <= max(1, scan_nodes))
         #: Running maximum of every priority ever written (0 before the first write).
         self.max_priority = 0.0
 
@@ -141,11 +147,17 @@ class SumTree:
         if not np.all(np.isfinite(values)):
             raise ValueError("SumTree: query values must be finite")
         shape = values.shape
-        v = np.clip(values.ravel(), 0.0, np.nextafter(total, 0.0))
-        node = np.zeros(v.shape, dtype=np.int64)
+        # The top of the tree, down to the deepest level of at most _SCAN_NODES nodes (a constant), is
+        # searched at once with one prefix sum and a binary search; the levels below are descended.
+        start = self._scan_level
+        prefix_top = np.cumsum(self._levels[start])
+        v = np.clip(values.ravel(), 0.0, np.nextafter(prefix_top[-1], 0.0))
+        node = np.searchsorted(prefix_top, v, side="right")  # first node whose prefix sum exceeds v
+        v -= np.where(node > 0, prefix_top[np.maximum(node - 1, 0)], 0.0)
+        np.maximum(v, 0.0, out=v)
         rows = np.arange(v.size)
         k = self.arity
-        for block in self._blocks:
+        for block in self._blocks[start:]:
             children = block[node]  # (B, arity)
             prefix = np.cumsum(children, axis=1)
             # The first child whose prefix sum exceeds v; it is positive by construction.

@@ -45,11 +45,12 @@ def filled_prioritized(n: int = 10, capacity: int = 16, seed: int = 0, **kwargs)
 # ---------------------------------------------------------------------------------------------- sum tree
 
 
+@pytest.mark.parametrize("scan_nodes", [1, 16, 4096])  # pure descent, mixed, one prefix-sum scan
 @pytest.mark.parametrize("arity", [2, 3, 16])
 @pytest.mark.parametrize("capacity", [1, 2, 5, 8, 13, 64, 300])
-def test_sum_tree_matches_plain_array_after_batched_updates(capacity, arity):
+def test_sum_tree_matches_plain_array_after_batched_updates(capacity, arity, scan_nodes):
     rng = np.random.default_rng(capacity)
-    tree = SumTree(capacity, arity=arity)
+    tree = SumTree(capacity, arity=arity, scan_nodes=scan_nodes)
     plain = np.zeros(capacity)
     for _ in range(200):
         idx = rng.integers(0, capacity, size=rng.integers(1, 2 * capacity + 2))  # many duplicates
