@@ -39,12 +39,23 @@ __all__ = [
 _SCAN_NODES = 4096  # tree levels up to this size are searched with one prefix sum (see SumTree.find)
 
 
+def _default_arity(capacity: int) -> int:
+    """Branching factor in 8..16 with the fewest padded leaves (10 for 10,000: exactly 4 levels)."""
+    def padded(k: int) -> int:
+        n = k
+        while n < capacity:
+            n *= k
+        return n
+
+    return min(range(8, 17), key=lambda k: (padded(k), -k))
+
+
 class SumTree:
     """A vectorised sum tree over ``capacity`` non-negative priorities.
 
-    The tree has branching factor ``arity`` (16 by default: 4 levels for the paper's 10,000 samples, so a
-    batched search or update is a handful of numpy operations per level instead of one per binary
-    level). It is one float64 array ``tree`` holding the levels from the root down: level ``l`` has
+    The tree has branching factor ``arity`` (by default the one in 8..16 with the least padding: 10 for
+    the paper's 10,000 samples, 4 levels, so a batched search or update is a handful of numpy operations
+    per level instead of one per binary level). It is one float64 array ``tree`` holding the levels from the root down: level ``l`` has
     ``arity**l`` nodes starting at offset ``(arity**l - 1) / (arity - 1)``, node ``j`` of level ``l`` has
     the children ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the
     leaves (the priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
@@ -57,9 +68,11 @@ class SumTree:
         scan_nodes: Largest tree level searched with one prefix sum in :meth:`find` (1: pure descent).
     """
 
-    def __init__(self, capacity: int, arity: int = 16, scan_nodes: int = _SCAN_NODES) -> None:
+    def __init__(self, capacity: int, arity: int | None = None, scan_nodes: int = _SCAN_NODES) -> None:
         if capacity < 1:
             raise ValueError(f"SumTree: capacity must be >= 1, got {capacity}")
+        if arity is None:
+            arity = _default_arity(int(capacity))
         if arity < 2:
             raise ValueError(f"SumTree: arity must be >= 2, got {arity}")
         self.capacity = int(capacity)
@@ -110,13 +123,21 @@ class SumTree:
             return
         if not np.all(np.isfinite(priorities)) or np.any(priorities < 0):
             raise ValueError("SumTree: priorities must be finite and >= 0")
+        self._update(indices, priorities)
+
+    def _update(self, indices: np.ndarray, priorities: np.ndarray) -> None:
+        """:meth:`update` without the checks, for callers that guarantee valid input (the replay buffer)."""
         # Last write wins: a stable sort keeps equal indices in write order; keep the last of each run.
-        order = np.argsort(indices, kind="stable")
-        nodes = indices[order]
+        # (Indices from a stratified sample are already sorted, which skips the sort.)
+        if np.all(indices[1:] >= indices[:-1]):
+            nodes, values = indices, priorities
+        else:
+            order = np.argsort(indices, kind="stable")
+            nodes, values = indices[order], priorities[order]
         last = np.ones(nodes.size, dtype=bool)
         last[:-1] = nodes[1:] != nodes[:-1]
         nodes = nodes[last]
-        values = priorities[order][last]
+        values = values[last]
         self._leaves[nodes] = values
         self.max_priority = max(self.max_priority, float(values.max()))
         # Recompute every ancestor as the sum of its children, level by level (duplicates agree).
@@ -146,6 +167,10 @@ class SumTree:
         values = np.asarray(values, dtype=np.float64)
         if not np.all(np.isfinite(values)):
             raise ValueError("SumTree: query values must be finite")
+        return self._find(values)
+
+    def _find(self, values: np.ndarray) -> np.ndarray:
+        """:meth:`find` without the checks (finite values, a positive total)."""
         shape = values.shape
         # The top of the tree, down to the deepest level of at most _SCAN_NODES nodes (a constant), is
         # searched at once with one prefix sum and a binary search; the levels below are descended.
@@ -431,8 +456,8 @@ class PrioritizedReplayBuffer(UniformReplayBuffer):
         total = self.tree.total
         segment = total / batch_size
         values = (np.arange(batch_size) + self.rng.random(batch_size)) * segment
-        indices = self.tree.find(values)
-        prob = self.tree.priorities(indices) / total  # Eq. 14
+        indices = self.tree._find(values)  # values are finite and total > 0 (checked above)
+        prob = self.tree._leaves[indices] / total  # Eq. 14
         weights = (self.size * prob) ** (-self.beta)
         weights /= weights.max()
         self.sample_calls += 1
@@ -445,13 +470,17 @@ class PrioritizedReplayBuffer(UniformReplayBuffer):
             indices: Slots returned in :attr:`ReplaySample.indices`.
             td_errors: ``delta_j = y_j - Q(s_j, a_j)``, same length; only ``|delta|`` matters.
         """
-        indices = np.asarray(indices, dtype=np.int64)
-        if indices.size and indices.max() >= self.size:
+        indices = np.asarray(indices, dtype=np.int64).ravel()
+        if indices.size == 0:
+            return
+        if indices.max() >= self.size or indices.min() < 0:
             raise IndexError("replay: update_priorities got an index of an empty slot")
-        priorities = np.abs(np.asarray(td_errors, dtype=np.float64)) + self.eps  # Eq. 13
-        if priorities.size:
-            self.max_priority = max(self.max_priority, float(priorities.max()))
-        self.tree.update(indices, priorities**self.alpha)  # numerator of Eq. 14
+        priorities = np.abs(np.asarray(td_errors, dtype=np.float64)).ravel() + self.eps  # Eq. 13
+        if priorities.shape != indices.shape or not np.all(np.isfinite(priorities)):
+            raise ValueError("replay: td_errors must be finite and match indices")
+        self.max_priority = max(self.max_priority, float(priorities.max()))
+        powered = priorities if self.alpha == 1.0 else priorities**self.alpha  # numerator of Eq. 14
+        self.tree._update(indices, powered)
 
     def state_dict(self) -> dict[str, Any]:
         """Return a deep copy of the buffer, including the sum tree and the annealing counter."""
