@@ -38,9 +38,9 @@ class Layer:
     def step(self) -> None:
         """Activate this layer's agents (timed, and the bus messages it caused remembered)."""
         t0 = time.perf_counter()
-        first = self.model.bus._seq
+        first = self.model.bus.sent
         self._step()
-        self.last_events = (first + 1, self.model.bus._seq)
+        self.last_events = (first + 1, self.model.bus.sent)
         self.seconds += time.perf_counter() - t0
 
     def _step(self) -> None:

@@ -150,6 +150,11 @@ class MessageBus:
             out.append(m)
         return out
 
+    @property
+    def sent(self) -> int:
+        """Messages published so far (the sequence number of the latest one)."""
+        return self._seq
+
     def __len__(self) -> int:
         return len(self._history)
 

@@ -96,20 +96,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = build_scenario(args)
     model = RMFSModel(cfg, checkpoint=args.checkpoint)
     bar = None
-    if not args.quiet and sys.stderr.isatty() or args.progress:
+    if args.progress or (not args.quiet and sys.stderr.isatty()):
         from tqdm import tqdm
 
-        bar = tqdm(total=len(model.order_processing.pending), unit="order", desc="orders", file=sys.stderr)
+        bar = tqdm(total=cfg.orders.n_tasks, unit="task", desc="tasks", file=sys.stderr)
 
     def progress(m) -> None:
         if bar is not None:
-            bar.total = max(bar.total, len(m.tasks))
+            if m.order_processing.all_released:
+                bar.total = len(m.tasks)  # merged order lines make fewer tasks than lines
             bar.set_description(f"t={m.time_s:.0f}s tasks")
             bar.n = m.picking.completed
             bar.refresh()
 
-    if bar is not None:
-        bar.total = cfg.orders.n_tasks
     if args.animate:
         from rmfs_agents.animate import animate
 

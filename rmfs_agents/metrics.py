@@ -79,7 +79,7 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "conflicts": int(picking.conflicts),
         "infeasible_accepts": int(picking.infeasible),
         "decision_ms_per_epoch": float(1000 * picking.decision_seconds / max(1, picking.epochs)),
-        "messages": int(model.bus._seq),
+        "messages": int(model.bus.sent),
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
         **_bound_and_gap(model, float(makespan)),

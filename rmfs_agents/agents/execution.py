@@ -110,11 +110,6 @@ class RobotAgent(CellAgent):
 
     # ----------------------------------------------------------------------------- helpers
     @property
-    def free(self) -> bool:
-        """f_i: whether the robot may be offered a task."""
-        return self.state in FREE_STATES and self.battery >= self.model.config.energy.threshold_pct
-
-    @property
     def priority(self) -> tuple[bool, int]:
         """Right of way in a conflict (higher wins): loaded robots first, then the lower id."""
         return (self.shelf >= 0, -self.idx)
