@@ -197,6 +197,8 @@ class RMFSModel(mesa.Model):
                 progress(self)
         if self.running:
             self._finish()
+        if progress is not None:
+            progress(self)
         return self.summary()
 
     def check_invariants(self) -> None:
