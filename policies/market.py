@@ -451,20 +451,21 @@ class SequencePlanner(BasePolicy):
             home = int(layout.shelf_cells[task.shelf])
             back = task.return_cells * tick
             pick = model.pick_seconds(task)
-            path = len(robot.path) * tick
+            left = robot.remaining_cells
+            path = left * tick
             left_s, loaded_cells, lifts = {
                 RobotState.TO_SHELF: (path + lift + task.carry_cells * tick + pick + back + down,
                                       task.carry_cells + task.return_cells, 2),
                 RobotState.LIFTING: (robot.timer * tick + task.carry_cells * tick + pick + back + down,
                                      task.carry_cells + task.return_cells, 1),
-                RobotState.CARRYING: (path + pick + back + down, len(robot.path) + task.return_cells, 1),
+                RobotState.CARRYING: (path + pick + back + down, left + task.return_cells, 1),
                 RobotState.QUEUEING: (self._station_wait(robot) + pick + back + down, task.return_cells, 1),
                 RobotState.PICKING: (self._station_wait(robot) + back + down, task.return_cells, 1),
                 RobotState.HOLDING: (back + down, task.return_cells, 1),
-                RobotState.RETURNING: (path + down, len(robot.path), 1),
+                RobotState.RETURNING: (path + down, left, 1),
                 RobotState.SETTING_DOWN: (robot.timer * tick, 0, 0),
             }[st]
-            unloaded = len(robot.path) if st is RobotState.TO_SHELF else 0
+            unloaded = left if st is RobotState.TO_SHELF else 0
             need = unloaded * e.move_pct + loaded_cells * e.move_loaded_pct + lifts * e.lift_pct
             if robot.battery - need < thr:
                 continue  # it will go charging after this task

@@ -40,11 +40,15 @@ class Topic(StrEnum):
     CHARGING_STARTED = "charging_started"
     CHARGING_DONE = "charging_done"
     CONGESTION_UPDATE = "congestion_update"
-    DEADLOCK = "deadlock"
-    MAKE_WAY = "make_way"
+    LIVELOCK = "livelock"
     ROBOT_FAULT = "robot_fault"
     ROBOT_REPAIRED = "robot_repaired"
-    ROBOT_STATE = "robot_state"
+    TASK_RELEASED = "task_released"
+    TASK_REROUTED = "task_rerouted"
+    STATION_CLOSED = "station_closed"
+    STATION_OPENED = "station_opened"
+    CHARGER_DOWN = "charger_down"
+    CHARGER_UP = "charger_up"
     CYCLE_COMPLETE = "cycle_complete"
 
 

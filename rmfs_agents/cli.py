@@ -3,6 +3,10 @@
 ``rmfs run`` runs one allocation cycle and prints the KPIs; ``rmfs train``, ``rmfs compare`` and
 ``rmfs viz`` train the learning policies, compare policies and start the teaching app. Bad input
 exits with status 2 and one readable paragraph (no traceback); nothing already written is lost.
+
+Exit statuses: 0 success; 2 bad input (:data:`EXIT_USAGE`); 3 ``rmfs run`` whose cycle did not
+complete, because it hit ``max_ticks`` or stalled (:data:`EXIT_INCOMPLETE`): the KPIs and ``--json``
+are still written, and one paragraph on stderr says what was left undone.
 """
 
 from __future__ import annotations
@@ -14,6 +18,11 @@ from pathlib import Path
 from typing import Any
 
 EXIT_USAGE = 2
+EXIT_INCOMPLETE = 3
+
+#: Settings that do not change the scenario (the warehouse, fleet and orders): ``--set`` on these,
+#: like ``--seed`` and ``--policy``, still runs the "paper scenario" in the run header.
+NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
 
 
 class CLIError(Exception):
@@ -51,6 +60,29 @@ def build_scenario(args: argparse.Namespace):
     return build_config(None, **overrides)
 
 
+def scenario_label(args: argparse.Namespace) -> str:
+    """The scenario's name in the ``rmfs run`` header.
+
+    ``"paper scenario"`` when nothing changed the paper's scenario (no ``--config``, no ``--set``
+    other than seed or policy; ``--seed``, ``--policy`` and ``--checkpoint`` never count), else
+    ``"custom scenario (...)"`` naming the config file and the overrides, in the order given.
+
+    Args:
+        args: The parsed ``rmfs run`` arguments.
+
+    Returns:
+        The label, e.g. ``"custom scenario (from big.toml, n_robots=40, n_tasks=200)"``.
+    """
+    parts = []
+    if getattr(args, "config", None):
+        parts.append(f"from {Path(args.config).name}")
+    for pair in getattr(args, "set", None) or []:
+        key, _, value = pair.partition("=")
+        if key.strip() not in NON_SCENARIO_KEYS:
+            parts.append(f"{key.strip()}={value.strip()}")
+    return f"custom scenario ({', '.join(parts)})" if parts else "paper scenario"
+
+
 def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
     p.add_argument("--config", metavar="FILE", help="scenario file (.toml, .yaml or .json); default: the paper's scenario")
     if policy:
@@ -63,38 +95,80 @@ def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
     )
 
 
+def _seconds(x: Any, missing: str = "n/a") -> str:
+    return missing if x is None or x != x else f"{x:.0f} s"
+
+
 def _kpi_table(summary: dict[str, Any]) -> str:
+    complete = summary.get("complete", True)
+    throughput = (f"{summary['throughput_tasks_per_h']:.1f} tasks/h, "
+                  f"{summary['throughput_lines_per_h']:.1f} lines/h")
+    if not complete:
+        throughput += f" (over the elapsed {_seconds(summary.get('elapsed_s'))})"
+    status = "complete" if complete else f"INCOMPLETE ({summary.get('incomplete_reason') or 'tasks open'})"
     rows = [
         ("policy", summary["policy"]),
         ("seed", summary["seed"]),
         ("robots / stations", f"{summary['n_robots']} / {summary['n_stations']}"),
+        ("cycle", status),
         ("tasks done", f"{summary['completed_tasks']} / {summary['n_tasks']} ({summary['n_order_lines']} order lines)"),
-        ("makespan", f"{summary['makespan_s']:.0f} s"),
-        ("throughput", f"{summary['throughput_tasks_per_h']:.1f} tasks/h, {summary['throughput_lines_per_h']:.1f} lines/h"),
+        ("makespan", _seconds(summary["makespan_s"], "n/a (incomplete)")),
+        ("throughput", throughput),
         ("task cycle time", f"mean {summary['cycle_time_mean_s']:.0f} s, p95 {summary['cycle_time_p95_s']:.0f} s"),
         ("robot utilisation", f"{100 * summary['utilisation']:.1f} %"),
         ("station idle share", f"{100 * summary['station_idle_share']:.1f} %"),
         ("distance / energy", f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery"),
         ("charging events", summary["charging_events"]),
         ("total revenue (Eq. 7)", f"{summary['total_revenue']:.2f}"),
-        ("waits / replans / deadlocks", f"{summary['waits']} / {summary['replans']} / {summary['deadlocks']}"),
+        ("waits / livelocks", f"{summary['waits']} / {summary.get('livelocks', 0)}"),
         ("conflicts", summary["conflicts"]),
         ("decision time", f"{summary['decision_ms_per_epoch']:.3f} ms per epoch ({summary['decision_epochs']} epochs)"),
         ("invariant violations", summary["invariant_violations"]),
         ("wall time", f"{summary['wall_s']:.2f} s"),
     ]
     if "lower_bound_s" in summary:
-        rows.insert(5, ("lower bound / gap", f"{summary['lower_bound_s']:.0f} s / {100 * summary['gap']:.1f} %"))
+        gap = summary.get("gap")
+        gap_text = "n/a" if gap is None or gap != gap else f"{100 * gap:.1f} %"
+        rows.insert(6, ("lower bound / gap", f"{_seconds(summary['lower_bound_s'])} / {gap_text}"))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
+def incomplete_paragraph(summary: dict[str, Any]) -> str:
+    """One paragraph saying in words what an incomplete cycle left undone (for stderr).
+
+    Args:
+        summary: A KPI summary (:func:`rmfs_agents.metrics.compute_summary`) with ``complete`` false.
+
+    Returns:
+        E.g. ``"incomplete cycle: 44 of 180 tasks done, 136 open, 12 orders open; stalled: no task
+        finished for 6000 s. ..."``, on one line.
+    """
+    reason = summary.get("incomplete_reason") or "the run stopped with tasks open"
+    return (
+        f"rmfs run: incomplete cycle: {summary['completed_tasks']} of {summary['n_tasks']} tasks done, "
+        f"{summary['open_tasks']} open, {summary['open_orders']} of {summary['n_orders']} orders open; "
+        f"{reason} (after {_seconds(summary.get('elapsed_s'))}, {summary['ticks']} ticks). No makespan "
+        f"or lower-bound gap is reported; throughput is over the elapsed time. Exit status {EXIT_INCOMPLETE}."
+    )
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    """``rmfs run``: one allocation cycle."""
+    """``rmfs run``: one allocation cycle.
+
+    Args:
+        args: The parsed arguments.
+
+    Returns:
+        0 when the cycle completed; :data:`EXIT_INCOMPLETE` when it hit ``max_ticks`` or stalled (the
+        KPI table and ``--json`` are still written, and a paragraph on stderr says what is undone).
+    """
     from rmfs_agents.model import RMFSModel
 
     cfg = build_scenario(args)
     model = RMFSModel(cfg, checkpoint=args.checkpoint)
+    if not args.quiet:
+        print(f"rmfs run: {scenario_label(args)}, {cfg.policy} policy, seed {cfg.seed}", flush=True)
     bar = None
     if args.progress or (not args.quiet and sys.stderr.isatty()):
         from tqdm import tqdm
@@ -122,8 +196,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2))
     if not args.quiet:
-        print(f"rmfs run: {cfg.name} scenario, {summary['policy']} policy")
-        print(_kpi_table(summary))
+        print(_kpi_table(summary), flush=True)
+    if not summary["complete"]:
+        print(incomplete_paragraph(summary), file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0
 
 
@@ -180,6 +256,13 @@ def make_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     r = sub.add_parser("run", help="run one allocation cycle and print its KPIs")
     _add_scenario_args(r)
+    r.description = (
+        "Run one allocation cycle and print its KPIs. The header names the scenario: 'paper scenario' "
+        "unless --config or a --set (other than seed or policy) changed it, then 'custom scenario (...)' "
+        "listing the file and the overrides; --seed and --policy do not change the scenario. Exit status "
+        f"0: the cycle completed; {EXIT_INCOMPLETE}: it did not (hit max_ticks or stalled), the KPIs and "
+        f"--json are still written and stderr says what was left undone; {EXIT_USAGE}: bad input."
+    )
     r.add_argument("--checkpoint", metavar="PATH", help="checkpoint of a learning policy (improved_dqn, dqn)")
     r.add_argument("--json", metavar="PATH", help="also write the KPI summary as JSON")
     r.add_argument("--animate", metavar="GIF", help="write an animation of the run (matplotlib + Pillow)")
@@ -187,7 +270,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--frames", type=int, default=300, help="animation frames at most (default 300)")
     r.add_argument("--every", type=int, default=10, help="model steps per animation frame (default 10)")
     r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
-    r.add_argument("--quiet", action="store_true", help="print nothing (use with --json)")
+    r.add_argument("--quiet", action="store_true", help="print nothing on stdout (use with --json); an incomplete cycle is still reported on stderr")
     r.set_defaults(func=cmd_run)
     pol = sub.add_parser("policies", help="list the registered allocation policies")
     pol.set_defaults(func=cmd_policies)

@@ -6,11 +6,18 @@ Every (policy, order size, seed) combination runs through ``mesa.batch_run`` on
 serial run. Outputs in ``out_dir``:
 
 * ``runs.csv``: one tidy row per run (policy, n_tasks, seed, makespan, bound, gap, throughput,
-  revenue, utilisation, conflicts, invariant violations, wall time);
+  revenue, utilisation, conflicts, livelocks, invariant violations, complete, stalled, the reason
+  an incomplete run stopped, steps, wall time);
 * ``summary.csv`` and ``summary.md``: mean and 95 % confidence interval (t distribution) per policy
   and order size, and the paired difference against the reference policy (``market``) with the
   paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI;
 * ``figure8.png``: completion time against order size, one line per policy, CI bands, the bound.
+
+Incomplete runs (a cycle that hit ``max_ticks`` or stalled) have no makespan: ``runs.csv`` leaves
+their ``makespan_s`` and ``gap`` empty, and every per-cycle statistic of the summary (makespan, gap,
+throughput, revenue, utilisation, conflicts, the paired differences) is over the complete runs
+only. Each summary row counts them (``incomplete``), and a warning naming them is printed and
+written to ``summary.md``.
 
 Python::
 
@@ -26,6 +33,7 @@ import argparse
 import csv
 import itertools
 import math
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,11 +43,12 @@ import numpy as np
 #: Columns of ``runs.csv``.
 RUN_COLUMNS = [
     "policy", "n_tasks", "seed", "makespan_s", "bound_s", "gap", "throughput_tasks_per_h", "revenue",
-    "utilisation", "conflicts", "invariant_violations", "complete", "steps", "wall_s",
+    "utilisation", "conflicts", "livelocks", "invariant_violations", "complete", "stalled", "incomplete_reason",
+    "steps", "wall_s",
 ]
 #: Columns of ``summary.csv``.
 SUMMARY_COLUMNS = [
-    "policy", "n_tasks", "n", "makespan_mean", "makespan_ci95", "bound_mean", "gap_mean", "gap_ci95",
+    "policy", "n_tasks", "n", "incomplete", "makespan_mean", "makespan_ci95", "bound_mean", "gap_mean", "gap_ci95",
     "throughput_mean", "revenue_mean", "utilisation_mean", "conflicts_mean", "reference", "diff_mean",
     "diff_ci95", "improvement_mean", "improvement_ci95", "improvement_of_means",
 ]
@@ -103,25 +112,42 @@ def _release_models() -> None:
         m.close()
 
 
-def _tidy(rows: list[dict[str, Any]], params: dict[str, list[Any]], bounds: dict[tuple[int, int], float]
-          ) -> list[dict[str, Any]]:
+def _float_or_none(x: Any) -> float | None:
+    """``x`` as a float; ``None`` for a missing value (``None`` or NaN)."""
+    if x is None:
+        return None
+    x = float(x)
+    return None if x != x else x
+
+
+def _tidy(rows: list[dict[str, Any]], params: dict[str, list[Any]], bounds: dict[tuple[int, int], float],
+          max_steps: int | None = None) -> list[dict[str, Any]]:
+    """One row per run, sorted by run; an incomplete run gets no makespan and no gap (``None``)."""
     by_run = _kwargs_by_run(params)
     out = []
     for row in sorted(rows, key=lambda r: r["RunId"]):
         kw = by_run[row["RunId"]]  # the parameters (a reporter may shadow a parameter's name in the row)
         n, s = int(kw["n_tasks"]), int(kw["seed"])
-        makespan = float(row["makespan_s"])
         bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
         complete = bool(row.get("complete", True))
-        gap = makespan / bound - 1 if complete and bound > 0 else float("nan")
+        makespan = _float_or_none(row.get("makespan_s")) if complete else None
+        gap = makespan / bound - 1 if makespan is not None and bound > 0 else None
+        reason = None
+        if not complete:
+            reason = row.get("incomplete_reason") or "stopped with tasks open"
+            if reason.startswith("still running") and max_steps is not None:
+                reason = f"stopped by the step limit max_steps = {max_steps}"
         out.append({
             "policy": kw["policy"], "n_tasks": n, "seed": s, "makespan_s": makespan, "bound_s": bound, "gap": gap,
             "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
             "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
             "utilisation": float(row.get("utilisation", float("nan"))),
             "conflicts": int(row.get("conflicts", 0)),
+            "livelocks": int(row.get("livelocks", 0)),
             "invariant_violations": int(row.get("invariant_violations", 0)),
             "complete": complete,
+            "stalled": bool(row.get("stalled", False)),
+            "incomplete_reason": reason,
             "steps": int(row["Step"]) + 1,
             "wall_s": float(row.get("wall_s", float("nan"))),
         })
@@ -134,6 +160,17 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
     The paired comparison matches runs by seed: ``diff = T_ref - T_policy`` and the paper's
     picking-efficiency improvement ``(T_ref - T_policy) / T_ref``, each with its mean and CI over seeds;
     ``improvement_of_means`` is ``(mean T_ref - mean T_policy) / mean T_ref``.
+
+    Incomplete runs (``complete`` false) have no makespan: they are counted in ``incomplete`` (``n``
+    counts every run) and left out of every per-cycle statistic; a seed enters the paired comparison
+    only when both its runs are complete. The lower bound, a property of the scenario, is over all runs.
+
+    Args:
+        runs: Tidy run rows (as in ``runs.csv``); rows without ``complete`` count as complete.
+        reference: The policy of the paired differences (the first policy if it is absent).
+
+    Returns:
+        One row per policy and order size, with the :data:`SUMMARY_COLUMNS`.
     """
     policies = list(dict.fromkeys(r["policy"] for r in runs))
     if reference not in policies:
@@ -148,10 +185,11 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
             rs = cell.get((p, n))
             if not rs:
                 continue
-            vals = list(rs.values())
+            every = list(rs.values())
+            vals = [v for v in every if _complete(v)]
             m, mci = t_interval([v["makespan_s"] for v in vals])
-            g, gci = t_interval([v["gap"] for v in vals])
-            seeds = sorted(set(rs) & set(ref))
+            g, gci = t_interval([_nan(v["gap"]) for v in vals])
+            seeds = sorted(s for s in set(rs) & set(ref) if _complete(rs[s]) and _complete(ref[s]))
             diff = [ref[s]["makespan_s"] - rs[s]["makespan_s"] for s in seeds]
             imp = [d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0]
             d, dci = t_interval(diff)
@@ -159,8 +197,9 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
             ref_mean = float(np.mean([ref[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
             pol_mean = float(np.mean([rs[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
             out.append({
-                "policy": p, "n_tasks": n, "n": len(vals), "makespan_mean": m, "makespan_ci95": mci,
-                "bound_mean": t_interval([v["bound_s"] for v in vals])[0], "gap_mean": g, "gap_ci95": gci,
+                "policy": p, "n_tasks": n, "n": len(every), "incomplete": len(every) - len(vals),
+                "makespan_mean": m, "makespan_ci95": mci,
+                "bound_mean": t_interval([v["bound_s"] for v in every])[0], "gap_mean": g, "gap_ci95": gci,
                 "throughput_mean": t_interval([v["throughput_tasks_per_h"] for v in vals])[0],
                 "revenue_mean": t_interval([v["revenue"] for v in vals])[0],
                 "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
@@ -172,28 +211,71 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
     return out
 
 
+def _complete(run: dict[str, Any]) -> bool:
+    return bool(run.get("complete", True)) and run.get("makespan_s") is not None
+
+
+def _nan(x: Any) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def incomplete_warning(runs: list[dict[str, Any]]) -> str | None:
+    """A one-paragraph warning naming the incomplete runs per policy and order size (``None``: none).
+
+    Args:
+        runs: Tidy run rows (as in ``runs.csv``).
+
+    Returns:
+        E.g. ``"warning: 2 of 12 runs did not complete and are left out of the makespan statistics:
+        greedy, 300 tasks: 2 (seed 1: hit max_ticks = 200000; seed 4: ...)."``, or ``None``.
+    """
+    bad = [r for r in runs if not _complete(r)]
+    if not bad:
+        return None
+    cells: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for r in bad:
+        cells.setdefault((r["policy"], r["n_tasks"]), []).append(r)
+    parts = []
+    for (p, n), rs in cells.items():
+        why = "; ".join(f"seed {r['seed']}: {r.get('incomplete_reason') or 'incomplete'}" for r in rs)
+        parts.append(f"{p}, {n} tasks: {len(rs)} ({why})")
+    return (f"warning: {len(bad)} of {len(runs)} runs did not complete and are left out of the makespan "
+            f"statistics (and of every other per-cycle mean): {'; '.join(parts)}.")
+
+
 def _fmt(x: Any, digits: int = 1, pct: bool = False) -> str:
-    if isinstance(x, float) and x != x:
+    if x is None or (isinstance(x, float) and x != x):
         return "-"
     if pct:
         return f"{100 * x:.{digits}f} %"
     return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
 
 
-def summary_markdown(summary: list[dict[str, Any]]) -> str:
-    """The summary as a markdown table (mean +- 95 % CI half-width)."""
+def summary_markdown(summary: list[dict[str, Any]], warning: str | None = None) -> str:
+    """The summary as a markdown table (mean +- 95 % CI half-width).
+
+    Args:
+        summary: Rows of :func:`summarise`.
+        warning: A paragraph printed under the table (:func:`incomplete_warning`), if any.
+
+    Returns:
+        The markdown text.
+    """
     ref = summary[0]["reference"] if summary else "market"
     lines = [
-        f"| policy | tasks | n | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
+        f"| policy | tasks | n | incomplete | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
         f"improvement vs {ref} (95 % CI) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in summary:
         lines.append(
-            f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
+            f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {r.get('incomplete', 0)} | "
+            f"{_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
             f"{_fmt(r['bound_mean'])} | {_fmt(r['gap_mean'], pct=True)} | {_fmt(r['diff_mean'])} +- "
             f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- {_fmt(r['improvement_ci95'], 2, True)} |"
         )
+    if warning:
+        lines += ["", f"**{warning}**"]
     return "\n".join(lines) + "\n"
 
 
@@ -262,7 +344,8 @@ def run_compare(
         reference: The policy the paired differences are taken against.
 
     Returns:
-        ``{"runs": [...], "summary": [...], "markdown": str, "files": {name: path}}``.
+        ``{"runs": [...], "summary": [...], "markdown": str, "warning": str | None, "files": {name: path}}``;
+        ``warning`` names the incomplete runs (left out of the makespan statistics), ``None`` if none.
     """
     from mesa.batchrunner import batch_run
 
@@ -285,9 +368,10 @@ def run_compare(
     if jobs == 1:
         _release_models()
     bounds = {} if rows and "lower_bound_s" in rows[0] else _bounds(tasks, seeds, base)
-    runs = _tidy(rows, params, bounds)
+    runs = _tidy(rows, params, bounds, limit)
     summary = summarise(runs, reference)
-    md = summary_markdown(summary)
+    warning = incomplete_warning(runs)
+    md = summary_markdown(summary, warning)
     files: dict[str, Path] = {}
     if out_dir is not None:
         out = Path(out_dir)
@@ -298,7 +382,7 @@ def run_compare(
         _write_csv(files["summary"], summary, SUMMARY_COLUMNS)
         files["markdown"].write_text(md)
         plot_figure8(summary, files["figure"])
-    return {"runs": runs, "summary": summary, "markdown": md, "files": files}
+    return {"runs": runs, "summary": summary, "markdown": md, "warning": warning, "files": files}
 
 
 def _int_list(text: str) -> list[int]:
@@ -344,4 +428,6 @@ def compare_main(argv: list[str]) -> int:
                       progress=not args.no_progress, max_steps=args.max_steps, reference=args.reference)
     print(res["markdown"], end="")
     print(f"wrote {', '.join(str(p) for p in res['files'].values())}")
+    if res["warning"]:
+        print(f"rmfs compare: {res['warning']}", file=sys.stderr)
     return 0

@@ -62,22 +62,16 @@ class FleetConfig(_Strict):
     Attributes:
         n_robots: Number of robots I.
         positions: Start cells; ``None`` places them by rule (the paper's parking column when it fits).
-        speed_cells_per_tick: Cells per tick (1 cell = 1 m, 1 tick = 1 s: about 1 m/s, a Kiva-class robot).
         lift_s: Seconds to lift a shelf.
         set_down_s: Seconds to set a shelf down.
-        fault_rate_per_h: Random faults per robot-hour (0 disables faults).
-        repair_s: Seconds a faulted robot stands still.
-        wait_patience: Ticks a blocked robot waits before it replans around the blockage.
+
+    A robot drives one cell (1 m) per tick (1 s by default): about 1 m/s, a Kiva-class robot.
     """
 
     n_robots: int = Field(10, gt=0, le=20000)
     positions: list[Cell] | None = None
-    speed_cells_per_tick: int = Field(1, ge=1, le=1)
     lift_s: float = Field(3.0, ge=0, le=600)
     set_down_s: float = Field(3.0, ge=0, le=600)
-    fault_rate_per_h: float = Field(0.0, ge=0, le=100)
-    repair_s: float = Field(120.0, ge=0, le=86400)
-    wait_patience: int = Field(3, ge=1, le=1000)
 
 
 class StationConfig(_Strict):
@@ -88,14 +82,15 @@ class StationConfig(_Strict):
         positions: Station cells; ``None`` places them by rule (the paper's (2,37) ... (22,37) when they fit).
         pick_s_per_item: Picker seconds per item.
         pick_setup_s: Picker seconds per shelf presentation (scan, confirm).
-        buffer: Robots the station's queue lane holds (the one being picked included).
+        queue_length: Cells of the queue lane in front of each station (robots wait there in single
+            file, one per cell; the one being picked stands on the station cell).
     """
 
     n_stations: int = Field(6, gt=0, le=2000)
     positions: list[Cell] | None = None
     pick_s_per_item: float = Field(10.0, gt=0, le=3600)
     pick_setup_s: float = Field(2.0, ge=0, le=3600)
-    buffer: int = Field(4, ge=1, le=100)
+    queue_length: int = Field(2, ge=0, le=50)
 
 
 class EnergyConfig(_Strict):
@@ -113,7 +108,7 @@ class EnergyConfig(_Strict):
         lift_pct: Battery per lift or set-down.
         idle_pct_per_s: Battery per second standing.
         charge_pct_per_s: Charging rate.
-        charger_buffer: Robots a charger's queue lane holds (the one charging included).
+        charger_queue_length: Cells of the queue lane in front of each charger (one robot per cell).
         energy_margin: A task is feasible if B_i >= margin * (G_k + energy to the nearest charger
             afterwards): Eq. 4 with room for detours and waits, so that energy never reaches zero.
     """
@@ -129,7 +124,7 @@ class EnergyConfig(_Strict):
     lift_pct: float = Field(0.05, ge=0, le=100)
     idle_pct_per_s: float = Field(0.0005, ge=0, le=100)
     charge_pct_per_s: float = Field(0.1, gt=0, le=100)
-    charger_buffer: int = Field(3, ge=1, le=100)
+    charger_queue_length: int = Field(2, ge=0, le=50)
     energy_margin: float = Field(1.25, ge=1, le=10)
 
     @model_validator(mode="after")
@@ -191,6 +186,61 @@ class OrderConfig(_Strict):
             if getattr(self, lo) > getattr(self, hi):
                 raise ValueError(f"{lo} ({getattr(self, lo)}) must not exceed {hi} ({getattr(self, hi)})")
         return self
+
+
+class TrafficConfig(_Strict):
+    """The motion layer (see ``rmfs_agents/traffic.py`` and ``docs/architecture.md``).
+
+    Attributes:
+        watchdog_s: A moving robot that has not come closer to its goal for this long, and is not
+            waiting behind a robot at work or in a queue lane, is reported as a livelock and resolved.
+        stall_s: A cycle in which no task finishes for this long (while tasks are open) is stalled:
+            it ends with ``complete = false``.
+    """
+
+    watchdog_s: float = Field(600.0, gt=0, le=1e7)
+    stall_s: float = Field(6000.0, gt=0, le=1e8)
+
+
+class ChargerOutage(_Strict):
+    """A charger out of service from ``start_s`` for ``duration_s`` seconds."""
+
+    charger: int = Field(ge=0)
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+
+
+class StationClosure(_Strict):
+    """A picking station closed from ``start_s`` for ``duration_s`` seconds."""
+
+    station: int = Field(ge=0)
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+
+
+class OrderBurst(_Strict):
+    """Extra orders with ``n_lines`` order lines in total, all arriving at ``start_s``."""
+
+    start_s: float = Field(ge=0)
+    n_lines: int = Field(gt=0, le=1_000_000)
+
+
+class FaultConfig(_Strict):
+    """Disturbances, all off by default.
+
+    Attributes:
+        robot_rate_per_h: Robot breakdowns per robot-hour (exponential, constant over a run; 0: none).
+        robot_repair_s: Seconds a broken robot stands still before it works again.
+        charger_outages: Chargers out of service for a while.
+        station_closures: Picking stations closed for a while; their tasks move to open stations.
+        order_bursts: Extra orders arriving at once.
+    """
+
+    robot_rate_per_h: float = Field(0.0, ge=0, le=100)
+    robot_repair_s: float = Field(120.0, ge=0, le=86400)
+    charger_outages: list[ChargerOutage] = Field(default_factory=list)
+    station_closures: list[StationClosure] = Field(default_factory=list)
+    order_bursts: list[OrderBurst] = Field(default_factory=list)
 
 
 class RewardConfig(_Strict):
@@ -274,6 +324,8 @@ class ScenarioConfig(_Strict):
         stations: Picking stations.
         energy: Battery and charging.
         orders: Orders and tasks.
+        traffic: The motion layer's watchdog and stall limits.
+        faults: Robot breakdowns, charger outages, station closures, order bursts.
         reward: Eq. 7 parameters.
         training: Learning-policy hyperparameters (Table 1).
         history_size: Messages the bus keeps for inspection.
@@ -292,6 +344,8 @@ class ScenarioConfig(_Strict):
     stations: StationConfig = Field(default_factory=StationConfig)
     energy: EnergyConfig = Field(default_factory=EnergyConfig)
     orders: OrderConfig = Field(default_factory=OrderConfig)
+    traffic: TrafficConfig = Field(default_factory=TrafficConfig)
+    faults: FaultConfig = Field(default_factory=FaultConfig)
     reward: RewardConfig = Field(default_factory=RewardConfig)
     training: TrainingConfig = Field(default_factory=TrainingConfig)
     history_size: int = Field(5000, ge=0, le=10_000_000)
@@ -306,6 +360,20 @@ class ScenarioConfig(_Strict):
         if v not in known:
             raise ValueError(f"unknown policy {v!r}; known policies: {', '.join(known)}")
         return v
+
+    @model_validator(mode="after")
+    def _fault_targets(self) -> ScenarioConfig:
+        for i, o in enumerate(self.faults.charger_outages):
+            if o.charger >= self.energy.n_chargers:
+                raise ValueError(
+                    f"faults.charger_outages[{i}].charger = {o.charger}: there are {self.energy.n_chargers} chargers"
+                )
+        for i, c in enumerate(self.faults.station_closures):
+            if c.station >= self.stations.n_stations:
+                raise ValueError(
+                    f"faults.station_closures[{i}].station = {c.station}: there are {self.stations.n_stations} stations"
+                )
+        return self
 
     # ----------------------------------------------------------------------------------- I/O
     def to_dict(self) -> dict[str, Any]:
@@ -398,7 +466,8 @@ FLAT_OVERRIDES: dict[str, str] = {
     "alpha": "reward.alpha",
     "beta": "reward.beta",
     "pick_s_per_item": "stations.pick_s_per_item",
-    "fault_rate_per_h": "fleet.fault_rate_per_h",
+    "fault_rate_per_h": "faults.robot_rate_per_h",
+    "queue_length": "stations.queue_length",
     "episodes": "training.episodes",
     "utilitarian": "training.utilitarian",
     "prioritized": "training.prioritized",

@@ -1,13 +1,20 @@
 """KPIs of a run, as warehouse engineers and the paper name them.
 
 * ``makespan_s``: time until every task of the cycle is done, shelves back home (the paper's
-  "total task allocation time", Fig. 8);
-* throughput in tasks/h and order lines/h; task cycle time (created -> done) mean and p95;
+  "total task allocation time", Fig. 8); ``None`` for an incomplete cycle;
+* ``complete``, ``stalled`` and ``incomplete_reason``: whether the cycle finished, and if not, why
+  (it hit ``max_ticks``, or it stalled: no task finished for ``traffic.stall_s`` seconds);
+* throughput in tasks/h and order lines/h, over the makespan of a complete cycle and over the elapsed
+  time ``elapsed_s`` of an incomplete one (``throughput_over`` names which); task cycle time
+  (created -> done) mean and p95;
 * robot utilisation (share of robot-time in task states) and time by state; distance; energy;
   charging events; station idle share;
 * total revenue (sum of Eq. 7 over executed assignments);
-* waits, replans and deadlocks; decision epochs, conflicts, wall time per decision;
+* waits and livelocks; decision epochs, conflicts, wall time per decision;
 * invariant violations (must be zero).
+
+An incomplete cycle never reports a makespan or an optimality gap (the time of its last finished task
+is not the time to finish the cycle); its lower bound ``lower_bound_s`` is still reported.
 """
 
 from __future__ import annotations
@@ -25,14 +32,51 @@ if TYPE_CHECKING:
     from rmfs_agents.model import RMFSModel
 
 
+def incomplete_reason(model: RMFSModel) -> str | None:
+    """Why the model's cycle is not complete, in a short sentence; ``None`` when it is complete.
+
+    Args:
+        model: The model, finished or not.
+
+    Returns:
+        ``None`` for a complete cycle; else, e.g., ``"stalled: no task finished for 6000 s"``,
+        ``"hit max_ticks = 200000"``, or, for a run stopped earlier by its caller or still going,
+        ``"stopped after 50 ticks, before the cycle completed"``.
+    """
+    if model.cycle_complete:
+        return None
+    if getattr(model, "stalled", False):
+        stall_s = getattr(getattr(model.config, "traffic", None), "stall_s", None)
+        if stall_s is None:
+            return "stalled: no task finished any more"
+        return f"stalled: no task finished for {stall_s:.0f} s"
+    if model.steps >= model.config.max_ticks:
+        return f"hit max_ticks = {model.config.max_ticks}"
+    if getattr(model, "finished", False):
+        return f"stopped after {model.steps} ticks, before the cycle completed"
+    return f"still running at tick {model.steps}"
+
+
 def compute_summary(model: RMFSModel) -> dict[str, Any]:
-    """The KPI dictionary of ``model`` (JSON-serialisable)."""
+    """The KPI dictionary of ``model`` (JSON-serialisable).
+
+    Args:
+        model: The model, usually after :meth:`~rmfs_agents.model.RMFSModel.run`.
+
+    Returns:
+        The KPIs (see the module docstring). For an incomplete cycle ``complete`` is false,
+        ``makespan_s`` and ``gap`` are ``None``, ``incomplete_reason`` says why, and the throughput
+        figures are taken over ``elapsed_s`` (``throughput_over == "elapsed_s"``).
+    """
     cfg = model.config
     tasks = list(model.info.tasks.values())
     done = [t for t in tasks if t.state is TaskState.DONE]
     n_lines = sum(len(t.lines) for t in done)
-    makespan = max((t.done_s for t in done), default=0.0)
-    hours = makespan / 3600.0 if makespan > 0 else float("nan")
+    complete = bool(model.cycle_complete)
+    elapsed = float(model.time_s)
+    makespan = float(max((t.done_s for t in done), default=0.0)) if complete else None
+    basis = makespan if complete else elapsed
+    hours = basis / 3600.0 if basis and basis > 0 else float("nan")
     cycle = np.array([t.done_s - t.created_s for t in done]) if done else np.zeros(0)
     state_time = model.info.state_time
     total_time = float(state_time.sum())
@@ -56,11 +100,15 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "n_tasks": len(tasks),
         "completed_tasks": len(done),
         "open_tasks": len(tasks) - len(done),
-        "complete": bool(model.cycle_complete),
-        "makespan_s": float(makespan),
+        "complete": complete,
+        "stalled": bool(getattr(model, "stalled", False)),
+        "incomplete_reason": incomplete_reason(model),
+        "makespan_s": makespan,
+        "elapsed_s": elapsed,
         "ticks": int(model.steps),
-        "throughput_tasks_per_h": float(len(done) / hours) if done else 0.0,
-        "throughput_lines_per_h": float(n_lines / hours) if done else 0.0,
+        "throughput_over": "makespan_s" if complete else "elapsed_s",
+        "throughput_tasks_per_h": float(len(done) / hours) if done and hours == hours else 0.0,
+        "throughput_lines_per_h": float(n_lines / hours) if done and hours == hours else 0.0,
         "cycle_time_mean_s": float(cycle.mean()) if len(cycle) else 0.0,
         "cycle_time_p95_s": float(np.percentile(cycle, 95)) if len(cycle) else 0.0,
         "utilisation": utilisation,
@@ -73,8 +121,7 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "total_revenue": float(picking.total_reward),
         "sum_omega": float(sum(t.revenue for t in done)),
         "waits": int(model.env.waits),
-        "replans": int(model.env.replans),
-        "deadlocks": int(model.env.deadlocks),
+        "livelocks": int(getattr(model.env, "livelocks", 0)),
         "decision_epochs": int(picking.epochs),
         "conflicts": int(picking.conflicts),
         "infeasible_accepts": int(picking.infeasible),
@@ -82,25 +129,32 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
         "messages": int(model.bus.sent),
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
-        **_bound_and_gap(model, float(makespan)),
+        **_bound_and_gap(model, makespan),
     }
 
 
-def _bound_and_gap(model: RMFSModel, makespan: float) -> dict[str, float]:
-    """The makespan lower bound (:mod:`rmfs_agents.bound`) and the optimality gap = makespan / bound - 1."""
+def _bound_and_gap(model: RMFSModel, makespan: float | None) -> dict[str, float | None]:
+    """The makespan lower bound (:mod:`rmfs_agents.bound`) and the optimality gap = makespan / bound - 1.
+
+    The gap is ``None`` without a makespan (an incomplete cycle), NaN without a bound.
+    """
     from rmfs_agents.bound import bound_reporter
 
-    bound = bound_reporter(model)
-    gap = makespan / bound - 1 if bound and bound == bound and bound > 0 else float("nan")
-    return {"lower_bound_s": float(bound), "gap": float(gap)}
+    bound = float(bound_reporter(model))
+    if makespan is None:
+        return {"lower_bound_s": bound, "gap": None}
+    gap = makespan / bound - 1 if bound == bound and bound > 0 else float("nan")
+    return {"lower_bound_s": bound, "gap": float(gap)}
 
 
-def _makespan(m: RMFSModel) -> float:
-    return float(m.picking.last_completion_s)
+def _makespan(m: RMFSModel) -> float | None:
+    """The makespan once the cycle is complete; ``None`` before (never the time of the last task done)."""
+    return float(m.picking.last_completion_s) if m.cycle_complete else None
 
 
 def _throughput(m: RMFSModel) -> float:
-    t = m.picking.last_completion_s
+    """Tasks per hour: over the makespan of a complete cycle, over the elapsed time before."""
+    t = m.picking.last_completion_s if m.cycle_complete else m.time_s
     return float(m.picking.completed * 3600.0 / t) if t > 0 else 0.0
 
 
@@ -115,13 +169,17 @@ _BUSY_LUT = np.zeros(len(RobotState), dtype=bool)
 _BUSY_LUT[_BUSY_COLS] = True
 
 #: Model reporters of the DataCollector (cheap: counters, no scans of tasks). ``mesa.batch_run``
-#: returns these for the final step, so a sweep gets the KPIs directly.
+#: returns these for the final step, so a sweep gets the KPIs directly. ``makespan_s`` is ``None``
+#: while the cycle is not complete (so an incomplete run's row never shows a makespan), and then
+#: ``incomplete_reason`` says why; ``throughput_tasks_per_h`` is over the elapsed time until then.
 MODEL_REPORTERS = {
     "time_s": lambda m: m.time_s,
     "tasks_created": lambda m: len(m.info.tasks),
     "completed_tasks": lambda m: m.picking.completed,
     "open_tasks": lambda m: len(m.info.tasks) - m.picking.completed,
     "complete": lambda m: bool(m.cycle_complete),
+    "stalled": lambda m: bool(getattr(m, "stalled", False)),
+    "incomplete_reason": incomplete_reason,
     "makespan_s": _makespan,
     "throughput_tasks_per_h": _throughput,
     "total_revenue": lambda m: m.picking.total_reward,
@@ -131,7 +189,7 @@ MODEL_REPORTERS = {
     "charging": lambda m: int((m.info.state == int(RobotState.CHARGING)).sum()),
     "queue_length": lambda m: int(m.info.station_bound.sum()),
     "waits": lambda m: m.env.waits,
-    "deadlocks": lambda m: m.env.deadlocks,
+    "livelocks": lambda m: int(getattr(m.env, "livelocks", 0)),
     "conflicts": lambda m: m.picking.conflicts,
     "invariant_violations": lambda m: len(m.violations),
     "wall_s": lambda m: m._wall_s,

@@ -90,10 +90,12 @@ class RMFSModel(mesa.Model):
         w = self.layout.width
         self.cells = [self.grid._cells[(c % w, c // w)] for c in range(self.layout.n_cells)]
         self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}
-        self._is_buffer = np.zeros(self.layout.n_cells, dtype=bool)  # station and charger queue lanes
-        self._is_buffer[[*self.layout.station_cells, *self.layout.charger_cells]] = True
-        fr = cfg.fleet.fault_rate_per_h
+        fr = cfg.faults.robot_rate_per_h
         self._fault_mean_ticks = (3600.0 / fr) / cfg.tick_s if fr > 0 else None
+        self.stalled = False
+        self._stall_ticks = self.ticks(cfg.traffic.stall_s)
+        self._last_done_tick = 0
+        self._last_done = 0
 
         self.scheduling = SchedulingLayer(self, policy)
         self.info = self.scheduling.info
@@ -108,8 +110,10 @@ class RMFSModel(mesa.Model):
         self.chargers = self.execution.chargers
         self.layers = (self.processing, self.scheduling, self.execution)
         for robot in self.robots:
-            self.env.place(robot)
+            self.env.park(robot, robot.c)
             self.info.report_robot(robot)
+        self._prev_pos = self.info.pos.copy()
+        self._prev_occ = np.full(self.layout.n_cells, -1, dtype=np.int64)
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -129,11 +133,11 @@ class RMFSModel(mesa.Model):
         st = self.config.stations
         return st.pick_setup_s + st.pick_s_per_item * task.items
 
-    def fault_ticks_sample(self) -> float:
-        """Ticks until a robot's next fault (exponential), or infinity if faults are off."""
+    def fault_interval_ticks(self) -> float:
+        """Ticks from now until a robot's next breakdown (exponential: a constant rate), or infinity if off."""
         if self._fault_mean_ticks is None:
             return math.inf
-        return self.steps + max(1, int(self.rng.exponential(self._fault_mean_ticks)))
+        return max(1, int(self.rng.exponential(self._fault_mean_ticks)))
 
     def invariant_violation(self, what: str) -> None:
         """Record a broken invariant (they are counted in the summary; tests demand zero)."""
@@ -169,7 +173,12 @@ class RMFSModel(mesa.Model):
         self.check_invariants()
         if self.steps % self.config.collect_every == 0:
             self.datacollector.collect(self)
-        if self.cycle_complete or self.steps >= self.config.max_ticks:
+        done = self.picking.completed
+        if done != self._last_done:
+            self._last_done, self._last_done_tick = done, self.steps
+        elif self.steps - self._last_done_tick > self._stall_ticks and not self.cycle_complete:
+            self.stalled = True
+        if self.cycle_complete or self.stalled or self.steps >= self.config.max_ticks:
             self._finish()
         self._wall_s += time.perf_counter() - t0
 
@@ -202,15 +211,30 @@ class RMFSModel(mesa.Model):
         return self.summary()
 
     def check_invariants(self) -> None:
-        """Eq. 2-4 and the physics, checked every tick (cheap, vectorised)."""
-        info = self.info
-        pos = np.sort(info.pos[~self._is_buffer[info.pos]])
-        if (pos[1:] == pos[:-1]).any():
+        """Eq. 2-4 and the physics, checked every tick from the registry (cheap, vectorised).
+
+        One robot per cell everywhere (stations, chargers and queue lanes included), no robot moved more
+        than one cell since the last tick, no two robots swapped cells, no battery below zero.
+        """
+        pos = self.info.pos
+        prev = self._prev_pos
+        if len(np.unique(pos)) != len(pos):
             self.invariant_violation("two robots on one cell")
-        for c, n in self.env.inside.items():
-            if n > self.env.capacity[c]:
-                self.invariant_violation(f"queue lane {self.layout.xy(c)} over capacity")
-        if info.battery.min(initial=0.0) < 0:
+        w = self.layout.width
+        jump = np.abs(pos % w - prev % w) + np.abs(pos // w - prev // w)
+        if (jump > 1).any():
+            self.invariant_violation(f"robot {int(np.argmax(jump > 1))} moved more than one cell in a tick")
+        moved = np.flatnonzero(jump == 1)
+        if len(moved):
+            occ = self._prev_occ
+            occ[prev] = np.arange(len(prev))
+            other = occ[pos[moved]]
+            swapped = (other >= 0) & (pos[np.maximum(other, 0)] == prev[moved])
+            if swapped.any():
+                self.invariant_violation(f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells")
+            occ[prev] = -1
+        prev[:] = pos
+        if self.info.battery.min(initial=0.0) < 0:
             self.invariant_violation("battery below zero")
 
     def summary(self) -> dict[str, Any]:

@@ -10,7 +10,7 @@ import pytest
 
 from rmfs_agents.cli import main
 
-REQUIRED = {"n_tasks", "completed_tasks", "makespan_s", "throughput_tasks_per_h", "total_revenue", "deadlocks",
+REQUIRED = {"n_tasks", "completed_tasks", "makespan_s", "throughput_tasks_per_h", "total_revenue", "livelocks",
             "invariant_violations", "policy", "seed"}
 SMALL = ["--set", "n_robots=3", "--set", "n_tasks=15", "--set", "block_rows=2", "--set", "block_cols=3",
          "--set", "n_stations=2"]

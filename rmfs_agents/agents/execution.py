@@ -8,7 +8,8 @@ new task, asks a charging station for a bay (``CHARGE_REQUESTED``), queues, char
 service (``CHARGING_DONE``).
 
 A robot writes only its own state; it reports that state to the information-management agent's
-registry (one row per robot) and asks the environment agent for each move (one robot per cell).
+registry (one row per robot) and tells the environment agent where it wants to go; the environment
+agent moves the whole fleet, one cell per robot and tick at most (:mod:`rmfs_agents.traffic`).
 """
 
 from __future__ import annotations
@@ -63,10 +64,15 @@ BUSY_STATES = frozenset(
 _MOVING = frozenset(
     {RobotState.TO_SHELF, RobotState.CARRYING, RobotState.RETURNING, RobotState.TO_CHARGER, RobotState.PARKING}
 )
+#: States in which a robot may break down (driving or idle; not while it works at a shelf, station or charger).
+_BREAKABLE = _MOVING | {RobotState.IDLE}
 
 
 class RobotAgent(CellAgent):
     """A Kiva-style mobile robot.
+
+    It runs its own state machine (the life of a task, charging, breakdowns) and tells the
+    environment agent where it wants to go; the environment agent moves it (:meth:`moved_to`).
 
     Attributes:
         idx: Row of this robot in the fleet registry (0..I-1).
@@ -76,8 +82,8 @@ class RobotAgent(CellAgent):
         state: A :class:`RobotState`.
         task: The one task it holds (Eq. 2), or ``None``.
         shelf: Shelf id it carries, -1 if none.
-        path: Remaining cells of the current leg, *reversed* (next cell last).
-        wait: Consecutive ticks it could not move.
+        goal: Cell it drives to (-1 while it has none).
+        charger: Charger index it is bound for, -1 if none.
     """
 
     def __init__(self, model: RMFSModel, idx: int, cell: int, battery: float) -> None:
@@ -89,42 +95,33 @@ class RobotAgent(CellAgent):
         self.state = RobotState.IDLE
         self.task: Task | None = None
         self.shelf = -1
-        self.path: list[int] = []
         self.goal = -1
-        self.wait = 0
         self.timer = 0
         self.charger = -1
         self.fault_resume: RobotState | None = None
-        self.next_fault_tick = model.fault_ticks_sample()
+        self.next_fault_tick = model.fault_interval_ticks()
         self.distance = 0
         self.energy_used = 0.0
         self.charging_events = 0
-        self._stepped_aside = False
-        self.hold = 0
+        self.faults = 0
         self.cell = model.cells[cell]
         cfg = model.config
         self._move_pct = cfg.energy.move_pct
         self._move_loaded_pct = cfg.energy.move_loaded_pct
         self._idle_pct = cfg.energy.idle_pct_per_s * cfg.tick_s
-        self._patience = cfg.fleet.wait_patience
 
     # ----------------------------------------------------------------------------- helpers
-    @property
-    def priority(self) -> tuple[bool, int]:
-        """Right of way in a conflict (higher wins): loaded robots first, then the lower id."""
-        return (self.shelf >= 0, -self.idx)
-
-    def can_step_aside(self) -> bool:
-        """Whether a free neighbouring cell exists that this robot may enter."""
-        layout = self.model.layout
-        through = layout.through_loaded if self.loaded else layout.through_unloaded
-        occ = self.model.env.occupant
-        return any(through[n] and occ[n] < 0 for n in layout.neighbors[self.c])
-
     @property
     def loaded(self) -> bool:
         """Whether the robot carries a shelf (loaded robots use aisles only)."""
         return self.shelf >= 0
+
+    @property
+    def remaining_cells(self) -> int:
+        """Cells left to its current goal (0 when it has none or is there)."""
+        if self.state not in _MOVING or self.goal < 0:
+            return 0
+        return int(self.model.env.planner.distance(self.idx))
 
     def _set_state(self, state: RobotState) -> None:
         self.state = state
@@ -134,142 +131,85 @@ class RobotAgent(CellAgent):
         if pct <= 0:
             return
         if pct > self.battery:
-            self.model.invariant_violation(f"robot {self.unique_id} battery would go below zero")
+            self.model.invariant_violation(f"robot {self.idx} battery would go below zero")
             pct = self.battery
         self.battery -= pct
         self.energy_used += pct
 
     def _go(self, goal: int, state: RobotState) -> None:
         """Start a driving leg to ``goal``."""
-        self.goal = goal
-        path = self.model.layout.path(self.c, goal, self.loaded)
-        if path is None:
-            path = self.model.layout.detour(self.c, goal, self.loaded, self.model.env.occupant) or []
-            if not path and self.c != goal:
-                self.model.invariant_violation(f"robot {self.unique_id}: no path from {self.c} to {goal}")
-        path.reverse()
-        self.path = path
-        self.wait = 0
+        self.goal = int(goal)
+        self.model.env.go(self, self.goal)
         self._set_state(state)
 
-    def _advance(self) -> bool:
-        """Drive one cell along the path. Returns True when the leg's goal is reached."""
-        if not self.path:
-            return True
-        nxt = self.path[-1]
-        env = self.model.env
-        if env.try_move(self, nxt):
-            self.path.pop()
-            self.c = nxt
-            self.cell = self.model.cells[nxt]
-            self.distance += 1
-            self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
-            if self.wait:
-                self.wait = 0
-                env.clear_wait(self)
-            return not self.path
-        self.wait += 1
-        env.note_wait(self, nxt)
-        if self.wait % self._patience == 0:
-            self._replan()
-        return False
+    def _work(self, state: RobotState, ticks: int = 0) -> None:
+        """Stand still and work (lift, set down, wait at a station or charger, charge, be repaired)."""
+        self.timer = ticks
+        self.model.env.hold(self)
+        self._set_state(state)
 
-    def _replan(self) -> None:
-        """Blocked for ``wait_patience`` ticks: resolve the conflict with the robot in the way.
+    def _idle(self) -> None:
+        self.goal = self.model.env.park(self)
+        self._set_state(RobotState.IDLE)
 
-        * A robot standing still (idle, picking, charging) is driven around; an idle one is asked to
-          make way.
-        * Two moving robots in each other's way: the one with right of way (:attr:`priority`: loaded
-          before unloaded, then lower id) waits; the other plans a detour that avoids the winner's
-          next cells, or backs off and waits.
-        """
-        env = self.model.env
-        blocker = env.blocker(self.path[-1])
-        avoid: frozenset[int] | set[int] = frozenset()
-        if blocker >= 0:
-            other = self.model.robots[blocker]
-            if not other.path:
-                if other.state in (RobotState.IDLE, RobotState.HOLDING):
-                    self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, other.unique_id, cell=self.path[-1])
-            elif self.priority < other.priority:
-                avoid = {other.c, *other.path[-8:]}
-            else:
-                return  # right of way: the other robot yields
-        detour = self.model.layout.detour(self.c, self.goal, self.loaded, env.occupant, avoid)
-        if detour:
-            detour.reverse()
-            self.path = detour
-            env.replans += 1
-        elif avoid:
-            self.back_off(avoid)
-
-    def back_off(self, avoid: set[int] | frozenset[int] = frozenset()) -> bool:
-        """Step to a free neighbouring cell off ``avoid`` and hold there for a while (yielding)."""
-        if self.sidestep(avoid):
-            self.hold = self._patience
-            return True
-        return False
-
-    def sidestep(self, avoid: set[int] | frozenset[int] = frozenset()) -> bool:
-        """Move to a free neighbouring cell this robot may enter (deadlock resolution, making way)."""
-        layout = self.model.layout
-        through = layout.through_loaded if self.loaded else layout.through_unloaded
-        options = [n for n in layout.neighbors[self.c] if through[n] and n not in avoid]
-        for n in options:
-            if self.model.env.try_move(self, n):
-                self.c = n
-                self.cell = self.model.cells[n]
-                self.distance += 1
-                self._drain(self._move_loaded_pct if self.loaded else self._move_pct)
-                self.wait = 0
-                self.model.env.clear_wait(self)
-                self._stepped_aside = True  # no second move in this tick
-                if self.goal >= 0 and self.state in _MOVING:
-                    self._go(self.goal, self.state)
-                return True
-        return False
+    def moved_to(self, cell: int) -> None:
+        """The environment agent moved this robot one cell (it pays the energy)."""
+        self.c = cell
+        self.cell = self.model.cells[cell]
+        self.distance += 1
+        self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
+        self.model.info.pos[self.idx] = cell
 
     # ----------------------------------------------------------------------------- mail
     def _handle(self, msg: Message) -> None:
-        if msg.topic is Topic.TASK_ASSIGNED:
-            task = self.model.tasks[msg.payload["task"]]
+        topic = msg.topic
+        model = self.model
+        if topic is Topic.TASK_ASSIGNED:
+            task = model.tasks[msg.payload["task"]]
             if self.state is RobotState.HOLDING:  # chain a task on the shelf we hold
                 self._publish_completed(handover=True)
                 self.task = task
-                task.mark(TaskState.CARRYING, self.model.time_s)
+                task.mark(TaskState.CARRYING, model.time_s)
                 if task.station == self._station_index_here():
                     self._arrive_station()
                 else:
-                    self._go(self.model.layout.station_cells[task.station], RobotState.CARRYING)
+                    self._go(model.layout.station_cells[task.station], RobotState.CARRYING)
                 return
             self.task = task
-            task.mark(TaskState.TO_SHELF, self.model.time_s)
-            self._go(int(self.model.layout.shelf_cells[task.shelf]), RobotState.TO_SHELF)
-        elif msg.topic is Topic.PICK_DONE:
-            self.task.mark(TaskState.PICKED, self.model.time_s)
-            if self.model.picking.has_open_task_on_shelf(self.shelf):
-                self.timer = 1  # offered the same-shelf tasks in the next epoch, then returns the shelf
-                self._set_state(RobotState.HOLDING)
+            task.mark(TaskState.TO_SHELF, model.time_s)
+            self._go(int(model.layout.shelf_cells[task.shelf]), RobotState.TO_SHELF)
+        elif topic is Topic.PICK_DONE:
+            self.task.mark(TaskState.PICKED, model.time_s)
+            if model.picking.has_open_task_on_shelf(self.shelf):
+                self._work(RobotState.HOLDING, 1)  # offered the same-shelf tasks in the next epoch
             else:
                 self._return_shelf()
-        elif msg.topic is Topic.MAKE_WAY:
-            if msg.payload.get("force"):
-                self.back_off()
-            elif self.state in (RobotState.IDLE, RobotState.HOLDING) and not self.path:
-                self.sidestep()
-        elif msg.topic is Topic.PICK_STARTED:
+        elif topic is Topic.PICK_STARTED:
             self._set_state(RobotState.PICKING)
-        elif msg.topic is Topic.CHARGE_GRANTED:
+        elif topic is Topic.TASK_REROUTED:  # its station closed: carry the shelf to another one
+            if self.state in (RobotState.CARRYING, RobotState.QUEUEING):
+                if self.task.station == self._station_index_here():
+                    self._arrive_station()
+                else:
+                    self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
+        elif topic is Topic.CHARGE_GRANTED:
             self._set_state(RobotState.CHARGING)
-            charger = self.model.chargers[self.charger]
-            self.model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.unique_id)
+            charger = model.chargers[self.charger]
+            model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.idx)
+        elif topic is Topic.CHARGER_DOWN:  # its charger went out of service: find another one
+            if self.state in (RobotState.TO_CHARGER, RobotState.CHARGE_QUEUE, RobotState.CHARGING):
+                self.charger = -1
+                if self.battery >= model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
+                    self._go(model.env.park(self, self.home), RobotState.PARKING)
+                else:
+                    self._request_charge()
 
     def _station_index_here(self) -> int:
         return self.model.station_at.get(self.c, -1)
 
     def _publish_completed(self, handover: bool) -> None:
         self.model.bus.publish(
-            Topic.TASK_COMPLETED, self.unique_id, task=self.task.id, robot=self.unique_id, handover=handover
+            Topic.TASK_COMPLETED, self.unique_id, task=self.task.id, robot=self.idx, handover=handover
         )
 
     def _return_shelf(self) -> None:
@@ -278,16 +218,21 @@ class RobotAgent(CellAgent):
 
     def _arrive_station(self) -> None:
         self.task.mark(TaskState.AT_STATION, self.model.time_s)
-        self._set_state(RobotState.QUEUEING)
+        self._work(RobotState.QUEUEING)
         station = self.model.stations[self.task.station]
         self.model.bus.publish(
-            Topic.ARRIVED_AT_STATION, self.unique_id, station.unique_id, task=self.task.id, robot=self.unique_id
+            Topic.ARRIVED_AT_STATION, self.unique_id, station.unique_id, task=self.task.id, robot=self.idx
         )
 
     def _request_charge(self) -> None:
+        """Below the threshold: drive to the best charger in service (or wait where it is if none is)."""
         model = self.model
-        model.bus.publish(Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3))
+        if self.state is not RobotState.TO_CHARGER and self.state is not RobotState.CHARGE_QUEUE:
+            model.bus.publish(Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3))
         self.charger = model.info.choose_charger(self)
+        if self.charger < 0:
+            self._idle()  # every charger is out of service: wait parked, try again next tick
+            return
         self._go(model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
 
     # ----------------------------------------------------------------------------- step
@@ -297,67 +242,61 @@ class RobotAgent(CellAgent):
         if model.bus.pending(self.unique_id):
             for msg in model.bus.receive(self.unique_id):
                 self._handle(msg)
-            if self._stepped_aside:
-                self._stepped_aside = False
-                model.info.report_robot(self)
-                return
-        if model.steps >= self.next_fault_tick and self.state is not RobotState.FAULT:
-            self._fault()
         st = self.state
-        if st is RobotState.IDLE or st is RobotState.HOLDING:
+        if model.steps >= self.next_fault_tick and st in _BREAKABLE:
+            self._fault()
+            st = self.state
+        if st is RobotState.IDLE:
             self._drain(self._idle_pct)
-            if st is RobotState.IDLE and self.battery < model.config.energy.threshold_pct:
+            if self.battery < model.config.energy.threshold_pct:
                 self._request_charge()
-            elif st is RobotState.HOLDING:
-                self.timer -= 1
-                if self.timer < 0:
-                    self._return_shelf()
         elif st in _MOVING:
-            if self.hold > 0:
-                self.hold -= 1
-            elif self._advance():
+            if self.c == self.goal:
                 self._arrived()
+        elif st is RobotState.HOLDING:
+            self._drain(self._idle_pct)
+            self.timer -= 1
+            if self.timer < 0:
+                self._return_shelf()
         elif st is RobotState.LIFTING or st is RobotState.SETTING_DOWN or st is RobotState.FAULT:
             self.timer -= 1
             if self.timer <= 0:
                 self._timer_done()
         elif st is RobotState.CHARGING:
-            self.battery = min(100.0, self.battery + model.config.energy.charge_pct_per_s * model.config.tick_s)
-            if self.battery >= model.config.energy.charge_target_pct:
+            e = model.config.energy
+            self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
+            if self.battery >= e.charge_target_pct:
                 charger = model.chargers[self.charger]
                 model.bus.publish(
                     Topic.CHARGING_DONE, self.unique_id, charger.unique_id, battery=round(self.battery, 3)
                 )
                 self.charger = -1
-                self._go(self.home, RobotState.PARKING)
-        # PICKING: the station agent times the pick and sends PICK_DONE
+                self._go(model.env.park(self, self.home), RobotState.PARKING)
+        # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
         model.info.report_robot(self)
 
     def _arrived(self) -> None:
         st = self.state
         model = self.model
-        ticks = model.ticks
         if st is RobotState.TO_SHELF:
-            self.timer = ticks(model.config.fleet.lift_s)
             self._drain(model.config.energy.lift_pct)
-            self._set_state(RobotState.LIFTING)
+            self._work(RobotState.LIFTING, model.ticks(model.config.fleet.lift_s))
             if self.timer <= 0:
                 self._timer_done()
         elif st is RobotState.CARRYING:
             self._arrive_station()
         elif st is RobotState.RETURNING:
-            self.timer = ticks(model.config.fleet.set_down_s)
             self._drain(model.config.energy.lift_pct)
-            self._set_state(RobotState.SETTING_DOWN)
+            self._work(RobotState.SETTING_DOWN, model.ticks(model.config.fleet.set_down_s))
             if self.timer <= 0:
                 self._timer_done()
         elif st is RobotState.TO_CHARGER:
             self.charging_events += 1
             charger = model.chargers[self.charger]
-            model.bus.publish(Topic.CHARGE_REQUESTED, self.unique_id, charger.unique_id, robot=self.unique_id)
-            self._set_state(RobotState.CHARGE_QUEUE)
+            self._work(RobotState.CHARGE_QUEUE)
+            model.bus.publish(Topic.CHARGE_REQUESTED, self.unique_id, charger.unique_id, robot=self.idx)
         elif st is RobotState.PARKING:
-            self._set_state(RobotState.IDLE)
+            self._idle()
 
     def _timer_done(self) -> None:
         st = self.state
@@ -378,24 +317,38 @@ class RobotAgent(CellAgent):
             )
             self._publish_completed(handover=False)
             self.task = None
-            self._set_state(RobotState.IDLE)
+            self._idle()
         elif st is RobotState.FAULT:
-            model.bus.publish(Topic.ROBOT_REPAIRED, self.unique_id, robot=self.unique_id)
-            resume = self.fault_resume or RobotState.IDLE
+            model.bus.publish(Topic.ROBOT_REPAIRED, self.unique_id, robot=self.idx)
+            resume = self.fault_resume
             self.fault_resume = None
-            self.next_fault_tick = model.steps + model.fault_ticks_sample()
-            self._set_state(resume)
+            self.next_fault_tick = model.steps + model.fault_interval_ticks()
+            if resume is None or resume is RobotState.IDLE:
+                self._idle()
+            else:
+                self._go(self.goal, resume)
 
     def _fault(self) -> None:
-        self.fault_resume = self.state
-        self.timer = self.model.ticks(self.model.config.fleet.repair_s)
-        self.model.bus.publish(Topic.ROBOT_FAULT, self.unique_id, robot=self.unique_id, state=self.state.name)
-        self._set_state(RobotState.FAULT)
+        """Break down where it stands; a task whose shelf it has not lifted yet goes back to be re-allocated."""
+        model = self.model
+        self.faults += 1
+        resume = self.state
+        if self.state is RobotState.TO_SHELF:
+            model.bus.publish(Topic.TASK_RELEASED, self.unique_id, model.picking.unique_id, task=self.task.id,
+                              robot=self.idx)
+            self.task = None
+            resume = None
+        elif self.state is RobotState.PARKING or self.state is RobotState.IDLE:
+            resume = None
+        self.fault_resume = resume
+        model.bus.publish(Topic.ROBOT_FAULT, self.unique_id, robot=self.idx, state=self.state.name)
+        self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
+        self.next_fault_tick = float("inf")
 
     def __repr__(self) -> str:
         task = self.task.id if self.task else None
         return (
-            f"Robot({self.unique_id}, at={self.model.layout.xy(self.c)}, {self.state.name}, "
+            f"Robot({self.idx}, at={self.model.layout.xy(self.c)}, {self.state.name}, "
             f"battery={self.battery:.1f}%, task={task}, shelf={self.shelf})"
         )
 
@@ -430,21 +383,50 @@ class ShelfAgent(CellAgent):
         return f"Shelf({self.shelf_id}, {where}, skus={len(self.skus)})"
 
 
-class PickingStationAgent(FixedAgent):
-    """A picking station with its picker: robots arrive, are picked one at a time, leave.
+def _windows(model: RMFSModel, spans: list[tuple[float, float]]) -> list[tuple[int, int]]:
+    """Out-of-service windows ``(start_s, duration_s)`` as ``[first tick, end tick)`` pairs."""
+    return sorted((model.ticks(s), model.ticks(s + d)) for s, d in spans)
 
-    The station cell stands for the station's queue lane: up to ``stations.buffer`` robots wait
-    there in arrival order (FIFO) and are picked one at a time; a robot that finds the lane full
-    waits at its door. The station times each pick.
-    """
 
-    def __init__(self, model: RMFSModel, index: int, cell: int) -> None:
+class _Facility(FixedAgent):
+    """A station or charger that may be out of service for configured windows (``faults`` in the config)."""
+
+    _down_topic: Topic
+    _up_topic: Topic
+
+    def __init__(self, model: RMFSModel, index: int, cell: int, windows: list[tuple[float, float]]) -> None:
         super().__init__(model)
         self.index = index
         self.c = cell
         self.cell = model.cells[cell]
+        self._windows = _windows(model, windows)
+        self.in_service = True
+
+    def _update_service(self) -> None:
+        """Open or close by the configured windows; announce each change on the bus."""
+        t = self.model.steps
+        up = not any(a <= t < b for a, b in self._windows)
+        if up != self.in_service:
+            self.in_service = up
+            self.model.bus.publish(self._up_topic if up else self._down_topic, self.unique_id, index=self.index)
+
+
+class PickingStationAgent(_Facility):
+    """A picking station with its picker: robots queue in its lane, are picked one at a time, leave.
+
+    The robot being picked stands on the station cell; the next ones wait in the station's queue lane,
+    one per cell, in arrival order. The station times each pick. While the station is closed
+    (``faults.station_closures``) it starts no pick; the picking agent moves its tasks elsewhere.
+    """
+
+    _down_topic = Topic.STATION_CLOSED
+    _up_topic = Topic.STATION_OPENED
+
+    def __init__(self, model: RMFSModel, index: int, cell: int) -> None:
+        spans = [(w.start_s, w.duration_s) for w in model.config.faults.station_closures if w.station == index]
+        super().__init__(model, index, cell, spans)
         self.current: tuple[int, int, int] | None = None  # (robot unique id, ticks left, task id)
-        self.queue: deque[tuple[int, int]] = deque()  # (robot unique id, task id) waiting in the lane
+        self.queue: deque[tuple[int, int]] = deque()  # (robot unique id, task id) arrived, waiting
         self.busy_ticks = 0
         self.picked_items = 0
         self.picked_tasks = 0
@@ -452,13 +434,17 @@ class PickingStationAgent(FixedAgent):
     def step(self) -> None:
         """Start the pick of an arrived robot, or count down the pick in progress."""
         model = self.model
+        if self._windows:
+            self._update_service()
         for msg in model.bus.receive(self.unique_id):
             if msg.topic is Topic.ARRIVED_AT_STATION:
                 self.queue.append((msg.sender, msg.payload["task"]))
         if self.current is None:
-            if not self.queue:
+            if not self.queue or not self.in_service:
                 return
             robot, task_id = self.queue.popleft()
+            if model.tasks[task_id].station != self.index:  # rerouted while it waited here
+                return
             ticks = model.ticks(model.pick_seconds(model.tasks[task_id]))
             self.current = (robot, max(1, ticks), task_id)
             model.bus.publish(Topic.PICK_STARTED, self.unique_id, robot, task=task_id)
@@ -482,37 +468,49 @@ class PickingStationAgent(FixedAgent):
     def __repr__(self) -> str:
         return (
             f"PickingStation({self.index}, at={self.model.layout.xy(self.c)}, bound={self.queue_length}, "
-            f"waiting={[r for r, _ in self.queue]}, picking={self.current})"
+            f"waiting={[r for r, _ in self.queue]}, picking={self.current}, open={self.in_service})"
         )
 
 
-class ChargingStationAgent(FixedAgent):
-    """A charger with one bay; its cell stands for a queue lane of ``energy.charger_buffer`` robots (FIFO)."""
+class ChargingStationAgent(_Facility):
+    """A charger with one bay and a queue lane in front of it; out of service in ``faults.charger_outages``."""
+
+    _down_topic = Topic.CHARGER_DOWN
+    _up_topic = Topic.CHARGER_UP
 
     def __init__(self, model: RMFSModel, index: int, cell: int) -> None:
-        super().__init__(model)
-        self.index = index
-        self.c = cell
-        self.cell = model.cells[cell]
+        spans = [(w.start_s, w.duration_s) for w in model.config.faults.charger_outages if w.charger == index]
+        super().__init__(model, index, cell, spans)
         self.queue: deque[int] = deque()
         self.charging: int | None = None
         self.sessions = 0
         self.busy_ticks = 0
 
     def step(self) -> None:
-        """Grant queued requests, track the bay, count occupancy."""
-        bus = self.model.bus
+        """Grant queued requests, track the bay, count occupancy; on an outage send its robots elsewhere."""
+        model = self.model
+        bus = model.bus
+        if self._windows:
+            was = self.in_service
+            self._update_service()
+            if was and not self.in_service:
+                for r in model.robots:
+                    if r.charger == self.index:
+                        bus.publish(Topic.CHARGER_DOWN, self.unique_id, r.unique_id, index=self.index)
+                self.charging = None
+                self.queue.clear()
         for msg in bus.receive(self.unique_id):
             if msg.topic is Topic.CHARGE_REQUESTED:
                 self.queue.append(msg.sender)
             elif msg.topic is Topic.CHARGING_DONE:
                 self.charging = None
                 self.sessions += 1
-        if self.charging is None and self.queue:
+        if self.charging is None and self.queue and self.in_service:
             self.charging = self.queue.popleft()
             bus.publish(Topic.CHARGE_GRANTED, self.unique_id, self.charging, charger=self.index)
         if self.charging is not None:
             self.busy_ticks += 1
 
     def __repr__(self) -> str:
-        return f"ChargingStation({self.index}, charging={self.charging}, queue={list(self.queue)})"
+        return (f"ChargingStation({self.index}, charging={self.charging}, queue={list(self.queue)}, "
+                f"in_service={self.in_service})")

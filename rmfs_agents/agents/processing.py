@@ -59,6 +59,7 @@ class OrderProcessingAgent(Agent):
         self._next = 0
         self.released = 0
         self._open_key: dict[tuple[int, int], Task] = {}
+        model.bus.subscribe(Topic.TASK_REROUTED, self._on_rerouted)
 
     def _draw_orders(self) -> list[Order]:
         """All orders of the cycle, ``n_tasks`` order lines in total."""
@@ -70,17 +71,37 @@ class OrderProcessingAgent(Agent):
         t = 0.0
         while lines_left > 0:
             n_lines = min(lines_left, int(rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1)))
-            skus = rng.choice(self._n_skus, size=n_lines, replace=n_lines > self._n_skus, p=self._sku_p)
-            oid = len(orders)
-            lines = [
-                OrderLine(oid, int(s), int(rng.integers(oc.items_per_line_min, oc.items_per_line_max + 1)),
-                          int(self.sku_shelf[s]))
-                for s in skus
-            ]
+            order = self._order(len(orders), n_lines, t)
             if oc.arrival == "poisson":
                 t += float(rng.exponential(3600.0 / oc.arrival_rate_per_h))
-            orders.append(Order(oid, lines, t))
+                order.arrival_s = t
+            orders.append(order)
             lines_left -= n_lines
+        return self._draw_bursts(orders)
+
+    def _order(self, oid: int, n_lines: int, arrival_s: float) -> Order:
+        """One order of ``n_lines`` random SKUs arriving at ``arrival_s``."""
+        oc = self.model.config.orders
+        rng = self.model.rng
+        skus = rng.choice(self._n_skus, size=n_lines, replace=n_lines > self._n_skus, p=self._sku_p)
+        lines = [
+            OrderLine(oid, int(s), int(rng.integers(oc.items_per_line_min, oc.items_per_line_max + 1)),
+                      int(self.sku_shelf[s]))
+            for s in skus
+        ]
+        return Order(oid, lines, arrival_s)
+
+    def _draw_bursts(self, orders: list[Order]) -> list[Order]:
+        """Add the configured order bursts (``faults.order_bursts``) and sort all orders by arrival."""
+        oc = self.model.config.orders
+        rng = self.model.rng
+        for burst in self.model.config.faults.order_bursts:
+            left = burst.n_lines
+            while left > 0:
+                n_lines = min(left, int(rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1)))
+                orders.append(self._order(len(orders), n_lines, burst.start_s))
+                left -= n_lines
+        orders.sort(key=lambda o: (o.arrival_s, o.id))
         return orders
 
     @property
@@ -103,21 +124,30 @@ class OrderProcessingAgent(Agent):
                 self._line_to_task(order, line)
 
     def _batch(self, order: Order) -> int:
+        """The station for ``order`` by the batching rule, among the open stations (all, if none is open)."""
         rule = self.model.config.orders.batching
         n = len(self.station_load_s)
+        open_st = [s.index for s in self.model.stations if s.in_service] or list(range(n))
         if rule == "round_robin":
-            s = self._rr % n
+            s = open_st[self._rr % len(open_st)]
             self._rr += 1
             return s
         if rule == "shelf_affinity":
             votes = np.zeros(n)
             for line in order.lines:
-                for s in range(n):
+                for s in open_st:
                     if (line.shelf, s) in self._open_key:
                         votes[s] += 1
             if votes.max() > 0:
                 return int(np.argmax(votes))
-        return int(np.argmin(self.station_load_s))
+        return min(open_st, key=lambda s: (self.station_load_s[s], s))
+
+    def _on_rerouted(self, msg) -> None:
+        """A task moved to another station: it no longer takes lines for its old (shelf, station)."""
+        task = self.model.info.tasks[msg.payload["task"]]
+        key = (task.shelf, msg.payload["closed"])
+        if self._open_key.get(key) is task:
+            del self._open_key[key]
 
     def _line_to_task(self, order: Order, line: OrderLine) -> None:
         model = self.model

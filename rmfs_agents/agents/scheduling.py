@@ -3,9 +3,9 @@
 * :class:`InformationManagementAgent` holds the system-wide view every other agent queries: the
   fleet registry (position, state, battery of each robot, one numpy row each), the task and order
   records, station queues. It learns task status from the bus.
-* :class:`EnvironmentAgent` owns roads and locations: the one-robot-per-cell occupancy, waits,
-  congestion (published as ``CONGESTION_UPDATE`` when the hot spots change) and deadlock detection
-  and resolution (a cycle of robots each waiting for the next one's cell).
+* :class:`EnvironmentAgent` owns roads and locations: the one-robot-per-cell occupancy, the motion of
+  the whole fleet (the PIBT planner of :mod:`rmfs_agents.traffic`), waits, congestion (published as
+  ``CONGESTION_UPDATE`` when the hot spots change) and the livelock watchdog.
 * :class:`PickingAgent` allocates: each tick with free robots and open tasks it builds a
   :class:`~rmfs_agents.decision.DecisionContext`, calls ``policy.decide``, enforces Eq. 2-4 on the
   answer, computes the Eq. 7 reward of the executed joint action and publishes the assignments.
@@ -24,7 +24,9 @@ from rmfs_agents.agents.execution import FREE_STATES, RobotState
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Order, Task, TaskState
+from rmfs_agents.layout import FLOOR, SHELF
 from rmfs_agents.mdp import eq7_reward
+from rmfs_agents.traffic import TrafficPlanner, Watchdog
 
 if TYPE_CHECKING:
     from rmfs_agents.agents.execution import RobotAgent
@@ -60,6 +62,7 @@ class InformationManagementAgent(Agent):
         bus = model.bus
         bus.subscribe(Topic.TASK_ASSIGNED, self._on_assigned)
         bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
+        bus.subscribe(Topic.TASK_RELEASED, self._on_pick_done)  # a broken robot gave its task back
 
     def report_robot(self, robot: RobotAgent) -> None:
         """A robot reports its own position, battery and state (its row of the registry)."""
@@ -83,13 +86,16 @@ class InformationManagementAgent(Agent):
         return np.flatnonzero(mask)
 
     def choose_charger(self, robot: RobotAgent) -> int:
-        """The charger with the least (drive + queue) time for ``robot``."""
+        """The charger with the least (drive + queue) time for ``robot``; -1 if every charger is out of service."""
         model = self.model
-        best, best_cost = 0, float("inf")
+        best, best_cost = -1, float("inf")
         expected = 100.0 / model.config.energy.charge_pct_per_s
+        bound = np.bincount([r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers))
         for j, ch in enumerate(model.chargers):
+            if not ch.in_service:
+                continue
             d = model.layout.distance(robot.c, ch.c, robot.loaded)
-            cost = d * model.config.tick_s + expected * (len(ch.queue) + (ch.charging is not None))
+            cost = d * model.config.tick_s + expected * bound[j]
             if cost < best_cost:
                 best, best_cost = j, cost
         return best
@@ -108,85 +114,128 @@ class InformationManagementAgent(Agent):
 class EnvironmentAgent(Agent):
     """Roads, congestion and locations (the paper's environment agent).
 
+    It owns the one-robot-per-cell occupancy and moves the whole fleet once per tick with the PIBT
+    planner (:mod:`rmfs_agents.traffic`): robots tell it where they want to go (:meth:`go`), that they
+    work where they stand (:meth:`hold`) or that they are idle (:meth:`park`), and it moves them one
+    cell at a time, never two robots into one cell, never through each other. It publishes
+    congestion (``CONGESTION_UPDATE``) when the hot spots change and runs the livelock watchdog.
+
     Attributes:
-        occupant: Registry row of the robot on each flat cell, -1 if none (one robot per cell).
-        waits: Robot-ticks spent blocked.
-        replans: Detours planned around blockages.
-        deadlocks: Wait-for cycles detected and resolved.
+        planner: The PIBT planner (positions, goals, priorities).
+        watchdog: The livelock watchdog.
+        waits: Robot-ticks spent wanting to move but standing still.
+        livelocks: Robots the watchdog found making no progress without a reason (must stay 0).
         hot_spots: Cells with the most waits in the last congestion window.
+        wait_heat: Waits per cell over the whole run.
     """
 
     def __init__(self, model: RMFSModel, congestion_window: int = 60, hot_spots: int = 5) -> None:
         super().__init__(model)
-        self.occupant: list[int] = [-1] * model.layout.n_cells
-        # Stations and chargers are queue lanes: several robots, up to a capacity, share that cell.
-        self.capacity: dict[int, int] = {c: model.config.stations.buffer for c in model.layout.station_cells}
-        self.capacity.update({c: model.config.energy.charger_buffer for c in model.layout.charger_cells})
-        self.inside: dict[int, int] = dict.fromkeys(self.capacity, 0)
-        self.inside_robots: dict[int, set[int]] = {c: set() for c in self.capacity}
-        self.waiting_for: dict[int, int] = {}
+        layout = model.layout
+        self.planner = TrafficPlanner(layout, list(layout.robot_cells))
+        self.watchdog = Watchdog(self.planner, model.ticks(model.config.traffic.watchdog_s))
         self.waits = 0
-        self.replans = 0
-        self.deadlocks = 0
+        self.livelocks = 0
         self._window = congestion_window
         self._n_hot = hot_spots
         self._window_waits: dict[int, int] = {}
-        self.hot_spots: list[tuple[int, int]] = []
-        self.wait_heat = np.zeros(model.layout.n_cells, dtype=np.int64)
+        self.hot_spots: list[tuple[tuple[int, int], int]] = []
+        self.wait_heat = np.zeros(layout.n_cells, dtype=np.int64)
+        flat_lanes = layout.lanes.reshape(-1)
+        parkable = (layout.flat_kinds == SHELF) | ((layout.flat_kinds == FLOOR) & (flat_lanes == 0))
+        if not parkable.any():  # a map with no parking place off the aisles: any floor will do
+            parkable = layout.flat_kinds == FLOOR
+        self._parkable = parkable.tolist()
+        self._park_of: dict[int, int] = {}  # robot row -> claimed parking cell
+        self._parked_by: dict[int, int] = {}  # parking cell -> robot row
 
-    def place(self, robot: RobotAgent) -> None:
-        """Put a robot on its start cell."""
-        if self.occupant[robot.c] >= 0:
-            raise ValueError(f"fleet.positions: two robots on cell {self.model.layout.xy(robot.c)}")
-        self.occupant[robot.c] = robot.idx
+    @property
+    def occupant(self) -> list[int]:
+        """Registry row of the robot on each flat cell, -1 if none."""
+        return self.planner.occupant
 
-    def try_move(self, robot: RobotAgent, to: int) -> bool:
-        """Reserve ``to`` for ``robot`` and release its current cell, if ``to`` has room."""
-        occ = self.occupant
-        inside = self.inside
-        if to in inside:
-            if inside[to] >= self.capacity[to]:
-                return False
-            inside[to] += 1
-            self.inside_robots[to].add(robot.idx)
-        elif occ[to] >= 0:
-            return False
-        else:
-            occ[to] = robot.idx
-        if robot.c in inside:
-            inside[robot.c] -= 1
-            self.inside_robots[robot.c].discard(robot.idx)
-        else:
-            occ[robot.c] = -1
-        return True
+    # ----------------------------------------------------------------------------- robots' wishes
+    def go(self, robot: RobotAgent, goal: int) -> None:
+        """``robot`` drives to ``goal`` (loaded or not, as it is now)."""
+        self._unpark(robot.idx)
+        self.planner.set_goal(robot.idx, goal, robot.loaded)
 
-    def blocker(self, cell: int) -> int:
-        """Registry row of the robot that keeps ``cell`` blocked (-1 if it has room).
+    def hold(self, robot: RobotAgent) -> None:
+        """``robot`` works where it stands (lifting, picking, charging, broken down): it does not move."""
+        self.planner.hold(robot.idx)
 
-        For a full queue lane that is a robot inside it which is itself waiting to get out.
+    def park(self, robot: RobotAgent, cell: int | None = None) -> int:
+        """``robot`` is idle: claim a parking cell for it and send it there. Returns the cell.
+
+        The cell is ``cell`` if given, else the robot's own cell if it is a parking place (under a shelf
+        or off the aisles), else the nearest free one. A robot standing on a cell another idle robot
+        had claimed takes it over, and the other one is given a new place.
         """
-        if cell not in self.inside:
-            return self.occupant[cell]
-        if self.inside[cell] < self.capacity[cell]:
-            return -1
-        waiting = sorted(i for i in self.inside_robots[cell] if i in self.waiting_for)
-        return waiting[0] if waiting else -1
+        i = robot.idx
+        c = robot.c if cell is None else int(cell)
+        if cell is None and not self._parkable[c]:
+            c = self._nearest_free_park(c, i)
+        other = self._parked_by.get(c)
+        if other is not None and other != i:
+            self._unpark(other)
+            self._claim(i, c)
+            o = self.model.robots[other]
+            self._claim(other, self._nearest_free_park(o.c, other))
+            self.planner.set_goal(other, self._park_of[other], False, parking=True)
+        else:
+            self._unpark(i)
+            self._claim(i, c)
+        self.planner.set_goal(i, c, robot.loaded, parking=True)
+        return c
 
-    def note_wait(self, robot: RobotAgent, cell: int) -> None:
-        """A robot could not enter ``cell`` this tick."""
-        self.waits += 1
-        self.waiting_for[robot.idx] = cell
-        self._window_waits[cell] = self._window_waits.get(cell, 0) + 1
+    def _claim(self, i: int, c: int) -> None:
+        self._park_of[i] = c
+        self._parked_by[c] = i
 
-    def clear_wait(self, robot: RobotAgent) -> None:
-        """A robot moved again."""
-        self.waiting_for.pop(robot.idx, None)
+    def _unpark(self, i: int) -> None:
+        c = self._park_of.pop(i, None)
+        if c is not None and self._parked_by.get(c) == i:
+            del self._parked_by[c]
 
+    def _nearest_free_park(self, start: int, i: int) -> int:
+        """Breadth-first from ``start`` over unloaded moves to the nearest parking place nobody claimed."""
+        moves = self.model.layout.moves_unloaded
+        parkable, claimed = self._parkable, self._parked_by
+        seen = {start}
+        frontier = [start]
+        while frontier:
+            nxt = []
+            for c in frontier:
+                if parkable[c] and claimed.get(c, i) == i:
+                    return c
+                for n in moves[c]:
+                    if n not in seen:
+                        seen.add(n)
+                        nxt.append(n)
+            frontier = nxt
+        return start  # pragma: no cover - every layout has a parking place
+
+    # ----------------------------------------------------------------------------- one tick
     def step(self) -> None:
-        """Detect and resolve deadlocks; publish congestion when the hot spots change."""
+        """Move the fleet one tick (PIBT), run the watchdog, publish congestion when the hot spots change."""
         model = self.model
-        if self.waiting_for:
-            self._deadlocks()
+        robots = model.robots
+        for i, _c, v in self.planner.step():
+            robots[i].moved_to(v)
+        waited = self.planner.waited
+        if waited:
+            self.waits += len(waited)
+            ww = self._window_waits
+            for c in waited:
+                ww[c] = ww.get(c, 0) + 1
+        for report in self.watchdog.observe(model.steps, self._waits_for_work):
+            self.livelocks += 1
+            self.planner.priority[report.robot] += 1e9  # resolved: it becomes the robot everyone yields to
+            model.bus.publish(
+                Topic.LIVELOCK, self.unique_id, robots=[robots[r].idx for r, _ in report.chain],
+                cells=[model.layout.xy(c) for _, c in report.chain], goal=model.layout.xy(report.goal),
+                since_step=report.since_tick,
+            )
         if model.steps % self._window == 0 and self._window_waits:
             for c, n in self._window_waits.items():
                 self.wait_heat[c] += n
@@ -197,39 +246,12 @@ class EnvironmentAgent(Agent):
             self.hot_spots = hot
             self._window_waits = {}
 
-    def _deadlocks(self) -> None:
-        robots = self.model.robots
-        patience = self.model.config.fleet.wait_patience
-        seen: set[int] = set()
-        for a in sorted(self.waiting_for):
-            if a in seen or robots[a].wait < 2 * patience:
-                continue
-            chain = [a]
-            cur = a
-            while True:
-                cell = self.waiting_for.get(cur)
-                nxt = self.blocker(cell) if cell is not None else -1
-                if nxt < 0 or nxt in seen:
-                    break
-                if nxt in chain:
-                    cycle = chain[chain.index(nxt) :]
-                    self._resolve(cycle)
-                    seen.update(cycle)
-                    break
-                chain.append(nxt)
-                cur = nxt
-            seen.add(a)
-
-    def _resolve(self, cycle: list[int]) -> None:
-        """Ask the robot of a wait-for cycle with the least right of way that can move to back off."""
-        self.deadlocks += 1
-        members = sorted((self.model.robots[i] for i in cycle), key=lambda r: r.priority)
-        self.model.bus.publish(Topic.DEADLOCK, self.unique_id, robots=[r.unique_id for r in members])
-        mover = next((r for r in members if r.can_step_aside()), members[0])
-        self.model.bus.publish(Topic.MAKE_WAY, self.unique_id, mover.unique_id, force=True)
+    def _waits_for_work(self, i: int) -> bool:
+        """Whether robot ``i`` stands still for a reason of its own: in a queue lane (waiting its turn)."""
+        return self.model.layout.queue_owner[self.planner.pos[i]] >= 0
 
     def __repr__(self) -> str:
-        return f"Environment(waits={self.waits}, replans={self.replans}, deadlocks={self.deadlocks}, hot={self.hot_spots})"
+        return f"Environment(waits={self.waits}, livelocks={self.livelocks}, hot={self.hot_spots})"
 
 
 class PickingAgent(Agent):
@@ -267,6 +289,10 @@ class PickingAgent(Agent):
         bus.subscribe(Topic.TASK_CREATED, self._on_created)
         bus.subscribe(Topic.TASK_COMPLETED, self._on_completed)
         bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
+        bus.subscribe(Topic.TASK_RELEASED, self._on_released)
+        bus.subscribe(Topic.STATION_CLOSED, self._on_station_closed)
+        self.released = 0
+        self.rerouted = 0
 
     # ----------------------------------------------------------------------------- bus handlers
     _COLUMNS = ("shelf", "station", "carry", "back", "reserve", "pick_s", "revenue", "created", "items")
@@ -322,6 +348,46 @@ class PickingAgent(Agent):
         self.last_completion_s = model.time_s
         if not msg.payload.get("handover"):
             self.busy_shelves.discard(task.shelf)
+
+    def _on_released(self, msg: Message) -> None:
+        """A robot broke down before it lifted the shelf: the task is open again, for any robot."""
+        task = self.model.info.tasks[msg.payload["task"]]
+        task.robot = -1
+        task.mark(TaskState.OPEN, self.model.time_s)
+        self.open_tasks[task.id] = task
+        self._open_by_shelf.setdefault(task.shelf, set()).add(task.id)
+        self.busy_shelves.discard(task.shelf)
+        self.released += 1
+
+    def _on_station_closed(self, msg: Message) -> None:
+        """A station closed: move its tasks that are not being picked yet to the open stations."""
+        model = self.model
+        closed = msg.payload["index"]
+        load = model.order_processing.station_load_s
+        open_st = [s.index for s in model.stations if s.in_service]
+        if not open_st:
+            return  # nowhere to go: the tasks wait for a station to open
+        picking_now = model.stations[closed].current
+        layout = model.layout
+        before_pick = (TaskState.OPEN, TaskState.ASSIGNED, TaskState.TO_SHELF, TaskState.CARRYING, TaskState.AT_STATION)
+        for task in model.info.tasks.values():
+            if task.station != closed or task.state not in before_pick:
+                continue
+            if picking_now is not None and picking_now[2] == task.id:
+                continue
+            new = min(open_st, key=lambda s: (load[s], s))
+            load[new] += model.pick_seconds(task)
+            if task.state is not TaskState.OPEN:
+                model.info.station_bound[closed] -= 1
+                model.info.station_bound[new] += 1
+            task.station = new
+            shelf_cell = int(layout.shelf_cells[task.shelf])
+            task.carry_cells = layout.distance(shelf_cell, layout.station_cells[new], True)
+            task.return_cells = layout.distance(layout.station_cells[new], shelf_cell, True)
+            self._row(task)
+            self.rerouted += 1
+            robot = task.robot if task.robot >= 0 else None  # the robot's mailbox
+            model.bus.publish(Topic.TASK_REROUTED, self.unique_id, robot, task=task.id, station=new, closed=closed)
 
     def has_open_task_on_shelf(self, shelf: int) -> bool:
         """Whether an unassigned task needs ``shelf`` (a robot holding it may chain that task)."""
