@@ -14,8 +14,8 @@ from rmfs_agents.model import RMFSModel
 
 SCALES = {  # robots: proportionally larger layouts (blocks, stations, chargers, order lines)
     100: {"block_rows": 14, "block_cols": 16, "n_stations": 12, "n_chargers": 5, "n_tasks": 2000},
-    500: {"block_rows": 30, "block_cols": 36, "n_stations": 30, "n_chargers": 25, "n_tasks": 10000},
-    1000: {"block_rows": 40, "block_cols": 50, "n_stations": 40, "n_chargers": 50, "n_tasks": 20000},
+    500: {"block_rows": 30, "block_cols": 36, "n_stations": 25, "n_chargers": 25, "n_tasks": 10000},
+    1000: {"block_rows": 40, "block_cols": 50, "n_stations": 36, "n_chargers": 50, "n_tasks": 20000},
 }
 
 

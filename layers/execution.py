@@ -1,7 +1,8 @@
 """Execution layer (paper Section 2, layer 3): picking stations, charging stations, shelves, robots.
 
-Stations step first (they finish picks and grant charger bays), then robots in id order. Shelves
-react to bus messages and need no step of their own.
+Stations step first (they finish picks and grant charger bays), then robots in id order; then the
+environment agent moves the whole fleet one tick (PIBT, :mod:`rmfs_agents.traffic`). Shelves react to
+bus messages and need no step of their own.
 """
 
 from __future__ import annotations
@@ -48,3 +49,4 @@ class ExecutionLayer(Layer):
     def _step(self) -> None:
         self._fixed.do("step")
         self._robots.do("step")
+        self.model.env.move_fleet()  # the environment agent moves everyone at once (one cell at most)

@@ -3,7 +3,8 @@
 The bound relaxes everything a policy cannot avoid losing time to (congestion, waits, queues,
 charging, faults, detours) and keeps only what the simulation's timing model makes unavoidable:
 
-* one tick per cell driven (``tick_s``), ``ceil(lift_s / tick_s)`` ticks to lift a shelf,
+* one tick per cell driven (``tick_s``), ``ceil(lift_s / tick_s)`` ticks to lift a shelf (the last one
+  shared with the first move of the carry),
   ``ceil(set_down_s / tick_s)`` to set it down, ``max(1, ceil(pick_s / tick_s))`` ticks of picking per
   task (``pick_s = pick_setup_s + pick_s_per_item * items``);
 * shortest loaded distances shelf home -> station and station -> shelf home (one-way aisles make them
@@ -31,7 +32,7 @@ Four terms, each a valid lower bound on the makespan (in seconds):
 
 ``bound = max(...)`` of the four, and ``gap = makespan / bound - 1`` is the optimality gap. The bound
 is tick-exact (it reproduces the simulation's per-tick sequencing: a robot moves in the tick it is
-assigned, the station starts a pick the tick after the robot arrives, the return starts in the tick
+assigned and in the last tick of a lift, the station starts a pick the tick after the robot arrives, the return starts in the tick
 the pick ends) and checked against every policy in ``tests/test_bound.py``.
 """
 
@@ -146,7 +147,7 @@ def bound_from_tasks(
     if n_t == 0 or n_r == 0:
         return {**terms, "bound": 0.0, "binding": "none", "total_work_s": 0.0, "n_tasks": n_t, "n_shelves": 0,
                 "n_robots": n_r}
-    lift = float(ticks(config.fleet.lift_s, tick))
+    lift = float(max(0.0, ticks(config.fleet.lift_s, tick) - 1))  # the carry's first move is in the lift's last tick
     down = float(ticks(config.fleet.set_down_s, tick))
     pick = np.maximum(1.0, ticks(pick_s, tick))
     created = np.rint(np.asarray(created_s, dtype=np.float64) / tick)  # the tick a task appears in

@@ -126,6 +126,8 @@ class Layout:
         self.moves_unloaded, self.moves_loaded, self.push_loaded = self._build_moves(flat_lanes)
         self._rev = (self._reverse_graph(self.moves_unloaded, self.through_unloaded),
                      self._reverse_graph(self.moves_loaded, self.through_loaded))
+        self._exits = (self._exit_table(self.moves_unloaded, self.through_unloaded),
+                       self._exit_table(self.moves_loaded, self.through_loaded))
         border = np.zeros(self.kinds.shape, dtype=bool)
         border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
         blocked = ~self.through_unloaded
@@ -262,6 +264,16 @@ class Layout:
         data = np.ones(len(rows), dtype=np.float64)
         return csr_matrix((data, (rows, cols)), shape=(self.n_cells, self.n_cells))
 
+    def _exit_table(self, moves: list[list[int]], through: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start-only cells (shelves, stations, chargers, closed floor) and their exits, padded with ``n_cells``."""
+        kinds = self.flat_kinds
+        cells = np.flatnonzero(~through & (kinds != WALL) & (kinds != QUEUE)).tolist()
+        exits = np.full((len(cells), 4), self.n_cells, dtype=np.int64)
+        for row, c in enumerate(cells):
+            out = [n for n in moves[c] if through[n]]
+            exits[row, : len(out)] = out
+        return np.asarray(cells, dtype=np.int64), exits
+
     # ----------------------------------------------------------------------------- distances
     def _bfs(self, goal: int, loaded: bool) -> np.ndarray:
         """Distance (cells) from every cell to ``goal`` along allowed moves, in C via scipy.
@@ -282,11 +294,9 @@ class Layout:
                          min_only=True)
             finite = np.isfinite(d) & through
             dist[finite] = d[finite].astype(np.int32) + 1 + len(chain)
-        moves = self.moves_loaded if loaded else self.moves_unloaded
-        for c in (*self.shelf_cells.tolist(), *self.facility_cells):  # start-only cells: one more than the way out
-            if not through[c] and c != goal:
-                best = min((int(dist[n]) for n in moves[c] if through[n]), default=INF)
-                dist[c] = min(INF, best + 1)
+        cells, exits = self._exits[1 if loaded else 0]  # start-only cells: one more than their best way out
+        padded = np.append(dist, INF)
+        dist[cells] = np.minimum(padded[exits].min(axis=1) + 1, INF)
         for f, lane in self.queue_cells.items():  # other lanes lead through their facility
             if f != goal:
                 for q in lane:
@@ -364,11 +374,11 @@ class Layout:
         if not self.charger_cells:
             raise LayoutError("layout: the warehouse has no charger (C)")
         self._reach = {}
-        for loaded, name in ((True, "loaded"), (False, "unloaded")):
+        for loaded, name in ((True, "a loaded"), (False, "an unloaded")):
             through = self.through_loaded if loaded else self.through_unloaded
             idx = np.flatnonzero(through)
             if len(idx) == 0:
-                raise LayoutError(f"layout: there is no aisle a {name} robot may drive on")
+                raise LayoutError(f"layout: there is no aisle {name} robot may drive on")
             rev = self._rev[1 if loaded else 0]
             _, labels = connected_components(rev[idx][:, idx], directed=True, connection="strong")
             core = idx[labels == np.argmax(np.bincount(labels))]
@@ -379,7 +389,7 @@ class Layout:
             if len(trap):
                 x, y = self.xy(int(trap[0]))
                 raise LayoutError(
-                    f"layout: a {name} robot at ({x}, {y}) cannot drive back to the rest of the warehouse "
+                    f"layout: {name} robot at ({x}, {y}) cannot drive back to the rest of the warehouse "
                     "(check the one-way lanes and walls)"
                 )
             self._reach[loaded] = (from_core, to_core)

@@ -232,11 +232,17 @@ class TrafficPlanner:
         pos, nxt, res, occ = self.pos, self._next, self._reserved, self.occupant
         c = pos[i]
         cands = self._candidates(i, c, pushed)
-        k = occ[cands[0]]
-        if k != NOBODY and k != i and nxt[k] == NOBODY and self._cornered(k, c):
-            # Its best cell holds a robot whose only way out is through this robot's cell (a dead end,
-            # e.g. a loaded robot under the shelf it just lifted): step aside first, never wait there.
-            cands = [v for v in cands[1:] if v != c] + [c]
+        v0 = cands[0]
+        k = occ[v0]
+        if k != NOBODY and k != i and nxt[k] == NOBODY and v0 != c:
+            if self._cornered(k, c):
+                # Its best cell holds a robot whose only way out is through this robot's cell (a dead end,
+                # e.g. a loaded robot under the shelf it just lifted): step aside first, never wait there.
+                cands = [v for v in cands[1:] if v != c] + [c]
+            elif not self.parking[k] and pos[k] != self.goal[k] and self._candidates(k, pos[k], False)[0] == c:
+                # Head to head: the robot in its best cell wants this one. Step aside if it can, so that
+                # the other follows into the freed cell in the same tick; else push it, else wait.
+                cands = [v for v in cands[1:] if v != c] + [v0, c]
         for v in cands:
             if res[v] != NOBODY:
                 continue

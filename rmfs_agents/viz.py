@@ -46,7 +46,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from rmfs_agents.agents.execution import RobotState
-from rmfs_agents.layout import CHARGER, FLOOR, SHELF, STATION, WALL
+from rmfs_agents.layout import CHARGER, FLOOR, QUEUE, SHELF, STATION, WALL
 
 if TYPE_CHECKING:
     from rmfs_agents.decision import DecisionRecord
@@ -62,6 +62,7 @@ KIND_COLOURS: dict[int, str] = {
     STATION: "#3b6fd1",  # picking station
     CHARGER: "#2e9e4f",  # charging station
     WALL: "#3a3a3a",
+    QUEUE: "#b9cdf0",  # queue lane of a station or charger (single file)
 }
 #: Colour of a storage location whose shelf is away on a robot.
 EMPTY_SHELF_COLOUR = "#ece3d2"

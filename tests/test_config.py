@@ -56,10 +56,10 @@ def test_flat_overrides_reach_their_fields() -> None:
 
 
 def test_big_warehouse_is_one_override_away() -> None:
-    cfg = build_config(n_robots=1000, block_rows=40, block_cols=50, n_stations=40, n_chargers=20)
+    cfg = build_config(n_robots=1000, block_rows=40, block_cols=50, n_stations=36, n_chargers=20)
     layout = build_layout(cfg)
     assert len(layout.robot_cells) == len(set(layout.robot_cells)) == 1000
-    assert len(layout.station_cells) == 40 and len(layout.charger_cells) == 20
+    assert len(layout.station_cells) == 36 and len(layout.charger_cells) == 20
     # every station is reachable loaded from every shelf through the one-way aisles
     import numpy as np
 

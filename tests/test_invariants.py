@@ -20,7 +20,7 @@ def _random_scenario(rng: np.random.Generator) -> dict:
         "n_tasks": int(rng.integers(5, 60)),
         "block_rows": int(rng.integers(1, 5)),
         "block_cols": block_cols,
-        "n_stations": int(rng.integers(1, block_cols + 1)),
+        "n_stations": int(rng.integers(1, (3 * block_cols - 3) // 4 + 2)),  # what fits beside 2-cell queue lanes
         "n_chargers": int(rng.integers(1, 3)),
         "batching": str(rng.choice(["round_robin", "least_loaded", "shelf_affinity"])),
         "seed": int(rng.integers(0, 10_000)),
@@ -31,12 +31,11 @@ def _random_scenario(rng: np.random.Generator) -> dict:
 
 
 def _check_tick(model: RMFSModel, holders: dict[int, int]) -> None:
-    buffers = set(model.layout.station_cells) | set(model.layout.charger_cells)
-    on_grid = [r.c for r in model.robots if r.c not in buffers]
-    assert len(on_grid) == len(set(on_grid)), "two robots in one cell"
+    cells = [r.c for r in model.robots]
+    assert len(cells) == len(set(cells)), "two robots in one cell"
     for r in model.robots:
         assert r.battery >= 0.0, "energy below zero"
-        assert model.env.occupant[r.c] in (-1, r.idx) or r.c in buffers
+        assert model.env.occupant[r.c] == r.idx
     # Eq. 2: a robot holds at most one task; Eq. 3: a task is held by at most one robot.
     held = [r.task.id for r in model.robots if r.task is not None]
     assert len(held) == len(set(held))
@@ -91,7 +90,7 @@ def test_low_batteries_charge_and_never_take_a_task_below_threshold() -> None:
 
 
 def test_faults_stop_robots_and_they_resume() -> None:
-    model = RMFSModel(seed=2, n_tasks=60, **{"fleet.fault_rate_per_h": 20.0, "fleet.repair_s": 30.0})
+    model = RMFSModel(seed=2, n_tasks=60, **{"faults.robot_rate_per_h": 20.0, "faults.robot_repair_s": 30.0})
     seen_fault = False
     while model.running and model.steps < 20_000:
         model.step()

@@ -7,23 +7,34 @@ from collections import deque
 import numpy as np
 
 from rmfs_agents.config import ScenarioConfig, build_config
-from rmfs_agents.layout import INF, Layout, build_layout
+import pytest
+
+from rmfs_agents.layout import INF, LEGEND, QUEUE, Layout, LayoutError, build_layout
 
 
 def _reference_distance(layout: Layout, start: int, goal: int, loaded: bool) -> int:
-    """Plain BFS over allowed moves (through-cells only in between) as an independent reference."""
-    nbrs = layout.neighbors_loaded if loaded else layout.neighbors
+    """Plain BFS over the move rules, as an independent reference for the scipy fields.
+
+    From a cell: its moves into through-cells; into the goal's entry (a lane tail, or the goal) from any
+    side; along a lane only forward.
+    """
+    if start == goal:
+        return 0
+    moves = layout.moves_loaded if loaded else layout.moves_unloaded
     through = layout.through_loaded if loaded else layout.through_unloaded
+    entry = layout.entry.get(goal, goal)
+    lane = len(layout.queue_cells.get(goal, []))
     seen = {start: 0}
     q = deque([start])
     while q:
         c = q.popleft()
-        if c == goal:
-            return seen[c]
-        if c != start and not through[c]:
-            continue
-        for n in nbrs[c]:
-            if n not in seen and (through[n] or n == goal):
+        if c == entry:
+            return seen[c] + (lane if entry != goal else 0)
+        nxt = [n for n in moves[c] if through[n] or layout.queue_next[c] == n]
+        if entry in layout.neighbors[c]:
+            nxt.append(entry)
+        for n in nxt:
+            if n not in seen:
                 seen[n] = seen[c] + 1
                 q.append(n)
     return INF
@@ -49,8 +60,41 @@ def test_fields_are_shortest_paths_and_paths_follow_them() -> None:
             assert len(path) == ref and (not path or path[-1] == goal_l)
             prev = start
             for c in path:  # each step is an allowed move
-                assert c in (layout.neighbors_loaded if loaded else layout.neighbors)[prev]
+                assert c in layout.neighbors[prev]
+                assert c in (layout.moves_loaded if loaded else layout.moves_unloaded)[prev] or c == layout.entry.get(
+                    goal_l, goal_l) or layout.queue_next[prev] == c
                 prev = c
+
+
+def test_every_station_and_charger_has_a_queue_lane_of_real_cells() -> None:
+    layout = build_layout(ScenarioConfig())
+    assert len(layout.facility_cells) == 8
+    for f in layout.facility_cells:
+        lane = layout.queue_cells[f]
+        assert len(lane) == 2 and layout.queue_next[lane[0]] == f and layout.queue_next[lane[1]] == lane[0]
+        assert all(layout.kind(q) == QUEUE for q in lane)
+        # a robot bound for it enters at the tail and walks the lane; nobody drives through it
+        assert layout.field(f, False)[lane[1]] == 2 and not layout.through_unloaded[lane].any()
+    assert "Q" in layout.to_ascii() and "Q queue lane" in LEGEND
+    longer = build_layout(build_config(n_stations=5, **{"stations.queue_length": 3,
+                                                        "energy.charger_queue_length": 4}))
+    assert {len(longer.queue_cells[f]) for f in longer.station_cells} == {3}
+    assert {len(longer.queue_cells[f]) for f in longer.charger_cells} == {4}
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("..P.\n....\n.SS.\nR..", "line 4 has 3 characters"),
+        (".P....\n......\n..S...\n....Q.\nR....C", "queue cell (4, 1) belongs to no station or charger lane"),
+        ("..P...\n......\n######\n..S...\n......\nR...C.", "cannot drive back"),
+        ("..P...\n......\n..#...\n.#S#..\n..#...\nR...C.", "an unloaded robot at (2, 2) cannot drive back"),
+        ("   \n   ", "empty"),
+    ],
+)
+def test_bad_maps_are_refused_with_the_cell(text: str, needle: str) -> None:
+    with pytest.raises(LayoutError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        Layout.from_ascii(text)
 
 
 def test_loaded_robots_stay_in_aisles_and_one_way_lanes_connect_everything() -> None:

@@ -28,17 +28,16 @@ HAND = {
 
 
 def test_hungarian_reaches_the_hand_computed_optimal_makespan() -> None:
-    # Timeline of one task, in ticks of 1 s: d moves to the shelf, lift 3, c moves to the station, the
-    # station starts the pick one tick after arrival and picks 2 + 10 * 1 = 12 s, the robot drives back
-    # r moves starting in the tick the pick ends, sets down 3: T = d + 3 + c + 12 + r + 3 - 1.
-    # Robot (0,0) -> shelf (1,1): d=2, c=r=3 -> arrives at the station at t=8, picked 9..20, done at 25.
-    # Robot (7,0) -> shelf (6,1): d=2, c=r=8 -> arrives at t=13, waits for the picker until 20, picked
-    # 21..32, back at 39, done at 42. Swapping the robots (d=7 each) ends at 47 at best (their paths also
-    # cross); picking the second robot first ends at 43. So 42 s is optimal, and the minimum-time matching
-    # finds it.
+    # Timeline in ticks of 1 s: a robot moves in the tick it gets its goal, a lift takes 3 ticks of which the
+    # last one is also the first move of the carry, the station starts a pick the tick after the robot
+    # arrives and picks 2 + 10 * 1 = 12 s, the robot drives off in the tick the pick ends, sets down in 3.
+    # Robot (0,0) -> shelf (1,1): d=2, lift, c=3 -> at the station at t=7, picked 8..19, leaves at 19.
+    # Robot (7,0) -> shelf (6,1): d=2, lift, c=8 -> waits beside the station (one robot per cell) and moves
+    # onto it at 19 as the first leaves, picked 20..31, drives back r=8 by 39, sets down: done at 41.
+    # Picking the second robot first ends at 42 at best; swapping the robots (d=7 each) later still.
     best = RMFSModel(policy="hungarian", **HAND).run()
     assert best["complete"] and best["n_tasks"] == 2
-    assert best["makespan_s"] == 42.0
+    assert best["makespan_s"] == 41.0
 
     class Swapped(BasePolicy):
         name = "swapped"

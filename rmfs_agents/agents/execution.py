@@ -153,12 +153,15 @@ class RobotAgent(CellAgent):
         self._set_state(RobotState.IDLE)
 
     def moved_to(self, cell: int) -> None:
-        """The environment agent moved this robot one cell (it pays the energy)."""
+        """The environment agent moved this robot one cell (it pays the energy, and arrives if that is its goal)."""
         self.c = cell
         self.cell = self.model.cells[cell]
         self.distance += 1
         self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
         self.model.info.pos[self.idx] = cell
+        if cell == self.goal and self.state in _MOVING:
+            self._arrived()
+            self.model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- mail
     def _handle(self, msg: Message) -> None:

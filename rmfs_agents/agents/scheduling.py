@@ -217,7 +217,24 @@ class EnvironmentAgent(Agent):
 
     # ----------------------------------------------------------------------------- one tick
     def step(self) -> None:
-        """Move the fleet one tick (PIBT), run the watchdog, publish congestion when the hot spots change."""
+        """Publish congestion when the hot spots change (the fleet moves later, in :meth:`move_fleet`)."""
+        model = self.model
+        if model.steps % self._window == 0 and self._window_waits:
+            for c, n in self._window_waits.items():
+                self.wait_heat[c] += n
+            top = sorted(self._window_waits.items(), key=lambda kv: (-kv[1], kv[0]))[: self._n_hot]
+            hot = [(model.layout.xy(c), n) for c, n in top]
+            if [h[0] for h in hot] != [h[0] for h in self.hot_spots]:
+                model.bus.publish(Topic.CONGESTION_UPDATE, self.unique_id, hot_spots=hot)
+            self.hot_spots = hot
+            self._window_waits = {}
+
+    def move_fleet(self) -> None:
+        """Move the fleet one tick (PIBT) and run the watchdog.
+
+        The execution layer calls this once per tick after every robot has said what it wants, so a
+        robot starts driving in the tick it is given a goal and arrives in the tick it reaches it.
+        """
         model = self.model
         robots = model.robots
         for i, _c, v in self.planner.step():
@@ -236,15 +253,6 @@ class EnvironmentAgent(Agent):
                 cells=[model.layout.xy(c) for _, c in report.chain], goal=model.layout.xy(report.goal),
                 since_step=report.since_tick,
             )
-        if model.steps % self._window == 0 and self._window_waits:
-            for c, n in self._window_waits.items():
-                self.wait_heat[c] += n
-            top = sorted(self._window_waits.items(), key=lambda kv: (-kv[1], kv[0]))[: self._n_hot]
-            hot = [(model.layout.xy(c), n) for c, n in top]
-            if [h[0] for h in hot] != [h[0] for h in self.hot_spots]:
-                model.bus.publish(Topic.CONGESTION_UPDATE, self.unique_id, hot_spots=hot)
-            self.hot_spots = hot
-            self._window_waits = {}
 
     def _waits_for_work(self, i: int) -> bool:
         """Whether robot ``i`` stands still for a reason of its own: in a queue lane (waiting its turn)."""
