@@ -95,6 +95,9 @@ class TrafficPlanner:
         self._next = [NOBODY] * n
         self._tick = 0
         self._w = layout.width
+        self._ncells = layout.n_cells
+        self._cx = [c % layout.width for c in range(layout.n_cells)]
+        self._cy = [c // layout.width for c in range(layout.n_cells)]
         self._qnext = layout.queue_next.tolist()
         # Robots on a queue lane or leaving a station or charger go first: the lane behind them waits on them.
         self._urgent = [0.0] * layout.n_cells
@@ -194,29 +197,31 @@ class TrafficPlanner:
         return [self.pos[i] for i in seeking if i not in went]
 
     def _candidates(self, i: int, c: int, pushed: bool) -> list[int]:
-        """Cells robot ``i`` may take next from ``c`` (itself included), best first."""
+        """Cells robot ``i`` may take next from ``c`` (itself included), closest to its goal first.
+
+        Ties are broken by a cheap hash of the cell, the robot and the tick, so that no direction is
+        always preferred. Each key packs (distance, tie-break, cell) into one int for a fast sort.
+        """
         q = self._qnext[c]
         if q >= 0:
             return [q, c]  # single file
-        if self.loaded[i]:
-            opts = (self._pl if pushed else self._ml)[c]
-        else:
-            opts = self._mu[c]
+        opts = ((self._pl if pushed else self._ml) if self.loaded[i] else self._mu)[c]
         e = self._entry[i]
         if e != c and e not in opts and e in self._nbrs[c]:
             opts = [*opts, e]
         f = self._field[i]
         salt = (i * 40503 + self._tick * 9973) & 7
+        big = self._ncells
         if f is None:
             gx, gy = self._gxy[i]
-            w = self._w
-            keyed = [((abs(n % w - gx) + abs(n // w - gy)) * 8 + ((n + salt) & 7), n) for n in opts]
-            keyed.append(((abs(c % w - gx) + abs(c // w - gy)) * 8 + ((c + salt) & 7), c))
+            cx, cy = self._cx, self._cy
+            keys = [((abs(cx[n] - gx) + abs(cy[n] - gy)) * 8 + ((n + salt) & 7)) * big + n for n in opts]
+            keys.append(((abs(cx[c] - gx) + abs(cy[c] - gy)) * 8 + ((c + salt) & 7)) * big + c)
         else:
-            keyed = [(f[n] * 8 + ((n + salt) & 7), n) for n in opts]
-            keyed.append((f[c] * 8 + ((c + salt) & 7), c))
-        keyed.sort()
-        return [n for d, n in keyed if d < INF * 8]
+            keys = [(f[n] * 8 + ((n + salt) & 7)) * big + n for n in opts if f[n] < INF]
+            keys.append((min(f[c], INF) * 8 + ((c + salt) & 7)) * big + c)
+        keys.sort()
+        return [k % big for k in keys]
 
     def _cornered(self, k: int, c: int) -> bool:
         """Whether robot ``k`` can leave its cell only into cell ``c``."""
@@ -327,7 +332,7 @@ class Watchdog:
         for _ in range(64):
             best = p._candidates(cur, p.pos[cur], False)[0]
             k = p.occupant[best]
-            if k == NOBODY or k == cur:
+            if k in (NOBODY, cur):
                 return chain  # free way or stays by choice, yet no progress
             if waiting_ok(k) or p.busy[k]:
                 return None

@@ -5,10 +5,9 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-
-from rmfs_agents.config import ScenarioConfig, build_config
 import pytest
 
+from rmfs_agents.config import ScenarioConfig, build_config
 from rmfs_agents.layout import INF, LEGEND, QUEUE, Layout, LayoutError, build_layout
 
 

@@ -31,11 +31,10 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, seed, settings
 from hypothesis import strategies as st
 
-import rmfs_agents.layout as layout_module
 from policies.base import registered_policies
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.config import ConfigError, build_config
-from rmfs_agents.layout import build_layout
+from rmfs_agents.layout import LayoutError, build_layout
 from rmfs_agents.model import RMFSModel
 
 #: Safety limits: a broken planner fails fast instead of hanging the suite.
@@ -43,7 +42,7 @@ MAX_TICKS = 20_000
 SAFETY: dict[str, Any] = {"max_ticks": MAX_TICKS, "traffic.stall_s": 3000}
 
 #: Errors of a scenario whose layout cannot be built (the model reports them as ``ConfigError``).
-LAYOUT_ERRORS: tuple[type[Exception], ...] = (ConfigError, getattr(layout_module, "LayoutError", ConfigError))
+LAYOUT_ERRORS = (ConfigError, LayoutError)
 
 POLICIES = registered_policies()
 MAX_DENSITY = 0.3  # robots per free cell

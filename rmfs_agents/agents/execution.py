@@ -199,13 +199,14 @@ class RobotAgent(CellAgent):
             self._set_state(RobotState.CHARGING)
             charger = model.chargers[self.charger]
             model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.idx)
-        elif topic is Topic.CHARGER_DOWN:  # its charger went out of service: find another one
-            if self.state in (RobotState.TO_CHARGER, RobotState.CHARGE_QUEUE, RobotState.CHARGING):
-                self.charger = -1
-                if self.battery >= model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
-                    self._go(model.env.park(self, self.home), RobotState.PARKING)
-                else:
-                    self._request_charge()
+        elif topic is Topic.CHARGER_DOWN and self.state in (
+            RobotState.TO_CHARGER, RobotState.CHARGE_QUEUE, RobotState.CHARGING
+        ):  # its charger went out of service: find another one
+            self.charger = -1
+            if self.battery >= model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
+                self._go(model.env.park(self, self.home), RobotState.PARKING)
+            else:
+                self._request_charge()
 
     def _station_index_here(self) -> int:
         return self.model.station_at.get(self.c, -1)
