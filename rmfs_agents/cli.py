@@ -224,7 +224,7 @@ def cmd_config(args: argparse.Namespace) -> int:
 def cmd_layout(args: argparse.Namespace) -> int:
     """``rmfs layout``: print the scenario's ASCII map."""
     from rmfs_agents.config import ConfigError
-    from rmfs_agents.layout import LayoutError, build_layout
+    from rmfs_agents.layout import LEGEND, LayoutError, build_layout
 
     cfg = build_scenario(args)
     try:
@@ -235,6 +235,7 @@ def cmd_layout(args: argparse.Namespace) -> int:
         Path(args.out).write_text(text)
     else:
         print(text, end="")
+        print("\nlegend: " + LEGEND.replace("\n", "\n        "))
     return 0
 
 

@@ -284,6 +284,7 @@ class Watchdog:
         self._best = [INF] * n
         self._since = [0] * n
         self._goal = [NOBODY] * n
+        self._last = [INF] * n
         self.reports: list[Livelock] = []
 
     def observe(self, tick: int, waiting_ok) -> list[Livelock]:
@@ -298,7 +299,7 @@ class Watchdog:
             The livelocks found now (also appended to :attr:`reports`).
         """
         p = self.planner
-        best, since, goals = self._best, self._since, self._goal
+        best, since, goals, last = self._best, self._since, self._goal, self._last
         found: list[Livelock] = []
         check = tick % self.every == 0
         for i in range(p.n):
@@ -308,18 +309,20 @@ class Watchdog:
                 continue
             if goals[i] != p.goal[i]:
                 goals[i] = p.goal[i]
-                best[i] = INF
+                best[i] = last[i] = INF
             d = p.distance(i)
             if d < best[i]:
                 best[i] = d
                 since[i] = tick
             elif check and tick - since[i] > self.limit:
-                chain = self._wait_chain(i, waiting_ok)
-                if chain is None:  # waiting behind work or a queue: not a livelock
-                    since[i] = tick
-                else:
+                # Driving closer right now (after being pushed back) or queueing behind robots at work
+                # is progress of a kind; anything else is a livelock.
+                chain = None if d < last[i] else self._wait_chain(i, waiting_ok)
+                if chain is not None:
                     found.append(Livelock(tick, i, since[i], p.goal[i], chain))
-                    since[i] = tick
+                best[i] = d
+                since[i] = tick
+            last[i] = d
         self.reports.extend(found)
         return found
 
