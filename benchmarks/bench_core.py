@@ -1,26 +1,35 @@
 """Core simulation speed: the paper's cycle with greedy, and robot-steps/s at 100, 500 and 1000 robots.
 
-Run: ``.venv/bin/python benchmarks/bench_core.py [--ticks 300]``. Figures go to docs/benchmarks.md.
+Run: ``.venv/bin/python benchmarks/bench_core.py [--ticks 300] [--baseline DIR]``. With ``--baseline`` (a
+checkout of another commit, e.g. ``git worktree add /tmp/base <commit>``) every figure is measured for both
+trees, alternating in fresh processes of the same interpreter, and the table shows new / baseline: a ratio
+measured side by side, fair even when the machine is busy. Figures go to docs/benchmarks.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
-
-from rmfs_agents.model import RMFSModel
+from pathlib import Path
 
 SCALES = {  # robots: proportionally larger layouts (blocks, stations, chargers, order lines)
     100: {"block_rows": 14, "block_cols": 16, "n_stations": 12, "n_chargers": 5, "n_tasks": 2000},
     500: {"block_rows": 30, "block_cols": 36, "n_stations": 25, "n_chargers": 25, "n_tasks": 10000},
     1000: {"block_rows": 40, "block_cols": 50, "n_stations": 36, "n_chargers": 50, "n_tasks": 20000},
 }
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def paper_cycle(repeats: int) -> tuple[float, float]:
     """Median and best wall seconds of one full paper cycle with greedy (model build included)."""
+    from rmfs_agents.model import RMFSModel
+
     times = []
     for seed in range(repeats):
         t0 = time.perf_counter()
@@ -33,6 +42,8 @@ def paper_cycle(repeats: int) -> tuple[float, float]:
 
 def robot_steps(n: int, ticks: int) -> tuple[float, float, int]:
     """Robot-steps per second with allocation running (after a 50-tick warm-up), and build seconds."""
+    from rmfs_agents.model import RMFSModel
+
     t0 = time.perf_counter()
     model = RMFSModel(policy="greedy", n_robots=n, seed=1, max_candidates_per_robot=32, **SCALES[n])
     build = time.perf_counter() - t0
@@ -47,17 +58,51 @@ def robot_steps(n: int, ticks: int) -> tuple[float, float, int]:
     return rate, build, done
 
 
+def _measure_in(tree: Path, what: str, arg: int, ticks: int) -> dict:
+    """Run one measurement of this file's functions against the package in ``tree``, in a fresh process."""
+    code = (
+        "import json, sys; sys.path.insert(0, sys.argv[1]); sys.path.insert(1, sys.argv[2]);"
+        "import bench_core as b; w, a, t = sys.argv[3], int(sys.argv[4]), int(sys.argv[5]);"
+        "r = b.paper_cycle(a) if w == 'paper' else b.robot_steps(a, t); print(json.dumps(r))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tree), str(Path(__file__).parent), what, str(arg), str(ticks)],
+        cwd=tree, env=env, check=True, capture_output=True, text=True,
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--ticks", type=int, default=300)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--baseline", type=Path, help="another checkout to measure side by side")
+    p.add_argument("--scales", default="100,500,1000", help="fleet sizes, comma-separated")
     args = p.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
-    med, best = paper_cycle(args.repeats)
-    print(f"paper cycle (greedy): median {med:.3f} s, best {best:.3f} s over {args.repeats} seeds")
-    for n in SCALES:
-        rate, build, done = robot_steps(n, args.ticks)
-        print(f"{n:5d} robots: {rate:9.0f} robot-steps/s (build {build:.2f} s, {done} tasks done in {args.ticks + 50} ticks)")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}, {time.strftime('%Y-%m-%d')}")
+    scales = [int(s) for s in args.scales.split(",")]
+    if args.baseline is None:
+        med, best = paper_cycle(args.repeats)
+        print(f"paper cycle (greedy): median {med:.3f} s, best {best:.3f} s over {args.repeats} seeds")
+        for n in scales:
+            rate, build, done = robot_steps(n, args.ticks)
+            print(f"{n:5d} robots: {rate:9.0f} robot-steps/s (build {build:.2f} s, {done} tasks done in "
+                  f"{args.ticks + 50} ticks)")
+        return
+    trees = {"new": ROOT, "baseline": args.baseline.resolve()}
+    for what, arg in [("paper", args.repeats), *(("steps", n) for n in scales)]:
+        res = {}
+        for name, tree in trees.items():  # alternate: new, baseline
+            res[name] = _measure_in(tree, what, arg, args.ticks)
+        if what == "paper":
+            print(f"paper cycle median s: new {res['new'][0]:.3f}, baseline {res['baseline'][0]:.3f}, "
+                  f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}")
+        else:
+            print(f"{arg:5d} robots robot-steps/s: new {res['new'][0]:9.0f} ({res['new'][2]} tasks done), "
+                  f"baseline {res['baseline'][0]:9.0f} ({res['baseline'][2]} done), "
+                  f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -114,6 +114,8 @@ class RMFSModel(mesa.Model):
             self.info.report_robot(robot)
         self._prev_pos = self.info.pos.copy()
         self._prev_occ = np.full(self.layout.n_cells, -1, dtype=np.int64)
+        cells = np.arange(self.layout.n_cells)
+        self._cell_xy = np.stack([cells % self.layout.width, cells // self.layout.width], axis=1)
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -218,22 +220,23 @@ class RMFSModel(mesa.Model):
         """
         pos = self.info.pos
         prev = self._prev_pos
-        if len(np.unique(pos)) != len(pos):
+        n = len(pos)
+        if (len(set(pos.tolist())) if n < 256 else len(np.unique(pos))) != n:
             self.invariant_violation("two robots on one cell")
-        w = self.layout.width
-        jump = np.abs(pos % w - prev % w) + np.abs(pos // w - prev // w)
-        if (jump > 1).any():
+        xy = self._cell_xy
+        jump = np.abs(xy[pos] - xy[prev]).sum(axis=1)
+        if jump.max(initial=0) > 1:
             self.invariant_violation(f"robot {int(np.argmax(jump > 1))} moved more than one cell in a tick")
-        moved = np.flatnonzero(jump == 1)
+        moved = np.flatnonzero(jump)
         if len(moved):
             occ = self._prev_occ
-            occ[prev] = np.arange(len(prev))
+            occ[prev] = np.arange(n)
             other = occ[pos[moved]]
             swapped = (other >= 0) & (pos[np.maximum(other, 0)] == prev[moved])
             if swapped.any():
                 self.invariant_violation(f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells")
             occ[prev] = -1
-        prev[:] = pos
+            prev[:] = pos
         if self.info.battery.min(initial=0.0) < 0:
             self.invariant_violation("battery below zero")
 

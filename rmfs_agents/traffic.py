@@ -288,7 +288,10 @@ class Watchdog:
         self.reports: list[Livelock] = []
 
     def observe(self, tick: int, waiting_ok) -> list[Livelock]:
-        """Update progress after a tick; every ``every`` ticks examine the robots that made none.
+        """Every ``every`` ticks: note each moving robot's distance to its goal and examine those without progress.
+
+        Progress is sampled, not tracked every tick (a robot's best distance is the least one seen at a
+        look), so the watchdog costs nothing on most ticks.
 
         Args:
             tick: The current tick.
@@ -298,10 +301,11 @@ class Watchdog:
         Returns:
             The livelocks found now (also appended to :attr:`reports`).
         """
+        if tick % self.every:
+            return []
         p = self.planner
         best, since, goals, last = self._best, self._since, self._goal, self._last
         found: list[Livelock] = []
-        check = tick % self.every == 0
         for i in range(p.n):
             if p.busy[i] or p.pos[i] == p.goal[i]:
                 best[i] = INF
@@ -310,13 +314,14 @@ class Watchdog:
             if goals[i] != p.goal[i]:
                 goals[i] = p.goal[i]
                 best[i] = last[i] = INF
+                since[i] = tick
             d = p.distance(i)
             if d < best[i]:
                 best[i] = d
                 since[i] = tick
-            elif check and tick - since[i] > self.limit:
-                # Driving closer right now (after being pushed back) or queueing behind robots at work
-                # is progress of a kind; anything else is a livelock.
+            elif tick - since[i] > self.limit:
+                # Driving closer since the last look (after being pushed back) or queueing behind robots
+                # at work is progress of a kind; anything else is a livelock.
                 chain = None if d < last[i] else self._wait_chain(i, waiting_ok)
                 if chain is not None:
                     found.append(Livelock(tick, i, since[i], p.goal[i], chain))
