@@ -21,8 +21,9 @@ one robot wide, and a robot can always back up); queue lanes are single file tow
 or charger. The guarantee relied on and the conditions the layout must meet are in
 ``docs/architecture.md``.
 
-The :class:`Watchdog` reports anything that slips through: a robot that has not come closer to its
-goal for ``traffic.watchdog_s`` although it is not waiting behind a robot at work or in a queue lane.
+The :class:`Watchdog` reports anything that slips through: a robot with work to do (idle robots park
+as best they can) that has not come closer to its goal for ``traffic.watchdog_s`` although it is not
+waiting behind a robot at work or in a queue lane.
 """
 
 from __future__ import annotations
@@ -307,7 +308,7 @@ class Watchdog:
         best, since, goals, last = self._best, self._since, self._goal, self._last
         found: list[Livelock] = []
         for i in range(p.n):
-            if p.busy[i] or p.pos[i] == p.goal[i]:
+            if p.busy[i] or p.parking[i] or p.pos[i] == p.goal[i]:  # idle robots park as they can
                 best[i] = INF
                 since[i] = tick
                 continue
