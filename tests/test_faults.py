@@ -27,7 +27,7 @@ def test_a_robot_that_breaks_before_lifting_gives_its_task_back_and_another_robo
     model.bus.subscribe(Topic.TASK_RELEASED, lambda m: released.append((m.payload["task"], m.payload["robot"])))
     _complete_and_nothing_lost(model)
     assert released, "no breakdown hit a robot on its way to a shelf"
-    for task_id, robot in released:
+    for task_id, _robot in released:
         t = model.tasks[task_id]
         assert t.state is TaskState.DONE
         assert [s for _, s in t.history].count("open") >= 2  # it was open again after the breakdown
