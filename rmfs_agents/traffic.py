@@ -333,8 +333,15 @@ class Watchdog:
         return found
 
     def _wait_chain(self, i: int, waiting_ok) -> list[tuple[int, int]] | None:
-        """Follow who robot ``i`` waits for; ``None`` if the chain ends at a robot with a reason to stand."""
+        """Follow who robot ``i`` waits for; ``None`` if it waits for a reason.
+
+        Reasons: the cell it must enter at its goal (a lane's tail, a station, a shelf) is taken, or the
+        robots it waits behind end at one at work or in a queue lane.
+        """
         p = self.planner
+        e = p._entry[i]
+        if p.occupant[e] not in (NOBODY, i):
+            return None  # the way in (a full queue lane, a station or shelf in use) is taken: it waits its turn
         chain = [(i, p.pos[i])]
         seen = {i}
         cur = i
