@@ -23,11 +23,34 @@ import numpy as np
 from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
-from policies.base import Policy, make_policy
+from policies.base import Policy, make_policy, policy_parameters
 from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
 from rmfs_agents.layout import LayoutError, build_layout
 from rmfs_agents.metrics import KPICollector, compute_summary
+
+
+def _whole_seed(seed: Any) -> int:
+    """``seed`` as an int: a whole number (``3``, ``np.int64(3)``, ``3.0``); bools, fractions, NaN, inf refused."""
+    if isinstance(seed, bool) or not isinstance(seed, int | float | np.integer | np.floating):
+        raise ConfigError(f"seed = {seed!r}: expected a whole number >= 0")
+    if isinstance(seed, float | np.floating) and not (math.isfinite(seed) and float(seed).is_integer()):
+        raise ConfigError(f"seed = {seed!r}: expected a whole number >= 0 (fractions are not truncated)")
+    return int(seed)
+
+
+def _forget_mesa_registry(model: mesa.Model) -> None:
+    """Let a finished model be garbage-collected like any other object.
+
+    Mesa 3.3 counts agent ids in ``mesa.Agent._ids``, a class-level dict keyed by the model, which keeps
+    every model that ever created an agent alive for the whole process (mesa issue #3179, fixed upstream by
+    mesa PR #3180). Mesa 3.3 has no public API to drop that entry (``Model.remove_all_agents`` and
+    ``Agent.remove`` only deregister agents from the model), so this one place drops it, and does nothing
+    on a Mesa without that dict. No agent is created after the cycle ends, so no id is reused.
+    """
+    ids = getattr(mesa.Agent, "_ids", None)
+    if isinstance(ids, dict):
+        ids.pop(model, None)
 
 
 class RMFSModel(mesa.Model):
@@ -49,6 +72,19 @@ class RMFSModel(mesa.Model):
         info, env, picking: The scheduling layer's agents.
         robots, shelves, stations, chargers: The execution layer's agents.
         datacollector: Model KPIs every ``config.collect_every`` ticks.
+
+    Memory: a model that finishes its cycle (complete, stalled or at ``max_ticks``, through :meth:`run`,
+    :meth:`step` or ``mesa.batch_run``) is freed like any object once the caller drops it; nothing has to be
+    called (Mesa 3.3 itself would keep every model alive, see :func:`_forget_mesa_registry`). A finished
+    model keeps everything for inspection: :meth:`summary`, ``datacollector``, ``decisions``, ``bus``,
+    :meth:`explain`. A model dropped before its cycle ends (stepped by hand, or cut short by a
+    ``batch_run`` ``max_steps`` below ``max_ticks``) is freed only after :meth:`close`.
+
+    Raises:
+        ConfigError: ``config``, ``policy``, ``seed`` or ``checkpoint`` is of the wrong kind (``seed=1.7``,
+            ``policy=42``), a setting is invalid, or a checkpoint is given to a policy that takes none.
+        ValueError: The policy refuses its ``policy_kwargs``, or the checkpoint is unusable
+            (:class:`policies.checkpoint.CheckpointError`).
     """
 
     def __init__(
@@ -60,14 +96,37 @@ class RMFSModel(mesa.Model):
         checkpoint: str | Path | None = None,
         **overrides: Any,
     ) -> None:
+        if config is not None and not isinstance(config, ScenarioConfig | dict | str | Path):
+            raise ConfigError(
+                f"config = {config!r}: expected a ScenarioConfig, a dict, a path to a .toml/.yaml/.json file or None"
+            )
+        if policy is not None and not isinstance(policy, str) and not callable(getattr(policy, "decide", None)):
+            raise ConfigError(
+                f"policy = {policy!r}: expected a registered policy name (see 'rmfs policies') or an object "
+                f"with a decide(ctx) method"
+            )
+        if checkpoint is not None:
+            if not isinstance(checkpoint, str | Path):
+                raise ConfigError(f"checkpoint = {checkpoint!r}: expected a path to a checkpoint file")
+            if policy is not None and not isinstance(policy, str):
+                raise ConfigError(
+                    f"checkpoint = {str(checkpoint)!r}: a checkpoint is loaded only for a policy given by name "
+                    f"(policy='improved_dqn' or 'dqn'), not for the policy object {policy!r}"
+                )
         if seed is not None:
-            overrides["seed"] = int(seed)
+            overrides["seed"] = _whole_seed(seed)
         if isinstance(policy, str):
             overrides["policy"] = policy
         if isinstance(config, str | Path):
             cfg = ScenarioConfig.load(config, **overrides)
         else:
             cfg = build_config(config, **overrides)
+        takes = policy_parameters(cfg.policy) if checkpoint is not None else None
+        if takes is not None and "checkpoint" not in takes:
+            raise ConfigError(
+                f"checkpoint = {str(checkpoint)!r}: policy {cfg.policy!r} takes no checkpoint "
+                f"(the learning policies improved_dqn and dqn do)"
+            )
         super().__init__(rng=cfg.seed)
         self.config = cfg
         try:
@@ -193,6 +252,7 @@ class RMFSModel(mesa.Model):
         self.bus.publish(Topic.CYCLE_COMPLETE, self.picking.unique_id, completed=self.picking.completed)
         if hasattr(self.policy, "end_episode"):
             self.policy.end_episode(self)
+        _forget_mesa_registry(self)
 
     def run(self, max_ticks: int | None = None, progress: Any = None) -> dict[str, Any]:
         """Step until the cycle is complete (or ``max_ticks``) and return :meth:`summary`.
@@ -244,19 +304,24 @@ class RMFSModel(mesa.Model):
         """KPIs of the run (see :mod:`rmfs_agents.metrics`)."""
         return compute_summary(self)
 
-    def explain(self) -> str:
-        """What happened in the last tick: per layer, the messages, and the allocation decision."""
+    def explain(self, verbose: bool = False) -> str:
+        """What happened in the last tick: per layer, the messages, and the allocation decision.
+
+        Args:
+            verbose: Every message with its payload and every robot, instead of a short summary.
+        """
         from rmfs_agents.inspect import explain
 
-        return explain(self)
+        return explain(self, verbose=verbose)
 
     def close(self) -> None:
-        """Free the model's memory in long loops (Mesa 3.3 keeps finished models alive otherwise)."""
-        from mesa import Agent
+        """Release the model now, finished or not (a finished model needs no call; see the class docstring).
 
-        Agent._ids.pop(self, None)
-        for cell in self.cells:
-            cell.__dict__.pop("_neighborhood_cache", None)
+        After ``close`` the model can no longer be stepped (its grid is gone); :meth:`summary`,
+        ``datacollector`` and the records stay readable.
+        """
+        _forget_mesa_registry(self)
+        self.running = False
         self.cells = []
         self.grid = None
 

@@ -559,7 +559,7 @@ class PickingAgent(Agent):
             task.energy = float(ctx.energy[i, k])
             task.mark(TaskState.ASSIGNED, model.time_s)
             bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
-            bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=rid)
+            bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.info["rows"][i]))
         accepted_rows = {i for i, _ in assigned}
         for i in range(ctx.n_robots):
             if i not in accepted_rows:
