@@ -87,18 +87,81 @@ def registered_policies() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _factory(name: str) -> Callable[..., Policy]:
+    _load_builtin()
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}") from None
+
+
+def policy_parameters(name: str) -> frozenset[str] | None:
+    """The keyword arguments the policy registered as ``name`` accepts (``None``: any, it cannot be told).
+
+    A class whose ``__init__`` takes ``**kwargs`` is followed up its base classes, as long as each passes
+    its ``**kwargs`` on (the usual ``super().__init__(**kwargs)``).
+
+    Raises:
+        ValueError: ``name`` is not registered.
+    """
+    import inspect
+
+    factory = _factory(name)
+    targets = [c.__init__ for c in factory.__mro__ if "__init__" in vars(c)] if isinstance(factory, type) else [factory]
+    names: set[str] = set()
+    for func in targets:
+        if func is object.__init__:
+            break
+        try:
+            sig = inspect.signature(func)
+        except (TypeError, ValueError):
+            return None
+        params = list(sig.parameters.values())
+        if isinstance(factory, type) and params and params[0].name == "self":
+            params = params[1:]
+        names |= {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        if not any(p.kind == p.VAR_KEYWORD for p in params):
+            return frozenset(names)
+    return None if not isinstance(factory, type) else frozenset(names)
+
+
+def check_policy_kwargs(name: str, kwargs: dict[str, Any], field: str = "policy_kwargs") -> None:
+    """Refuse keyword arguments that the policy registered as ``name`` does not take.
+
+    Args:
+        name: A registered policy name.
+        kwargs: The keyword arguments (``config.policy_kwargs``, plus ``checkpoint`` if one is given).
+        field: How to name them in the message.
+
+    Raises:
+        ValueError: ``name`` is unknown, or a key is not one of the policy's parameters; the message names
+            the key, its value and the parameters the policy takes.
+    """
+    accepted = policy_parameters(name)
+    if accepted is None:
+        return
+    unknown = [k for k in kwargs if k not in accepted]
+    if unknown:
+        takes = ", ".join(sorted(accepted)) or "none"
+        k = unknown[0]
+        raise ValueError(
+            f"{field}.{k} = {kwargs[k]!r}: policy {name!r} takes no argument {k!r} (it takes: {takes})"
+        )
+
+
 def make_policy(name: str, **kwargs: Any) -> Policy:
     """Build the policy registered as ``name``.
 
     Raises:
-        ValueError: ``name`` is not registered; the message lists the known names.
+        ValueError: ``name`` is not registered (the message lists the known names), a keyword argument is
+            not one the policy takes, or the policy refuses its arguments' types.
     """
-    _load_builtin()
+    factory = _factory(name)
+    check_policy_kwargs(name, kwargs)
     try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}") from None
-    return factory(**kwargs)
+        return factory(**kwargs)
+    except TypeError as exc:  # a wrongly typed argument: name the policy and the arguments
+        raise ValueError(f"policy {name!r}: policy_kwargs {kwargs!r} are refused: {exc}") from None
 
 
 def _load_builtin() -> None:

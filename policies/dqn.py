@@ -37,6 +37,11 @@ with negative reward forever and the cycle never completes. A robot that refused
 ``idle_patience`` consecutive epochs therefore accepts its best untaken task (recorded in
 ``Decision.info["forced"]``); set ``idle_patience=0`` to disable.
 
+**Checkpoints.** :meth:`DQNLearner.state_dict` / :meth:`~DQNLearner.load_state_dict` are the learner's
+state; the files (atomic write, format version, SHA-256 checksum, schema check) are
+:mod:`policies.checkpoint`, whose names are re-exported here. :func:`check_sizes` bounds the network and
+the replay buffer before anything is allocated.
+
 The learner can be driven without the simulation: call :meth:`DQNLearner.decide` on a hand-built
 :class:`~rmfs_agents.decision.DecisionContext`, :meth:`~DQNLearner.observe` on a record of it and
 :meth:`~DQNLearner.end_episode` to close the episode (the assignment-bandit test does that).
@@ -52,35 +57,131 @@ import numpy as np
 import torch
 
 from policies.base import BasePolicy, register_policy
+from policies.checkpoint import (
+    CHECKPOINT_KIND,
+    FORMAT_VERSION,
+    CheckpointError,
+    check_checkpoint,
+    load_checkpoint,
+    pack,
+    save_atomic,
+    unpack,
+)
 from policies.networks import QNetwork, hard_update
 from policies.replay import PrioritizedReplayBuffer, UniformReplayBuffer
 from policies.selection import independent_argmax, utilitarian_assignment
-from rmfs_agents.config import TrainingConfig
+from rmfs_agents.config import ConfigError, TrainingConfig
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
 from rmfs_agents.mdp import OBS_FEATURES, observation, observation_schema
 
 __all__ = [
     "CHECKPOINT_KIND",
     "FORMAT_VERSION",
+    "MAX_HIDDEN_LAYERS",
+    "MAX_HIDDEN_WIDTH",
+    "MAX_REPLAY_BYTES",
     "PRETRAINED_DIR",
+    "CheckpointError",
     "DQNLearner",
     "DQNPolicy",
     "ImprovedDQNPolicy",
+    "check_checkpoint",
+    "check_sizes",
     "load_checkpoint",
     "pack",
+    "replay_bytes",
     "save_atomic",
     "unpack",
 ]
 
 log = logging.getLogger(__name__)
 
-#: Version of the checkpoint layout; a checkpoint with another version is refused.
-FORMAT_VERSION = 1
-CHECKPOINT_KIND = "rmfs-dqn"
 #: Where the shipped pretrained checkpoints live.
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "rmfs_agents" / "data"
 
 _REWARD_KEYS = ("alpha", "beta")  # Q-values are in units of the Eq. 7 reward
+
+#: Upper bounds on what a training config (or a checkpoint) may ask the learner to allocate. The config
+#: itself (``rmfs_agents.config.TrainingConfig``) bounds each number; these bound the memory they imply.
+MAX_HIDDEN_LAYERS = 16
+#: Widest hidden layer (units).
+MAX_HIDDEN_WIDTH = 4096
+#: Largest replay buffer, in bytes (its arrays are preallocated, see :func:`replay_bytes`).
+MAX_REPLAY_BYTES = 4 * 2**30
+
+
+def replay_bytes(replay_size: int, obs_dim: int, max_next: int, prioritized: bool) -> int:
+    """Bytes the preallocated replay buffer takes: observations, next candidates, masks, the sum tree.
+
+    Args:
+        replay_size: Capacity (``training.replay_size``).
+        obs_dim: Observation length.
+        max_next: Next-state candidates per transition (``training.max_next``).
+        prioritized: Whether a sum tree of priorities comes with it.
+    """
+    per = 4 * obs_dim * (1 + max_next) + max_next + 8 + 4 + 1  # obs, next_obs, mask, action, reward, done
+    tree = 8 * 2 * replay_size if prioritized else 0  # leaves plus inner levels (arity >= 8: < 2x)
+    return int(replay_size) * per + tree
+
+
+def check_sizes(training: TrainingConfig, obs_dim: int, prioritized: bool) -> None:
+    """Refuse a network or replay buffer too large to build (before anything is allocated).
+
+    Args:
+        training: The training config.
+        obs_dim: Observation length.
+        prioritized: Whether the buffer is prioritized.
+
+    Raises:
+        ConfigError: More than :data:`MAX_HIDDEN_LAYERS` hidden layers, a layer wider than
+            :data:`MAX_HIDDEN_WIDTH`, or a replay buffer over :data:`MAX_REPLAY_BYTES`; the message names the
+            field, its value and the bound.
+    """
+    hidden = list(training.hidden)
+    if len(hidden) > MAX_HIDDEN_LAYERS:
+        raise ConfigError(
+            f"training.hidden = {hidden}: {len(hidden)} hidden layers, at most MAX_HIDDEN_LAYERS = {MAX_HIDDEN_LAYERS}"
+        )
+    wide = [h for h in hidden if h > MAX_HIDDEN_WIDTH]
+    if wide:
+        raise ConfigError(
+            f"training.hidden = {hidden}: layer width {wide[0]} exceeds MAX_HIDDEN_WIDTH = {MAX_HIDDEN_WIDTH} units"
+        )
+    need = replay_bytes(training.replay_size, obs_dim, training.max_next, prioritized)
+    if need > MAX_REPLAY_BYTES:
+        raise ConfigError(
+            f"training.replay_size = {training.replay_size} with training.max_next = {training.max_next}: the replay "
+            f"buffer would take {need / 2**30:.1f} GiB, more than MAX_REPLAY_BYTES = {MAX_REPLAY_BYTES / 2**30:.0f} GiB; "
+            f"lower replay_size or max_next"
+        )
+
+
+def _training_config(training: Any) -> TrainingConfig:
+    """``training`` (a config, a dict or ``None``) as a validated :class:`TrainingConfig`."""
+    from pydantic import ValidationError
+
+    if isinstance(training, TrainingConfig):
+        return training
+    if training is not None and not isinstance(training, dict):
+        raise ConfigError(f"training = {training!r}: expected a TrainingConfig, a dict or None")
+    try:
+        return TrainingConfig.model_validate(training or {})
+    except ValidationError as exc:
+        parts = [
+            f"training.{'.'.join(str(p) for p in e['loc'])} = {e.get('input')!r}: "
+            + ("unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, "))
+            for e in exc.errors()
+        ]
+        raise ConfigError("invalid training config: " + "; ".join(parts) + ".") from None
+
+
+def _whole(value: Any, name: str, minimum: int = 0) -> int:
+    """``value`` as an int if it is a whole number >= ``minimum`` (bools and fractions refused)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigError(f"{name} = {value!r}: expected a whole number >= {minimum}")
+    if value < minimum or value > 2**63 - 1:
+        raise ConfigError(f"{name} = {value!r}: expected a whole number in [{minimum}, 2**63 - 1]")
+    return int(value)
 
 
 class DQNLearner(BasePolicy):
@@ -125,12 +226,17 @@ class DQNLearner(BasePolicy):
         scenario: dict[str, Any] | None = None,
     ) -> None:
         state = None
+        seed = _whole(seed, "seed")
+        idle_patience = _whole(idle_patience, "idle_patience")
+        if scenario is not None and not isinstance(scenario, dict):
+            raise ConfigError(f"scenario = {scenario!r}: expected a dict or None")
         if checkpoint is None and not learning and self.pretrained_file:
             pretrained = PRETRAINED_DIR / self.pretrained_file
             if pretrained.is_file():
                 checkpoint = pretrained
         if checkpoint is not None:
             state = load_checkpoint(checkpoint)
+            source = f"checkpoint {str(checkpoint)!r}"
             training = state["training"]
             utilitarian = state["utilitarian"] if utilitarian is None else utilitarian
             prioritized = state["prioritized"] if prioritized is None else prioritized
@@ -140,11 +246,7 @@ class DQNLearner(BasePolicy):
             log.warning(
                 "%s: no checkpoint and no pretrained file; acting with an untrained network", self.name
             )
-        cfg = (
-            training
-            if isinstance(training, TrainingConfig)
-            else TrainingConfig.model_validate(training or {})
-        )
+        cfg = _training_config(training)
         switches = {"utilitarian": cfg.utilitarian, "prioritized": cfg.prioritized, **self.default_switches}
         if utilitarian is not None:
             switches["utilitarian"] = bool(utilitarian)
@@ -159,6 +261,12 @@ class DQNLearner(BasePolicy):
         self.seed = int(seed)
         self.checkpoint_path = None if checkpoint is None else str(checkpoint)
         self.obs_dim = len(OBS_FEATURES)
+        try:
+            check_sizes(self.training, self.obs_dim, self.prioritized)
+        except ConfigError as exc:
+            if state is None:
+                raise
+            raise CheckpointError(f"{source}: {exc}") from None
         self.rng = np.random.default_rng(seed)
         with torch.random.fork_rng():  # seeded init without touching the global torch stream
             torch.manual_seed(seed)
@@ -176,7 +284,7 @@ class DQNLearner(BasePolicy):
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
         self._cache: tuple[DecisionContext, np.ndarray, np.ndarray] | None = None  # (ctx, obs, advantage)
         if state is not None:
-            self.load_state_dict(state)
+            self.load_state_dict(state, source)
 
     # ------------------------------------------------------------------------------ acting
     @property
@@ -317,8 +425,17 @@ class DQNLearner(BasePolicy):
         """Refuse a scenario whose reward (the units of Q) differs from the checkpoint's; clear state."""
         if self.scenario is not None and not self.learning:
             mine = self.scenario.get("reward", {})
+            if not isinstance(mine, dict):
+                raise CheckpointError(
+                    f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward = {mine!r}, expected a mapping"
+                )
             theirs = model.config.reward.model_dump()
             for key in _REWARD_KEYS:
+                if key in mine and (isinstance(mine[key], bool) or not isinstance(mine[key], int | float)):
+                    raise CheckpointError(
+                        f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward.{key} = {mine[key]!r}, "
+                        f"expected a number"
+                    )
                 if key in mine and float(mine[key]) != float(theirs[key]):
                     raise ValueError(
                         f"{self.name}: checkpoint {self.checkpoint_path!r} was trained with reward.{key}="
@@ -415,19 +532,116 @@ class DQNLearner(BasePolicy):
             state["rng"] = self.rng.bit_generator.state
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict` (checked by :func:`check_checkpoint`)."""
-        check_checkpoint(state)
+    def load_state_dict(self, state: dict[str, Any], source: str = "checkpoint") -> None:
+        """Restore :meth:`state_dict` (checked by :func:`check_checkpoint` first).
+
+        Every part is checked against this learner before anything is changed: the networks' shapes, the
+        optimizer's state shapes, the replay buffer's arrays (names, shapes, dtypes) and the generator state.
+
+        Args:
+            state: A checkpoint's fields.
+            source: How to name the checkpoint in an error message.
+
+        Raises:
+            CheckpointError: A part does not fit this learner; the message names the field.
+        """
+        check_checkpoint(state, source)
+        shapes = {k: tuple(v.shape) for k, v in self.online.state_dict().items()}
+        for name in ("online", "target"):
+            got = {k: tuple(v.shape) for k, v in state[name].items()}
+            if got != shapes:
+                raise CheckpointError(
+                    f"{source}: {name} weights have shapes {got}, this learner's network has {shapes} "
+                    f"(training.hidden {list(self.training.hidden)})"
+                )
+        replay = unpack(state["replay"]) if "replay" in state else None
+        if replay is not None:
+            self._check_replay(replay, source)
+        if "optimizer" in state:
+            self._check_optimizer(state["optimizer"], source)
+        rng = None
+        if "rng" in state:
+            rng = np.random.default_rng()
+            try:
+                rng.bit_generator.state = state["rng"]
+            except (TypeError, ValueError, KeyError) as exc:
+                raise CheckpointError(f"{source}: rng is not a valid generator state ({exc})") from None
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
         counters = state["counters"]
         self.steps, self.updates, self.episodes = (int(counters[k]) for k in ("steps", "updates", "episodes"))
         if "optimizer" in state:
-            self.optimizer.load_state_dict(state["optimizer"])
-        if "replay" in state:
-            self.buffer.load_state_dict(unpack(state["replay"]))
-        if "rng" in state:
-            self.rng.bit_generator.state = state["rng"]
+            try:
+                self.optimizer.load_state_dict(state["optimizer"])
+            except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+                raise CheckpointError(f"{source}: optimizer state does not fit this learner ({exc})") from None
+        if replay is not None:
+            try:
+                self.buffer.load_state_dict(replay)
+            except (KeyError, TypeError, ValueError, IndexError) as exc:
+                raise CheckpointError(f"{source}: replay: {exc}") from None
+        if rng is not None:
+            self.rng.bit_generator.state = rng.bit_generator.state
+
+    def _check_replay(self, replay: dict[str, Any], source: str) -> None:
+        """Refuse a replay state whose fields differ in name, type, shape or dtype from this buffer's."""
+        mine = self.buffer.state_dict()
+        missing = sorted(set(mine) - set(replay))
+        if missing:
+            raise CheckpointError(f"{source}: replay lacks field(s) {', '.join(missing)}")
+
+        def walk(a: Any, b: Any, name: str) -> None:
+            if isinstance(a, np.ndarray):
+                if not isinstance(b, np.ndarray) or b.shape != a.shape or b.dtype != a.dtype:
+                    what = f"{b.dtype}{list(b.shape)}" if isinstance(b, np.ndarray) else type(b).__name__
+                    raise CheckpointError(
+                        f"{source}: replay.{name} is {what}, this learner's buffer has {a.dtype}{list(a.shape)} "
+                        f"(training.replay_size {self.training.replay_size}, max_next {self.training.max_next})"
+                    )
+                if a.dtype.kind == "f" and not np.isfinite(b).all():
+                    raise CheckpointError(f"{source}: replay.{name} holds non-finite values")
+            elif isinstance(a, dict) and name != "rng_state":
+                if not isinstance(b, dict):
+                    raise CheckpointError(f"{source}: replay.{name} must be a mapping, got {type(b).__name__}")
+                for k in a:
+                    if k not in b:
+                        raise CheckpointError(f"{source}: replay.{name}.{k} is missing")
+                    walk(a[k], b[k], f"{name}.{k}")
+            elif (isinstance(a, int | float) and not isinstance(a, bool)) and (
+                isinstance(b, bool) or not isinstance(b, int | float) or not np.isfinite(b)
+            ):
+                raise CheckpointError(f"{source}: replay.{name} = {b!r}, expected a number")
+
+        for key in mine:
+            walk(mine[key], replay[key], key)
+        size, pos, cap = replay["size"], replay["pos"], mine["capacity"]
+        if not (0 <= size <= cap and 0 <= pos < cap) or int(size) != size or int(pos) != pos:
+            raise CheckpointError(f"{source}: replay size = {size!r}, pos = {pos!r} do not fit capacity {cap}")
+        try:
+            np.random.default_rng().bit_generator.state = replay["rng_state"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise CheckpointError(f"{source}: replay.rng_state is not a valid generator state ({exc})") from None
+
+    def _check_optimizer(self, opt: dict[str, Any], source: str) -> None:
+        """Refuse an optimizer state whose moment tensors do not match this learner's parameters."""
+        params = list(self.online.parameters())
+        groups, per_param = opt.get("param_groups"), opt.get("state")
+        if not isinstance(groups, list) or not isinstance(per_param, dict):
+            raise CheckpointError(f"{source}: optimizer must hold param_groups (a list) and state (a mapping)")
+        n = sum(len(g.get("params", [])) for g in groups if isinstance(g, dict))
+        if n != len(params):
+            raise CheckpointError(f"{source}: optimizer covers {n} parameter tensors, this network has {len(params)}")
+        for idx, st in per_param.items():
+            if not isinstance(idx, int) or not 0 <= idx < len(params) or not isinstance(st, dict):
+                raise CheckpointError(f"{source}: optimizer.state has an entry {idx!r} that is not a parameter index")
+            for key in ("exp_avg", "exp_avg_sq"):
+                t = st.get(key)
+                if t is not None and (not isinstance(t, torch.Tensor) or t.shape != params[idx].shape):
+                    got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+                    raise CheckpointError(
+                        f"{source}: optimizer.state[{idx}].{key} has shape {got}, the parameter has "
+                        f"{tuple(params[idx].shape)}"
+                    )
 
     def save(self, path: str | Path, include_replay: bool = True, **extra: Any) -> Path:
         """Write a checkpoint atomically (tmp file + ``os.replace``); ``extra`` keys are stored too."""
@@ -457,78 +671,3 @@ class DQNPolicy(DQNLearner):
 
     default_switches = {"utilitarian": False, "prioritized": False}
     pretrained_file = "dqn_paper.pt"
-
-
-# ---------------------------------------------------------------------------------- checkpoint files
-def pack(obj: Any) -> Any:
-    """Turn numpy arrays (recursively) into tensors so that ``torch.load(weights_only=True)`` reads them."""
-    if isinstance(obj, np.ndarray):
-        return torch.from_numpy(np.ascontiguousarray(obj).copy())
-    if isinstance(obj, dict):
-        return {k: pack(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return type(obj)(pack(v) for v in obj)
-    return obj
-
-
-def unpack(obj: Any) -> Any:
-    """Inverse of :func:`pack`: tensors back to numpy arrays (recursively)."""
-    if isinstance(obj, torch.Tensor):
-        return obj.numpy()
-    if isinstance(obj, dict):
-        return {k: unpack(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return type(obj)(unpack(v) for v in obj)
-    return obj
-
-
-def save_atomic(state: dict[str, Any], path: str | Path) -> Path:
-    """``torch.save`` to ``path.tmp`` then ``os.replace``: a kill never leaves a half-written file."""
-    import os
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(pack(state), fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
-
-
-def check_checkpoint(state: dict[str, Any], source: str = "checkpoint") -> None:
-    """Raise a ValueError naming what makes ``state`` unusable with this code.
-
-    Raises:
-        ValueError: Not a DQN checkpoint, another format version, or another observation schema.
-    """
-    if not isinstance(state, dict) or state.get("kind") != CHECKPOINT_KIND:
-        raise ValueError(f"{source}: not an rmfs DQN checkpoint (kind {state.get('kind')!r})")
-    if state.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
-            f"{source}: checkpoint format version {state.get('format_version')!r} is not supported "
-            f"(this code reads version {FORMAT_VERSION})"
-        )
-    schema, mine = state.get("observation_schema"), observation_schema()
-    if schema != mine:
-        raise ValueError(
-            f"{source}: observation schema mismatch: checkpoint has {schema}, this code has {mine}"
-        )
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read and check a checkpoint file (``torch.load`` with ``weights_only=True``).
-
-    Raises:
-        ValueError: The file is missing, unreadable or incompatible; the message names why.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "not our checkpoint"
-        raise ValueError(f"checkpoint {str(path)!r} cannot be read: {exc}") from None
-    check_checkpoint(state, f"checkpoint {str(path)!r}")
-    return state

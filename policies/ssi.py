@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from policies.auction import ssi_auction
 from policies.base import register_policy
-from policies.market import PlanningInstance, SequencePlanner, ssi_auction
+from policies.planner import PlanningInstance, SequencePlanner
 
 
 @register_policy("ssi")

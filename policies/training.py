@@ -7,7 +7,8 @@
   wall seconds, ...), appended and flushed as the run goes;
 * ``checkpoint.pt``: the full training state, written atomically (tmp file + ``os.replace``) every
   ``--checkpoint-every`` episodes and at the end: scenario config, observation schema, format version,
-  networks, optimizer, replay buffer, RNG states (numpy, torch, python) and the episode counter;
+  a SHA-256 checksum, networks, optimizer, replay buffer, RNG states (numpy, torch, python) and the
+  episode counter (see :mod:`policies.checkpoint`);
 * ``policy.pt``: the same without optimizer and replay (small; what ``RMFSModel(checkpoint=...)`` needs);
 * ``loss.png`` and ``revenue.png``: the curves of the paper's Figures 5/6 (loss) and 7 (total revenue).
 
@@ -15,13 +16,25 @@ Episode ``e`` simulates the scenario with seed ``SeedSequence([seed, e])``, so e
 allocation cycle and a run is a pure function of ``(config, algo, episodes)``. ``--resume`` after a crash
 or ``kill -9`` restarts from the last checkpoint, drops the CSV rows written after it and replays the
 lost episodes; the final weights are identical to an uninterrupted run's.
+
+Before any episode runs, everything is checked and nothing already in ``DIR`` is touched if a check
+fails: ``DIR`` is a folder (or can be made one); a ``checkpoint.pt`` there needs ``--resume``; results
+without a checkpoint (``history.csv``, ``policy.pt``, the plots of another run) are never overwritten;
+the checkpoint's checksum, schema and scenario must match; the network and replay sizes are bounded
+(:func:`policies.dqn.check_sizes`). While a training writes ``DIR`` it holds the lock file
+``DIR/.rmfs-train.lock`` (its PID and host): a second training on the same folder is refused while that
+process lives, and the lock of a dead process is taken over.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import json
+import os
 import random
+import socket
 import sys
 import time
 from pathlib import Path
@@ -30,10 +43,23 @@ from typing import Any
 import numpy as np
 import torch
 
+from policies.checkpoint import CheckpointError
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
-from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, parse_value
+from rmfs_agents.cli import CLIError, CommandParser, paragraph, positive_int
+from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.overrides import UsageError, check_output_dir, parse_overrides
 
-__all__ = ["ALGOS", "CSV_FIELDS", "check_compatible", "episode_seed", "plot_history", "train", "train_main"]
+__all__ = [
+    "ALGOS",
+    "CSV_FIELDS",
+    "LOCK_NAME",
+    "RESULT_FILES",
+    "check_compatible",
+    "episode_seed",
+    "plot_history",
+    "train",
+    "train_main",
+]
 
 ALGOS: dict[str, type[DQNLearner]] = {"improved_dqn": ImprovedDQNPolicy, "dqn": DQNPolicy}
 CSV_FIELDS = (
@@ -48,6 +74,12 @@ CSV_FIELDS = (
     "decision_epochs",
     "updates",
 )
+#: The lock file a training holds in its output folder.
+LOCK_NAME = ".rmfs-train.lock"
+#: Files of a run that a new training (one without a checkpoint to resume) would overwrite.
+RESULT_FILES = ("history.csv", "policy.pt", "loss.png", "revenue.png")
+#: Fields a checkpoint needs to be resumed (a slim ``policy.pt`` lacks them).
+_TRAINING_STATE = ("episode", "rng_states", "optimizer", "replay")
 #: Config keys that may differ between a checkpoint and the run resuming it.
 _RESUMABLE = {"training.episodes", "policy", "policy_kwargs"}
 
@@ -75,7 +107,7 @@ def check_compatible(saved: dict[str, Any], config: ScenarioConfig, algo: str, s
         ValueError: The algorithm or any scenario/training setting (except the episode count) differs.
     """
     if saved.get("algo") != algo:
-        raise ValueError(f"{source}: was trained with --algo {saved.get('algo')!r}, not {algo!r}")
+        raise CheckpointError(f"{source}: was trained with --algo {saved.get('algo')!r}, not {algo!r}")
     old, new = _flatten(saved.get("scenario") or {}), _flatten(config.to_dict())
     diffs = [
         f"{k}: checkpoint {old.get(k)!r} != now {new.get(k)!r}"
@@ -83,7 +115,7 @@ def check_compatible(saved: dict[str, Any], config: ScenarioConfig, algo: str, s
         if k not in _RESUMABLE and old.get(k) != new.get(k)
     ]
     if diffs:
-        raise ValueError(f"{source}: incompatible scenario: " + "; ".join(diffs))
+        raise CheckpointError(f"{source}: incompatible scenario: " + "; ".join(diffs))
 
 
 def _rng_states() -> dict[str, Any]:
@@ -94,78 +126,260 @@ def _rng_states() -> dict[str, Any]:
     }
 
 
+def _python_state(py: Any) -> tuple:
+    return (py[0], tuple(int(x) for x in py[1]), py[2])
+
+
+def _check_rng_states(states: Any, source: str) -> None:
+    """Refuse RNG states that cannot be restored (tried on scratch generators, the global ones untouched)."""
+    if not isinstance(states, dict) or not {"numpy", "torch", "python"} <= states.keys():
+        raise CheckpointError(f"{source}: rng_states must hold the numpy, torch and python generator states")
+    try:
+        np.random.RandomState().set_state(states["numpy"])
+    except (TypeError, ValueError, KeyError, IndexError) as exc:
+        raise CheckpointError(f"{source}: rng_states.numpy is not a valid generator state ({exc})") from None
+    t, mine = states["torch"], torch.get_rng_state()
+    if not isinstance(t, torch.Tensor) or t.dtype != mine.dtype or t.shape != mine.shape:
+        got = f"{t.dtype}{list(t.shape)}" if isinstance(t, torch.Tensor) else type(t).__name__
+        raise CheckpointError(f"{source}: rng_states.torch is {got}, expected {mine.dtype}{list(mine.shape)}")
+    try:
+        random.Random().setstate(_python_state(states["python"]))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise CheckpointError(f"{source}: rng_states.python is not a valid generator state ({exc})") from None
+
+
 def _set_rng_states(states: dict[str, Any]) -> None:
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
-    py = states["python"]
-    random.setstate((py[0], tuple(py[1]), py[2]))
+    random.setstate(_python_state(states["python"]))
 
 
 def _read_rows(csv_path: Path, upto: int) -> list[dict[str, str]]:
+    """The rows of ``history.csv`` for the episodes before ``upto``, checked (header, episode numbers)."""
     if not csv_path.is_file():
         return []
     with open(csv_path, newline="") as fh:
-        return [row for row in csv.DictReader(fh) if int(row["episode"]) < upto]
+        reader = csv.DictReader(fh)
+        if reader.fieldnames is None:
+            return []
+        if tuple(reader.fieldnames) != CSV_FIELDS:
+            raise UsageError(
+                f"{str(csv_path)!r} has the columns {reader.fieldnames}, not those of this version "
+                f"({', '.join(CSV_FIELDS)}); it is left as it is: move it away or use a new --out"
+            )
+        rows = []
+        for line, row in enumerate(reader, start=2):
+            episode = row.get("episode")
+            if episode is None or not episode.strip().isdigit():
+                raise UsageError(
+                    f"{str(csv_path)!r} line {line}: episode = {episode!r} is not a whole number; "
+                    f"the file is left as it is: repair it or use a new --out"
+                )
+            if int(episode) < upto:
+                rows.append(row)
+    return rows
+
+
+def _write_rows(csv_path: Path, rows: list[dict[str, str]]) -> None:
+    """Rewrite ``history.csv`` with ``rows`` atomically (a kill never leaves it half-written)."""
+    tmp = csv_path.with_name(csv_path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, csv_path)
+
+
+# ---------------------------------------------------------------------------------- output folder lock
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):
+        return False
+    except PermissionError:  # a process of another user
+        return True
+    return True
+
+
+def _read_lock(lock: Path) -> dict[str, Any] | None:
+    try:
+        holder = json.loads(lock.read_text())
+    except (OSError, ValueError):
+        return None
+    return holder if isinstance(holder, dict) and isinstance(holder.get("pid"), int) else None
+
+
+def _acquire_lock(out_dir: Path, option: str) -> Path:
+    """Create ``out_dir/LOCK_NAME`` with this process's PID, or refuse if a live process holds it.
+
+    A lock whose process is dead (or whose file is unreadable) is stale and taken over.
+
+    Raises:
+        UsageError: Another live process (on this host, or on another host, which cannot be checked)
+            holds the lock; the message names the folder, the lock file and the PID.
+    """
+    lock = out_dir / LOCK_NAME
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    for _ in range(5):
+        try:
+            fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            holder = _read_lock(lock)
+            if holder is not None:
+                other_host = holder.get("host") not in (None, me["host"])
+                if other_host or _pid_alive(holder["pid"]):
+                    where = f" on host {holder['host']!r}" if other_host else ""
+                    raise UsageError(
+                        f"{option} {str(out_dir)!r} is being written by another training (PID {holder['pid']}"
+                        f"{where}, lock file {str(lock)!r}); wait for it to finish or use another {option}. "
+                        f"If no such training runs, delete the lock file"
+                    ) from None
+            with contextlib.suppress(FileNotFoundError):  # stale: its process is gone
+                lock.unlink()
+            continue
+        with os.fdopen(fd, "w") as fh:
+            json.dump(me, fh)
+        return lock
+    raise UsageError(f"{option} {str(out_dir)!r}: could not take the lock file {str(lock)!r} (contended)")
+
+
+def _release_lock(lock: Path) -> None:
+    holder = _read_lock(lock)
+    if holder is not None and holder.get("pid") == os.getpid():
+        with contextlib.suppress(FileNotFoundError):
+            lock.unlink()
+
+
+# ---------------------------------------------------------------------------------- training
+def _whole(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigError(f"{name} = {value!r}: expected a whole number >= {minimum}")
+    if value < minimum:
+        raise ConfigError(f"{name} = {value!r}: expected a whole number >= {minimum}")
+    return int(value)
+
+
+def _prepare(
+    config: ScenarioConfig, algo: str, episodes: int, out_dir: Path, resume: bool, option: str
+) -> tuple[DQNLearner, int, float, list[dict[str, str]]]:
+    """Every check and load before the first episode; writes nothing. Returns learner, start, wall, rows."""
+    ckpt_path, csv_path = out_dir / "checkpoint.pt", out_dir / "history.csv"
+    source = f"checkpoint {str(ckpt_path)!r}"
+    if ckpt_path.exists() and not resume:
+        raise UsageError(
+            f"train: {str(ckpt_path)!r} exists; pass resume=True (--resume) to continue it or use a new {option}"
+        )
+    if not ckpt_path.exists():
+        results = [name for name in RESULT_FILES if (out_dir / name).exists()]
+        if results:
+            raise UsageError(
+                f"train: {option} {str(out_dir)!r} holds results of another run ({', '.join(results)}) but no "
+                f"checkpoint.pt to resume; they are left as they are: use a new {option} or move them away"
+            )
+    learner = ALGOS[algo](learning=True, training=config.training, seed=config.seed, scenario=config.to_dict())
+    start, prior_wall = 0, 0.0
+    if ckpt_path.exists():
+        state = load_checkpoint(ckpt_path)
+        lacking = [k for k in _TRAINING_STATE if k not in state]
+        if lacking:
+            raise CheckpointError(
+                f"{source} lacks the training state ({', '.join(lacking)}): it is a policy checkpoint, "
+                f"which can be run but not resumed"
+            )
+        check_compatible(state, config, algo, source)
+        _check_rng_states(state["rng_states"], source)
+        start, prior_wall = int(state["episode"]), float(state.get("wall_s", 0.0))
+        if start > episodes:
+            raise UsageError(
+                f"train: episodes = {episodes} is fewer than the {start} episodes {source} already holds; "
+                f"ask for at least {start}"
+            )
+        learner.load_state_dict(state, source)
+        _set_rng_states(state["rng_states"])
+    rows = _read_rows(csv_path, start)
+    return learner, start, prior_wall, rows
 
 
 def train(
-    config: ScenarioConfig,
+    config: ScenarioConfig | dict[str, Any] | None,
     algo: str,
     episodes: int,
-    out_dir: Path,
+    out_dir: str | Path,
     resume: bool = False,
     progress: bool = True,
     *,
     checkpoint_every: int = 10,
+    option: str = "out_dir",
 ) -> dict[str, Any]:
     """Train ``algo`` on ``config`` for ``episodes`` episodes (in total, counting resumed ones).
 
     Args:
-        config: The scenario; ``config.training`` holds the hyperparameters (Table 1 by default).
+        config: The scenario (a config, a dict, or ``None``: the paper's); ``config.training`` holds the
+            hyperparameters (Table 1 by default).
         algo: ``"improved_dqn"`` or ``"dqn"``.
-        episodes: Total episodes of the run.
-        out_dir: Output folder (CSV, checkpoints, plots).
+        episodes: Total episodes of the run (a whole number >= 1).
+        out_dir: Output folder (CSV, checkpoints, plots); locked while the training writes it.
         resume: Continue from ``out_dir/checkpoint.pt`` if it exists.
         progress: Show a progress bar (episode, revenue, loss, epsilon, ETA).
         checkpoint_every: Episodes between checkpoints (the final one is always written).
+        option: How to name ``out_dir`` in messages (the CLI passes ``"--out"``).
 
     Returns:
         A summary: paths, episodes run, updates, wall seconds and the last CSV row.
 
     Raises:
-        ValueError: Unknown ``algo``; ``out_dir`` holds a checkpoint and ``resume`` is False; the
-            checkpoint is incompatible with ``config``/``algo`` (the message names the mismatch).
+        ValueError: Raised before any episode, with ``out_dir`` left as it was: unknown ``algo``; a bad
+            ``episodes``/``checkpoint_every``/``config``; ``out_dir`` is a file or under one; it holds a
+            checkpoint and ``resume`` is False, or results without a checkpoint; another live training
+            holds its lock; the checkpoint is corrupted or incompatible with ``config``/``algo``; the
+            network or replay buffer is too large (the message names the field and value).
     """
     if algo not in ALGOS:
-        raise ValueError(f"train: unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    config = build_config(config, **{"training.episodes": int(episodes)})
-    torch.set_num_threads(config.training.torch_threads)
-    out_dir = Path(out_dir)
+        raise UsageError(f"train: unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+    episodes = _whole(episodes, "episodes", 1)
+    checkpoint_every = _whole(checkpoint_every, "checkpoint_every", 1)
+    if config is not None and not isinstance(config, ScenarioConfig | dict):
+        raise ConfigError(f"config = {config!r}: expected a ScenarioConfig, a dict or None")
+    config = build_config(config, **{"training.episodes": episodes})
+    out_dir = check_output_dir(out_dir, option)
+    created = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     out_dir.mkdir(parents=True, exist_ok=True)
+    lock = _acquire_lock(out_dir, option)
+    try:
+        learner, start, prior_wall, rows = _prepare(config, algo, episodes, out_dir, resume, option)
+    except BaseException:
+        _release_lock(lock)
+        for folder in created:  # leave no trace of a refused run
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+    try:
+        return _run(config, algo, episodes, out_dir, learner, start, prior_wall, rows, progress, checkpoint_every)
+    finally:
+        _release_lock(lock)
+
+
+def _run(
+    config: ScenarioConfig,
+    algo: str,
+    episodes: int,
+    out_dir: Path,
+    learner: DQNLearner,
+    start: int,
+    prior_wall: float,
+    rows: list[dict[str, str]],
+    progress: bool,
+    checkpoint_every: int,
+) -> dict[str, Any]:
+    torch.set_num_threads(config.training.torch_threads)
     ckpt_path, policy_path, csv_path = (
         out_dir / "checkpoint.pt",
         out_dir / "policy.pt",
         out_dir / "history.csv",
     )
-    learner = ALGOS[algo](
-        learning=True, training=config.training, seed=config.seed, scenario=config.to_dict()
-    )
-    start, prior_wall = 0, 0.0
-    if ckpt_path.is_file():
-        if not resume:
-            raise ValueError(
-                f"train: {str(ckpt_path)!r} exists; pass resume=True (--resume) or use a new --out"
-            )
-        state = load_checkpoint(ckpt_path)
-        check_compatible(state, config, algo, f"checkpoint {str(ckpt_path)!r}")
-        learner.load_state_dict(state)
-        _set_rng_states(state["rng_states"])
-        start, prior_wall = int(state["episode"]), float(state.get("wall_s", 0.0))
-    rows = _read_rows(csv_path, start)
-    with open(csv_path, "w", newline="") as fh:  # drop rows of episodes lost after the checkpoint
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
+    _write_rows(csv_path, rows)  # drop rows of episodes lost after the checkpoint
 
     def checkpoint(episode: int, wall: float) -> None:
         extra = {"episode": episode, "wall_s": wall}
@@ -186,8 +400,7 @@ def train(
         for episode in range(start, episodes):
             t0 = time.perf_counter()
             model = RMFSModel(config, policy=learner, seed=episode_seed(config.seed, episode))
-            summary = model.run()
-            model.close()
+            summary = model.run()  # a finished model frees itself: nothing to close
             losses = learner.pop_losses()
             last = {
                 "episode": episode,
@@ -234,16 +447,17 @@ def train(
 def plot_history(csv_path: Path, out_dir: Path, algo: str, window: int = 100) -> list[Path]:
     """Write ``loss.png`` (Figure 5 for DQN, 6 for improved DQN) and ``revenue.png`` (Figure 7).
 
+    The figures are drawn on their own Agg canvas (``matplotlib.figure.Figure``), not through pyplot:
+    matplotlib's global backend, and so the plots of a notebook, are left alone.
+
     Args:
         csv_path: A ``history.csv`` of :func:`train`.
         out_dir: Where the PNGs go.
         algo: Algorithm name for the titles.
         window: Moving-average window drawn over the raw curves.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -258,7 +472,9 @@ def plot_history(csv_path: Path, out_dir: Path, algo: str, window: int = 100) ->
     label = {"loss": "mean loss per episode", "revenue": "total revenue (sum of Eq. 7)"}
     paths = []
     for key, y in curves.items():
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig = Figure(figsize=(7, 4))
+        FigureCanvasAgg(fig)
+        ax = fig.subplots()
         ax.plot(ep, y, lw=0.6, alpha=0.5, label="per episode")
         w = min(window, len(y))
         if w > 1:
@@ -272,18 +488,15 @@ def plot_history(csv_path: Path, out_dir: Path, algo: str, window: int = 100) ->
         fig.tight_layout()
         path = Path(out_dir) / f"{key}.png"
         fig.savefig(path, dpi=90)
-        plt.close(fig)
         paths.append(path)
     return paths
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``rmfs train`` argument parser."""
-    p = argparse.ArgumentParser(
-        prog="rmfs train", description="Train DQN / improved DQN inside the RMFS model."
-    )
+    """The ``rmfs train`` argument parser (errors are one paragraph, exit status 2)."""
+    p = CommandParser(prog="rmfs train", description="Train DQN / improved DQN inside the RMFS model.")
     p.add_argument("--algo", required=True, choices=sorted(ALGOS), help="learning policy")
-    p.add_argument("--episodes", type=int, default=None, help="total episodes (default: training.episodes)")
+    p.add_argument("--episodes", type=positive_int, default=None, help="total episodes (default: training.episodes)")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the config's)")
     p.add_argument("--config", type=Path, default=None, help="scenario file (TOML, YAML or JSON)")
     p.add_argument(
@@ -294,23 +507,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a setting, e.g. training.learning_rate=0.0005 or n_robots=20",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=Path, required=True, help="output folder (locked while the training writes it)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--checkpoint-every", type=int, default=10, help="episodes between checkpoints")
+    p.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
 def train_main(argv: list[str] | None = None) -> int:
-    """``rmfs train`` entry point; returns the exit status (2 on a usage or config error)."""
-    args = build_parser().parse_args(argv)
+    """``rmfs train`` entry point; returns the exit status (2 on a usage or config error, one paragraph)."""
     try:
-        overrides: dict[str, Any] = {}
-        for item in args.sets:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ConfigError(f"--set expects KEY=VALUE, got {item!r}")
-            overrides[key.strip()] = parse_value(value.strip())
+        args = build_parser().parse_args(argv)
+        check_output_dir(args.out, "--out")
+        overrides = parse_overrides(args.sets)
         if args.seed is not None:
             overrides["seed"] = args.seed
         config = (
@@ -324,10 +533,12 @@ def train_main(argv: list[str] | None = None) -> int:
             args.out,
             resume=args.resume,
             progress=not args.no_progress,
-            checkpoint_every=max(1, args.checkpoint_every),
+            checkpoint_every=args.checkpoint_every,
+            option="--out",
         )
     except ValueError as exc:
-        print(f"rmfs train: error: {exc}", file=sys.stderr)
+        text = str(exc) if isinstance(exc, CLIError) else f"rmfs train: error: {str(exc).removeprefix('train: ')}"
+        print(paragraph(text), file=sys.stderr)
         return 2
     last = result["last"]
     print(

@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.colors import to_rgb
 
-from rmfs_agents.viz import BATTERY_CMAP, CATEGORY_COLOURS, EMPTY_SHELF_COLOUR, KIND_COLOURS, GridRenderer
+from rmfs_agents.palette import BATTERY_CMAP, CATEGORY_COLOURS, EMPTY_SHELF_COLOUR, KIND_COLOURS
+from rmfs_agents.render import GridRenderer
 
 if TYPE_CHECKING:
     from PIL import Image

@@ -11,13 +11,20 @@ What it shows, per browser session:
   dropped by Eq. 2-4, or refused (:func:`rmfs_agents.viz.decision_html`);
 * the latest bus messages (:func:`rmfs_agents.viz.bus_html`).
 
+Robots are ``R0`` ... ``R{N-1}`` in every panel, as in ``model.explain()`` and the decision context (their
+registry row ``robot.idx``, not their Mesa ``unique_id``; see :mod:`rmfs_agents.inspect`).
+
 Controls (sidebar): Mesa's Reset / Play / Step, play and render intervals, and the model parameters:
-policy (from ``policies.base.registered_policies()``), robots, tasks and an integer seed slider. A new
-parameter takes effect on **Reset**.
+policy (from ``policies.base.registered_policies()``), robots, tasks and an integer seed slider. Every
+slider shows its value (:data:`SLIDER_VALUES_CSS`). A new parameter takes effect on **Reset**; the line
+above the panels names the parameters of the model on screen.
 
 Each session gets its own model: :func:`Page` builds it with ``solara.use_memo`` inside the session's
-render, and ``SolaraViz`` keeps it in per-session reactive state. (A model built at module level would be
-shared by every browser tab, because Solara executes the app file once per server.)
+render and keeps it in a per-session reactive variable, which it hands to ``SolaraViz``: Mesa's Reset
+puts the new model there, and the panels follow. (A model built at module level would be shared by every
+browser tab, because Solara executes the app file once per server.) ``SolaraViz`` gets no components, so it
+draws the sidebar and no "Page 0" tab; :func:`Panels` lays the panels out in Solara's ``GridDraggable``.
+Only public API is used: ``SolaraViz`` and its ``model_params``, Solara components and CSS.
 
 This module lives inside the package so that ``rmfs viz`` finds it in an installed copy;
 ``examples/app.py`` re-exports its :func:`Page`.
@@ -30,7 +37,6 @@ from typing import Any
 
 import solara
 from mesa.visualization import SolaraViz
-from mesa.visualization import solara_viz as _solara_viz
 from mesa.visualization.utils import update_counter
 
 from policies.base import registered_policies
@@ -149,10 +155,24 @@ def BusView(model: RMFSModel) -> solara.Element:
     return card
 
 
+@solara.component
+def ScenarioLine(model: RMFSModel) -> solara.Element:
+    """One line naming the parameters of the model on screen (the sidebar's new values apply on Reset)."""
+    cfg = model.config
+    text = (
+        f"This model: policy {getattr(model.policy, 'name', cfg.policy)}, {len(model.robots)} robots "
+        f"(R0 ... R{len(model.robots) - 1}), {cfg.orders.n_tasks} tasks, seed {cfg.seed}. "
+        "Changed parameters take effect on Reset."
+    )
+    return solara.Text(text, classes=["rmfs-scenario"], style="font-size:13px;padding:2px 8px")
+
+
+#: The panels, in :data:`PANEL_LAYOUT` order, as Mesa's ``(component, page)`` pairs: :func:`Panels` lays them
+#: out itself, and ``SolaraViz(model, components=COMPONENTS)`` shows them on Mesa's own page (with its tab).
 COMPONENTS = [(GridView, 0), (KpiView, 0), (DecisionView, 0), (BusView, 0)]
 
-#: Where the panels sit in SolaraViz's draggable grid (12 columns, rows of about 40 px): the warehouse
-#: on the left, KPIs and the decision on the right, the bus underneath.
+#: Where the panels sit in the draggable grid (12 columns, rows of about 40 px): the warehouse on the left,
+#: KPIs and the decision on the right, the bus underneath.
 PANEL_LAYOUT: list[dict[str, Any]] = [
     {"i": 0, "x": 0, "y": 0, "w": 6, "h": 20, "moved": False},
     {"i": 1, "x": 6, "y": 0, "w": 6, "h": 10, "moved": False},
@@ -160,28 +180,47 @@ PANEL_LAYOUT: list[dict[str, Any]] = [
     {"i": 3, "x": 0, "y": 23, "w": 12, "h": 9, "moved": False},
 ]
 
-_mesa_initial_layout = getattr(_solara_viz, "make_initial_grid_layout", None)
+#: Page CSS: Vuetify shows a slider's value in a bubble over its thumb only while it is dragged (Mesa's
+#: ``UserInputs`` makes its sliders with Solara's default ``thumb_label=True``). These rules keep the bubble
+#: shown, and make room above each slider for it, so that every slider shows its value.
+SLIDER_VALUES_CSS = """
+.v-slider__thumb-label-container { display: block !important; }
+.v-input__slider { padding-top: 26px; }
+"""
 
 
-def _initial_layout(num_components: int) -> list[dict[str, Any]]:
-    """Mesa 3.3 gives every panel the same half-width, 10-row cell; ours need different sizes."""
-    if num_components == len(PANEL_LAYOUT) or _mesa_initial_layout is None:
-        return [dict(item) for item in PANEL_LAYOUT[:num_components]]
-    return _mesa_initial_layout(num_components)
-
-
-if _mesa_initial_layout is not None:  # Mesa 3.3 has no argument for the initial layout, so set its default
-    _solara_viz.make_initial_grid_layout = _initial_layout
+@solara.component
+def Panels(model: RMFSModel) -> solara.Element:
+    """The four panels in a draggable, resizable grid (Solara's ``GridDraggable``)."""
+    layout, set_layout = solara.use_state([dict(item) for item in PANEL_LAYOUT])
+    with solara.Column(gap="0px") as main:
+        ScenarioLine(model)
+        solara.GridDraggable(
+            items=[component(model) for component, _page in COMPONENTS],
+            grid_layout=layout,
+            resizable=True,
+            draggable=True,
+            on_grid_layout=set_layout,
+        )
+    return main
 
 
 @solara.component
 def Page() -> solara.Element:
-    """The app: a fresh model for this browser session inside Mesa's ``SolaraViz``."""
-    model = solara.use_memo(lambda: VizModel(**DEFAULTS), [])
-    return SolaraViz(
+    """The app: a fresh model for this browser session, Mesa's ``SolaraViz`` sidebar, and the panels.
+
+    The model lives in a per-session reactive variable that ``SolaraViz`` shares: its Reset puts the new
+    model there and the panels follow. ``SolaraViz`` gets no components, so it draws the sidebar (controls,
+    model parameters, step counter) and no page tabs; the panels are laid out here.
+    """
+    initial = solara.use_memo(lambda: VizModel(**DEFAULTS), [])
+    model = solara.use_reactive(initial)
+    solara.Style(SLIDER_VALUES_CSS)
+    SolaraViz(
         model,
-        components=COMPONENTS,
+        components=[],
         model_params=model_params(),
         name="RMFS: multi-robot task allocation",
         play_interval=PLAY_INTERVAL_MS,
     )
+    Panels(model.value)

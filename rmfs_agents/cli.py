@@ -7,6 +7,11 @@ exits with status 2 and one readable paragraph (no traceback); nothing already w
 Exit statuses: 0 success; 2 bad input (:data:`EXIT_USAGE`); 3 ``rmfs run`` whose cycle did not
 complete, because it hit ``max_ticks`` or stalled (:data:`EXIT_INCOMPLETE`): the KPIs and ``--json``
 are still written, and one paragraph on stderr says what was left undone.
+
+Bad input is refused before any work is done: the ``--set`` pairs (one parser for every command,
+:mod:`rmfs_agents.overrides`), the scenario, the policy and its checkpoint, and every output path
+(``--json``, ``--animate``, ``--out``: a parent that is a file or a folder where a file is wanted is
+refused up front, not after the run).
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rmfs_agents.overrides import UsageError, check_output_file, parse_overrides
+
 EXIT_USAGE = 2
 EXIT_INCOMPLETE = 3
 
@@ -25,32 +32,50 @@ EXIT_INCOMPLETE = 3
 NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
 
 
-class CLIError(Exception):
-    """A user error: printed as one paragraph, exit status 2."""
+#: Commands with their own argument parser: name -> (module, entry point taking argv).
+DELEGATES: dict[str, tuple[str, str, str]] = {
+    "train": ("policies.training", "train_main", "train dqn / improved_dqn inside the simulation"),
+    "compare": ("rmfs_agents.compare", "compare_main", "compare policies over order sizes and seeds (Fig. 8)"),
+    "viz": ("rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
+}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one paragraph, exit 2 (argparse's default prints usage too)
+class CLIError(UsageError):
+    """A user error: printed as one paragraph, exit status 2 (a ``ValueError``)."""
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one paragraph (:class:`CLIError`), not usage plus exit.
+
+    ``rmfs`` and the commands it delegates to (``rmfs train``, ``rmfs compare``) all use it.
+    """
+
+    def error(self, message: str) -> None:  # type: ignore[override]  # argparse's default prints usage too
+        """Raise :class:`CLIError` with argparse's message (exit status 2 in :func:`main`)."""
         raise CLIError(f"{self.prog}: {message}. See '{self.prog} --help'.")
 
 
-def _overrides(pairs: list[str]) -> dict[str, Any]:
-    from rmfs_agents.config import parse_value
+def positive_int(text: str) -> int:
+    """An argparse ``type``: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
 
-    out: dict[str, Any] = {}
-    for pair in pairs or []:
-        if "=" not in pair:
-            raise CLIError(f"--set expects key=value, got {pair!r}")
-        key, value = pair.split("=", 1)
-        out[key.strip()] = parse_value(value.strip())
-    return out
+
+def paragraph(text: str) -> str:
+    """``text`` on one line (an error message is printed as one paragraph)."""
+    return " ".join(str(text).split())
 
 
 def build_scenario(args: argparse.Namespace):
     """The scenario config of a command: ``--config`` file, then ``--set`` overrides, ``--policy``, ``--seed``."""
     from rmfs_agents.config import ScenarioConfig, build_config
 
-    overrides = _overrides(getattr(args, "set", []))
+    overrides = parse_overrides(getattr(args, "set", []))
     if getattr(args, "policy", None):
         overrides["policy"] = args.policy
     if getattr(args, "seed", None) is not None:
@@ -165,6 +190,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from rmfs_agents.model import RMFSModel
 
+    if args.json:
+        check_output_file(args.json, "--json")
+    if args.animate:
+        check_output_file(args.animate, "--animate")
     cfg = build_scenario(args)
     model = RMFSModel(cfg, checkpoint=args.checkpoint)
     if not args.quiet:
@@ -212,10 +241,20 @@ def cmd_policies(args: argparse.Namespace) -> int:
 
 
 def cmd_config(args: argparse.Namespace) -> int:
-    """``rmfs config``: print or write the (validated) scenario config."""
+    """``rmfs config``: print or write the (validated) scenario config, or list the flat override names."""
+    if args.keys:
+        from rmfs_agents.config import flat_keys_help
+
+        print(flat_keys_help(every=args.all))
+        return 0
+    if args.out:
+        check_output_file(args.out, "--out")
+        if Path(args.out).suffix.lower() not in (".toml", ".yaml", ".yml", ".json"):
+            raise CLIError(f"rmfs config: --out {args.out!r}: unsupported suffix {Path(args.out).suffix!r} "
+                           f"(use .toml, .yaml or .json)")
     cfg = build_scenario(args)
     if args.out:
-        cfg.save(args.out)
+        cfg.save(args.out, commented=True)
     else:
         print(json.dumps(cfg.to_dict(), indent=2))
     return 0
@@ -226,6 +265,8 @@ def cmd_layout(args: argparse.Namespace) -> int:
     from rmfs_agents.config import ConfigError
     from rmfs_agents.layout import LEGEND, LayoutError, build_layout
 
+    if args.out:
+        check_output_file(args.out, "--out")
     cfg = build_scenario(args)
     try:
         text = build_layout(cfg).to_ascii()
@@ -253,8 +294,8 @@ def _delegate(module: str, func: str, argv: list[str]) -> int:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``rmfs`` (every option documented in ``--help``)."""
-    p = _Parser(prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems.")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    p = CommandParser(prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     r = sub.add_parser("run", help="run one allocation cycle and print its KPIs")
     _add_scenario_args(r)
     r.description = (
@@ -267,9 +308,9 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint", metavar="PATH", help="checkpoint of a learning policy (improved_dqn, dqn)")
     r.add_argument("--json", metavar="PATH", help="also write the KPI summary as JSON")
     r.add_argument("--animate", metavar="GIF", help="write an animation of the run (matplotlib + Pillow)")
-    r.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10)")
-    r.add_argument("--frames", type=int, default=300, help="animation frames at most (default 300)")
-    r.add_argument("--every", type=int, default=10, help="model steps per animation frame (default 10)")
+    r.add_argument("--fps", type=positive_int, default=10, help="animation frames per second (default 10)")
+    r.add_argument("--frames", type=positive_int, default=300, help="animation frames at most (default 300)")
+    r.add_argument("--every", type=positive_int, default=10, help="model steps per animation frame (default 10)")
     r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
     r.add_argument("--quiet", action="store_true", help="print nothing on stdout (use with --json); an incomplete cycle is still reported on stderr")
     r.set_defaults(func=cmd_run)
@@ -277,17 +318,17 @@ def make_parser() -> argparse.ArgumentParser:
     pol.set_defaults(func=cmd_policies)
     c = sub.add_parser("config", help="print or save the scenario config with all defaults")
     _add_scenario_args(c)
-    c.add_argument("--out", metavar="FILE", help="write it (.toml, .yaml or .json) instead of printing")
+    c.add_argument("--out", metavar="FILE",
+                   help="write it (.toml, .yaml or .json) instead of printing; TOML gets each field's description")
+    c.add_argument("--keys", action="store_true",
+                   help="list the flat override names (for --set and batch_run) with defaults and descriptions")
+    c.add_argument("--all", action="store_true", help="with --keys: every dotted setting, not only the flat names")
     c.set_defaults(func=cmd_config)
     lay = sub.add_parser("layout", help="print the scenario's warehouse map as ASCII")
     _add_scenario_args(lay, policy=False)
     lay.add_argument("--out", metavar="FILE", help="write the map to a file")
     lay.set_defaults(func=cmd_layout)
-    for name, module, func, text in (
-        ("train", "policies.training", "train_main", "train dqn / improved_dqn inside the simulation"),
-        ("compare", "rmfs_agents.compare", "compare_main", "compare policies over order sizes and seeds (Fig. 8)"),
-        ("viz", "rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
-    ):
+    for name, (module, func, text) in DELEGATES.items():
         d = sub.add_parser(name, help=text, add_help=False)
         d.set_defaults(func=None, delegate=(module, func))
     return p
@@ -302,29 +343,26 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = make_parser()
     try:
-        if argv and argv[0] in ("train", "compare", "viz"):
-            sub = parser._subparsers._group_actions[0].choices[argv[0]]  # noqa: SLF001
-            return _delegate(*sub.get_default("delegate"), argv[1:])
+        if argv and argv[0] in DELEGATES:
+            module, func, _ = DELEGATES[argv[0]]
+            return _delegate(module, func, argv[1:])
         args = parser.parse_args(argv)
         if args.command is None:
             parser.print_help()
             return EXIT_USAGE
         return args.func(args)
     except CLIError as exc:
-        print(str(exc), file=sys.stderr)
-        return EXIT_USAGE
+        message = str(exc)
     except ConfigError as exc:
-        print(f"rmfs: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        message = f"rmfs: {exc}"
     except ValidationError as exc:
-        print(f"rmfs: {format_validation_error(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"rmfs: {exc.strerror}: {exc.filename!r}", file=sys.stderr)
-        return EXIT_USAGE
-    except ValueError as exc:  # e.g. an unknown policy name or an incompatible checkpoint
-        print(f"rmfs: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        message = f"rmfs: {format_validation_error(exc)}"
+    except OSError as exc:  # a file that vanished or could not be written after the checks
+        message = f"rmfs: {exc.strerror or exc}: {exc.filename!r}"
+    except ValueError as exc:  # e.g. an unknown policy name, an output path, an incompatible checkpoint
+        message = f"rmfs: {exc}"
+    print(paragraph(message), file=sys.stderr)
+    return EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -102,16 +102,6 @@ def _bounds(tasks: Iterable[int], seeds: Iterable[int], base: dict[str, Any]) ->
     return out
 
 
-def _release_models() -> None:
-    """Free the finished models a serial batch run leaves behind (Mesa 3.3 keeps them alive)."""
-    from mesa import Agent
-
-    from rmfs_agents.model import RMFSModel
-
-    for m in [m for m in list(Agent._ids) if isinstance(m, RMFSModel) and m.finished]:
-        m.close()
-
-
 def _float_or_none(x: Any) -> float | None:
     """``x`` as a float; ``None`` for a missing value (``None`` or NaN)."""
     if x is None:
@@ -280,13 +270,17 @@ def summary_markdown(summary: list[dict[str, Any]], warning: str | None = None) 
 
 
 def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
-    """Figure-8-style PNG: mean completion time against order size per policy, 95 % CI bands, the bound."""
-    import matplotlib
+    """Figure-8-style PNG: mean completion time against order size per policy, 95 % CI bands, the bound.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Drawn on its own Agg canvas (``matplotlib.figure.Figure``), not through pyplot: matplotlib's global
+    backend, and so the plots of a notebook, are left alone.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=120)
+    fig = Figure(figsize=(7, 4.5), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     policies = list(dict.fromkeys(r["policy"] for r in summary))
     for p in policies:
         rs = sorted((r for r in summary if r["policy"] == p), key=lambda r: r["n_tasks"])
@@ -307,7 +301,6 @@ def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
@@ -316,6 +309,75 @@ def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> No
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
+
+
+def _whole(value: Any, name: str, minimum: int) -> int:
+    """``value`` as an int if it is a whole number >= ``minimum`` (bools and fractions are refused)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer | float | np.floating):
+        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum}")
+    if isinstance(value, float | np.floating) and not (math.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum} (not truncated)")
+    if value < minimum:
+        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum}")
+    return int(value)
+
+
+def check_compare(
+    policies: Sequence[str],
+    tasks: Sequence[int],
+    seeds: Sequence[int],
+    base: dict[str, Any],
+    reference: str | None,
+) -> str:
+    """Check a comparison before any run: every scenario it builds, the policies' arguments, the reference.
+
+    Args:
+        policies: Policy names.
+        tasks: Order sizes (whole numbers).
+        seeds: Seeds (whole numbers).
+        base: Overrides applied to every run.
+        reference: The policy of the paired differences (``None``: ``market`` if compared, else the first).
+
+    Returns:
+        The reference policy.
+
+    Raises:
+        ValueError: An unknown policy, an empty axis, a swept key among the overrides, an invalid scenario
+            (for any order size or seed), ``policy_kwargs`` a policy does not take, or a reference that is
+            not among the policies; the message names the field and the value.
+    """
+    from policies.base import check_policy_kwargs, registered_policies
+    from rmfs_agents.config import ConfigError, build_config
+    from rmfs_agents.layout import LayoutError, build_layout
+
+    known = registered_policies()
+    bad = [p for p in policies if not isinstance(p, str) or p not in known]
+    if bad:
+        raise ValueError(f"compare: unknown policies {bad}; known policies: {', '.join(known)}")
+    if not policies or not tasks or not seeds:
+        raise ValueError("compare: need at least one policy, one order size and one seed "
+                         f"(policies {list(policies)}, tasks {list(tasks)}, seeds {list(seeds)})")
+    dupes = sorted({p for p in policies if list(policies).count(p) > 1})
+    if dupes:
+        raise ValueError(f"compare: policies {dupes} are listed twice")
+    _grid(policies, tasks, seeds, base)  # refuses a swept key among the overrides
+    for p in policies:
+        for n in tasks:
+            cfg = build_config(None, **{**base, "policy": p, "n_tasks": n, "seed": seeds[0]})
+        check_policy_kwargs(p, cfg.policy_kwargs)
+    cfg = build_config(None, **{**base, "seed": max(seeds)})
+    try:
+        build_layout(cfg)
+    except LayoutError as exc:
+        raise ConfigError(str(exc)) from None
+    if reference is None:
+        return "market" if "market" in policies else policies[0]
+    if reference not in policies:
+        raise ValueError(
+            f"compare: reference policy {reference!r} is not among the compared policies ({', '.join(policies)}); "
+            f"add it to the policies or choose one of them"
+        )
+    return reference
 
 
 def run_compare(
@@ -327,9 +389,12 @@ def run_compare(
     base_overrides: dict[str, Any] | None = None,
     progress: bool = True,
     max_steps: int | None = None,
-    reference: str = "market",
+    reference: str | None = None,
 ) -> dict[str, Any]:
     """Run every (policy, order size, seed) through ``mesa.batch_run`` and write the comparison.
+
+    Everything is checked before the first run (:func:`check_compare`, the output folder), so a
+    comparison is never lost at its end to a bad setting or an unwritable ``out_dir``.
 
     Args:
         policies: Registered policy names.
@@ -341,32 +406,41 @@ def run_compare(
         base_overrides: Flat or dotted config overrides applied to every run (``n_robots=20``).
         progress: Show the batch runner's progress bar.
         max_steps: Step limit per run (default: the config's ``max_ticks``).
-        reference: The policy the paired differences are taken against.
+        reference: The policy the paired differences are taken against; it must be among ``policies``
+            (``None``: ``market`` if it is compared, else the first policy).
 
     Returns:
         ``{"runs": [...], "summary": [...], "markdown": str, "warning": str | None, "files": {name: path}}``;
         ``warning`` names the incomplete runs (left out of the makespan statistics), ``None`` if none.
+
+    Raises:
+        ValueError: Bad input (see :func:`check_compare`), a bad ``jobs``/``max_steps``/seed/order size,
+            or an ``out_dir`` that is a file or under one; raised before any run.
     """
     from mesa.batchrunner import batch_run
 
-    from policies.base import registered_policies
     from rmfs_agents.config import build_config
     from rmfs_agents.model import RMFSModel
+    from rmfs_agents.overrides import check_output_dir
 
+    if isinstance(policies, str):
+        policies = [p.strip() for p in policies.split(",") if p.strip()]
+    policies = list(policies)
+    tasks = [_whole(n, "n_tasks", 1) for n in tasks]
+    seeds = [_whole(s, "seed", 0) for s in seeds]
+    jobs = _whole(jobs, "jobs", 1)
+    if max_steps is not None:
+        max_steps = _whole(max_steps, "max_steps", 1)
+    if base_overrides is not None and not isinstance(base_overrides, dict):
+        raise ValueError(f"compare: base_overrides = {base_overrides!r}: expected a dict of settings")
     base = dict(base_overrides or {})
-    seeds = [int(s) for s in seeds]
-    known = registered_policies()
-    unknown = [p for p in policies if p not in known]
-    if unknown:
-        raise ValueError(f"compare: unknown policies {unknown}; known policies: {', '.join(known)}")
-    if not policies or not tasks or not seeds:
-        raise ValueError("compare: need at least one policy, one order size and one seed")
+    reference = check_compare(policies, tasks, seeds, base, reference)
+    if out_dir is not None:
+        out_dir = check_output_dir(out_dir, "out_dir")
     params = _grid(policies, tasks, seeds, base)
     limit = max_steps or build_config(None, **base).max_ticks
     rows = batch_run(RMFSModel, parameters=params, iterations=1, max_steps=limit, number_processes=jobs,
                      data_collection_period=-1, display_progress=progress)
-    if jobs == 1:
-        _release_models()
     bounds = {} if rows and "lower_bound_s" in rows[0] else _bounds(tasks, seeds, base)
     runs = _tidy(rows, params, bounds, limit)
     summary = summarise(runs, reference)
@@ -393,18 +467,22 @@ def _int_list(text: str) -> list[int]:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``rmfs compare``."""
-    p = argparse.ArgumentParser(prog="rmfs compare", description=__doc__.split("\n\n")[0])
+    """The argument parser of ``rmfs compare`` (errors are one paragraph, exit status 2)."""
+    from rmfs_agents.cli import CommandParser, positive_int
+
+    p = CommandParser(prog="rmfs compare", description=__doc__.split("\n\n")[0])
     p.add_argument("--policies", default="market,greedy,hungarian",
                    help="comma-separated policy names (default market,greedy,hungarian)")
     p.add_argument("--tasks", type=_int_list, default=[60, 120, 180, 240, 300],
                    help="comma-separated order sizes (default 60,120,180,240,300)")
-    p.add_argument("--seeds", type=int, default=5, help="number of seeds per combination (default 5)")
+    p.add_argument("--seeds", type=positive_int, default=5, help="number of seeds per combination (default 5)")
     p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
-    p.add_argument("--reference", default="market", help="policy of the paired differences (default market)")
-    p.add_argument("--max-steps", type=int, default=None, help="step limit per run (default: max_ticks)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--reference", default=None,
+                   help="policy of the paired differences, one of --policies (default market if compared, "
+                   "else the first policy)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="step limit per run (default: max_ticks)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config override applied to every run (repeatable), e.g. --set n_robots=20")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -412,16 +490,18 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def compare_main(argv: list[str]) -> int:
-    """Entry point of ``rmfs compare`` (the lead's CLI delegates here)."""
-    from rmfs_agents.config import parse_value
+    """Entry point of ``rmfs compare`` (the ``rmfs`` CLI delegates here; bad input raises ``ValueError``).
+
+    Raises:
+        ValueError: Bad input, before any run (``rmfs`` prints it as one paragraph and exits with status 2).
+    """
+    from rmfs_agents.overrides import check_output_dir, parse_overrides
 
     args = make_parser().parse_args(argv)
-    base = {}
-    for pair in args.set:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"compare: --set expects KEY=VALUE, got {pair!r}")
-        base[key.strip()] = parse_value(value)
+    check_output_dir(args.out, "--out")
+    base = parse_overrides(args.set)
+    if args.seed_start < 0:
+        raise ValueError(f"compare: --seed-start = {args.seed_start}: seeds are whole numbers >= 0")
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     seeds = range(args.seed_start, args.seed_start + args.seeds)
     res = run_compare(policies, args.tasks, seeds, args.out, jobs=args.jobs, base_overrides=base,

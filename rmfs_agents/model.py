@@ -181,7 +181,11 @@ class RMFSModel(mesa.Model):
         self.finished = False
         self.datacollector = KPICollector(cfg.collect_every)
         if hasattr(self.policy, "reset"):
-            self.policy.reset(self)
+            try:  # a policy may refuse the scenario (e.g. a checkpoint trained on other reward units)
+                self.policy.reset(self)
+            except BaseException:
+                _forget_mesa_registry(self)  # a refused model must not stay pinned by Mesa's registry
+                raise
         self.datacollector.collect(self)
 
     # ----------------------------------------------------------------------------- helpers

@@ -3,7 +3,9 @@
 The app is served by ``solara run`` with its CDN cut off. The test presses Step and Play, checks that the
 step counter advances, and compares the grid image the browser shows with the grid the renderer draws for
 the same model state (same seed, same number of steps) computed here. It also checks that a second
-browser session gets its own model, and that the decision and bus panels fill in.
+browser session gets its own model, that the decision and bus panels fill in and name the robots R0 ...
+R9 (never by Mesa id), that there is no stray "Page 0" tab, that every parameter slider shows its value,
+and that Reset with a changed slider gives the panels the new model.
 """
 
 from __future__ import annotations
@@ -69,6 +71,18 @@ def _wait_grid_matches(page, steps: int, timeout: float = 15.0) -> np.ndarray:
     raise AssertionError(f"the grid in the browser does not show the model after {steps} steps (mean |diff| {diff})")
 
 
+def _assert_robots_by_row(page, n_robots: int) -> None:
+    """The decision table and the bus list name robots R0 ... R{n-1}, and no agent by a bare Mesa id."""
+    table = page.locator(".rmfs-decision table")
+    robots = table.locator("tr td:first-child").all_inner_texts()
+    assert robots and all(re.fullmatch(r"R\d+", r) for r in robots), robots
+    assert {int(r[1:]) for r in robots} <= set(range(n_robots)), robots
+    bus = page.locator(".rmfs-bus").inner_text()
+    assert re.search(r"-> R\d+ \(task=\d+, robot=R\d+\)", bus), bus[:500]
+    assert not re.search(r"(?:: |-> )\d", bus), f"an agent shown by its Mesa id: {bus[:800]}"
+    assert {int(r) for r in re.findall(r"\bR(\d+)\b", bus)} <= set(range(n_robots))
+
+
 def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
     with solara_server(APP, log_path=tmp_path / "server.log") as url, launch_browser() as browser:
         page = browser.new_page(viewport={"width": 1400, "height": 1300})
@@ -77,6 +91,14 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         wait_for_solara_app(page, requests=requests)
         page.get_by_text("Step: 0").wait_for(timeout=30_000)
         page.wait_for_selector("img.rmfs-grid", timeout=30_000)
+
+        # no page tabs; every parameter slider shows its value
+        assert "page 0" not in page.evaluate("() => document.body.innerText").lower()
+        assert page.locator(".v-tab").count() == 0
+        params = page.locator(".v-card", has_text="Model Parameters")
+        labels = params.locator(".v-slider__thumb-label")
+        assert labels.all_inner_texts() == [str(DEFAULTS[k]) for k in ("n_robots", "n_tasks", "seed")]
+        assert all(labels.nth(i).is_visible() for i in range(labels.count()))
 
         # the grid is drawn, not blank, and is the renderer's picture of the fresh model
         first = _wait_grid_matches(page, 0)
@@ -94,6 +116,7 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         page.locator(".rmfs-decision").get_by_text("assigned").first.wait_for(timeout=15_000)
         assert "policy greedy" in page.locator(".rmfs-decision").inner_text()
         assert "task_assigned" in page.locator(".rmfs-bus").inner_text()
+        _assert_robots_by_row(page, DEFAULTS["n_robots"])
 
         # Play: the counter runs and the grid image is replaced frame by frame
         page.evaluate(_COUNT_FRAMES)
@@ -123,6 +146,18 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         other.get_by_text("Step: 0").wait_for(timeout=30_000)
         _wait_grid_matches(other, 0)
         assert _steps(page) == played
+
+        # a changed slider shows its new value and takes effect on Reset: the panels get the new model
+        params.get_by_role("slider").first.focus()
+        page.keyboard.press("ArrowRight")
+        labels.first.get_by_text(str(DEFAULTS["n_robots"] + 1), exact=True).wait_for(timeout=15_000)
+        page.get_by_role("button", name="Reset").click()
+        page.get_by_text("Step: 0", exact=True).wait_for(timeout=30_000)
+        n = DEFAULTS["n_robots"] + 1
+        page.locator(".rmfs-scenario").get_by_text(f"{n} robots (R0 ... R{n - 1})").wait_for(timeout=15_000)
+        step.click()
+        page.locator(".rmfs-decision").get_by_text(f"{n} free robots").wait_for(timeout=30_000)
+        _assert_robots_by_row(page, n)
 
     pixels = np.asarray(Image.open(io.BytesIO(shot)).convert("L"), dtype=np.float64)
     assert pixels.std() > 10.0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from pydantic import ValidationError
 
@@ -130,3 +132,152 @@ def test_malformed_and_unknown_files(tmp_path) -> None:
 def test_pydantic_validation_error_in_direct_use() -> None:
     with pytest.raises(ValidationError, match="n_robots"):
         ScenarioConfig.model_validate({"fleet": {"n_robots": -3}})
+
+
+# ----------------------------------------------------------------------------- descriptions and did you mean
+
+
+def _config_models() -> list[type]:
+    from rmfs_agents import config
+
+    return [
+        obj for obj in vars(config).values()
+        if isinstance(obj, type) and issubclass(obj, config._Strict) and obj is not config._Strict
+    ]
+
+
+#: Integer fields that are identifiers, not quantities.
+NOT_QUANTITIES = {"seed", "charger", "station"}
+
+
+def _is_number(annotation) -> bool:
+    import typing
+
+    args = typing.get_args(annotation) or (annotation,)
+    return any(a in (int, float) for a in args) and bool not in args
+
+
+def test_every_field_has_a_description_and_quantities_a_unit() -> None:
+    import re
+
+    unit_at_end = re.compile(r"\(([^()]+)\)\.?$")
+    models = _config_models()
+    assert len(models) == 13
+    for model in models:
+        for name, field in model.model_fields.items():
+            where = f"{model.__name__}.{name}"
+            desc = field.description or ""
+            assert len(desc) > 5, f"{where} has no description"
+            if not _is_number(field.annotation) or name in NOT_QUANTITIES:
+                continue
+            unit = unit_at_end.search(desc)
+            assert unit, f"{where}: a quantity's description ends with its unit in parentheses: {desc!r}"
+            unit = unit.group(1)
+            tokens = name.split("_")
+            if tokens[-1] == "s" and tokens[-2] != "per" and name != "zipf_s":  # zipf_s: the exponent s
+                assert unit == "s", (where, unit)
+            if name.endswith("per_s"):
+                assert unit.endswith("per s"), (where, unit)
+            if name.endswith("per_h"):
+                assert "per" in unit and unit.endswith("h"), (where, unit)
+            if "pct" in tokens:
+                assert unit.startswith("% of battery"), (where, unit)
+        # one source: the generated or written docstring lists every field
+        for name in model.model_fields:
+            assert f"{name}:" in (model.__doc__ or ""), f"{model.__name__} docstring misses {name}"
+
+
+def test_json_schema_shows_the_descriptions() -> None:
+    schema = ScenarioConfig.model_json_schema()
+    assert "seed" in schema["properties"]["seed"]["description"]
+    assert schema["properties"]["fleet"]["description"] == "Robots."
+    fleet = schema["$defs"]["FleetConfig"]["properties"]
+    assert fleet["n_robots"]["description"] == "Number of robots I (count)."
+    assert fleet["lift_s"]["description"].endswith("(s).")
+    assert schema["$defs"]["ChargerOutage"]["properties"]["start_s"]["description"].endswith("(s).")
+    for name, definition in schema["$defs"].items():
+        for key, prop in definition["properties"].items():
+            assert prop.get("description"), f"{name}.{key} has no description in the JSON schema"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"n_robot": 5}, "unknown setting 'n_robot' (value 5); did you mean 'n_robots'?"),
+        ({"sed": 3}, "did you mean 'seed'?"),
+        ({"move_pct": 0.02}, "did you mean 'energy.move_pct'?"),
+        ({"enrgy.threshold_pct": 20}, "did you mean 'energy.threshold_pct'?"),
+        ({"energy.treshold_pct": 20}, "treshold_pct = 20: unknown key (did you mean 'energy.threshold_pct'?)"),
+        ({"fleet.wheels": 3}, "wheels = 3: unknown key (fleet has: n_robots, positions, lift_s, set_down_s)"),
+    ],
+)
+def test_unknown_keys_get_did_you_mean(overrides: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        build_config(**overrides)
+    assert message in str(err.value)
+
+
+def test_unknown_keys_in_files_get_did_you_mean(tmp_path) -> None:
+    path = tmp_path / "typo.toml"
+    path.write_text("n_robots = 4\n[fleet]\nn_robot = 3\n[trafic]\nstall_s = 10\n")
+    with pytest.raises(ConfigError) as err:
+        ScenarioConfig.load(path)
+    text = str(err.value)
+    assert "n_robots = 4: unknown key (did you mean 'fleet.n_robots'?)" in text
+    assert "fleet.n_robot = 3: unknown key (did you mean 'fleet.n_robots'?)" in text
+    assert "trafic = {'stall_s': 10}: unknown key (did you mean 'traffic'?)" in text
+    bad = {"faults": {"charger_outages": [{"chargr": 0, "start_s": 1, "duration_s": 2}]}}
+    with pytest.raises(ConfigError, match=r"did you mean 'faults\.charger_outages\.0\.charger'\?"):
+        build_config(bad)
+
+
+def test_commented_toml_round_trips_with_a_comment_above_every_key(tmp_path) -> None:
+    import tomllib
+
+    from rmfs_agents.config import setting_paths, to_commented_toml
+
+    cfg = build_config(n_robots=12, n_stations=2, seed=9, policy_kwargs={"seed": 3},
+                       **{"faults.charger_outages": [{"charger": 1, "start_s": 60, "duration_s": 30}]})
+    text = to_commented_toml(cfg)
+    assert build_config(tomllib.loads(text)) == cfg
+    path = tmp_path / "c.toml"
+    cfg.save(path, commented=True)
+    assert path.read_text() == text and ScenarioConfig.load(path) == cfg
+    lines = text.splitlines()
+    fields = setting_paths()
+    table = ""
+    for i, line in enumerate(lines):
+        if line.startswith("["):
+            table = line.strip("[]")
+            desc = fields[table].description
+        elif " = " in line and not line.startswith((" ", "#", "}")) and table != "policy_kwargs":
+            key = line.split(" = ")[0]
+            desc = fields[f"{table}.{key}" if table else key].description
+        else:
+            continue
+        j = i
+        while j > 0 and lines[j - 1].startswith("# "):
+            j -= 1
+        above = " ".join(c[2:] for c in lines[j:i])
+        assert desc in above, (line, above)
+    assert "# Number of robots I (count).\nn_robots = 12" in text
+    assert "# positions: unset" in text  # an unset optional field is a comment only
+    assert "an item: {charger = ... (index), start_s = ... (s), duration_s = ... (s)}" in text
+
+
+def test_flat_keys_help_lists_every_flat_name() -> None:
+    from rmfs_agents.config import flat_keys_help
+
+    text = flat_keys_help()
+    defaults = ScenarioConfig()
+    for name, path in FLAT_OVERRIDES.items():
+        obj = defaults
+        for part in path.split("."):
+            obj = getattr(obj, part)
+        shown = "unset" if obj is None else (str(obj).lower() if isinstance(obj, bool) else str(obj))
+        row = rf"^{name} = {re.escape(shown)}\s+{re.escape(path)}$"
+        assert re.search(row, text, re.M), (name, path, shown)
+    assert "Number of robots I (count)." in text and "seed = 0" in text
+    assert max(len(line) for line in text.splitlines()) <= 110
+    every = flat_keys_help(every=True)
+    assert "energy.move_pct = 0.01" in every and "training.per_eps = 0.001" in every

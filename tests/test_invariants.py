@@ -64,7 +64,8 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
     assert all(t.state is TaskState.DONE for t in model.tasks.values())
     # Nothing lost: every order line of the cycle is in exactly one task, every order completed.
     lines = [id(line) for t in model.tasks.values() for line in t.lines]
-    assert len(lines) == len(set(lines)) == s["n_order_lines"] == params["n_tasks"]
+    assert len(lines) == len(set(lines)) == s["n_order_lines"] >= params["n_tasks"]
+    assert s["n_tasks"] == len(model.tasks) == params["n_tasks"]  # n_tasks means tasks, exactly
     assert all(o.done_s is not None for o in model.info.orders.values())
     assert s["open_orders"] == 0 and s["n_orders"] == len(model.info.orders)
     # Shelves are home again, nobody carries one.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -56,6 +57,12 @@ def test_tutorial_notebook_runs() -> None:
     assert len(images) >= 3, "expected the grid, the policy comparison and the KPI plots"
     assert "Eq. 7 recomputed matches: True" in text
     assert "task_completed" in text and "shelf_picked_up" in text
+    # robots by registry row (R0 ... R9) in the bus trace, explain() and the decision, never by Mesa id
+    assert re.search(r"task_assigned: picking -> R\d \(task=0, robot=R\d\)", text)
+    assert re.search(r"^    R\d \(battery [\d.]+%\) ACCEPTS task", text, re.M)
+    assert re.search(r"assigned: R\d <- task \d+", text) and "robot 4" not in text
+    explained = text[text.index("step 1 (t = 1 s)") : text.index("\nstep 1: ")]
+    assert max(len(line) for line in explained.splitlines()) <= 110  # explain() is short
     assert "observation shape" in text
     # the training section either ran or said why it was skipped
     assert "trained 3 episodes" in text or "skipped:" in text

@@ -9,9 +9,9 @@ rule and turns its order lines into picking tasks:
   (so one shelf trip serves several lines), falling back to least loaded.
 
 With ``merge_lines`` an order line whose shelf already has an open (unassigned) task for the same
-station joins that task instead of creating a new shelf trip. The whole cycle's orders are drawn at
-the start from the model's seed: all at time 0 (``batch``, the paper's allocation cycle) or with
-exponential inter-arrival times (``poisson``).
+station joins that task instead of creating a new shelf trip. Orders are drawn from the model's seed
+as they arrive, all at time 0 (``batch``, the paper's allocation cycle) or with exponential
+inter-arrival times (``poisson``), until the cycle has ``orders.n_tasks`` tasks.
 """
 
 from __future__ import annotations
@@ -32,9 +32,16 @@ class OrderProcessingAgent(Agent):
     """Receives orders, batches them to stations and creates the picking tasks.
 
     Attributes:
-        pending: Orders not yet arrived, in arrival order.
+        orders: Orders arrived so far, in arrival order (every order of the cycle once all arrived).
         station_load_s: Picking seconds batched to each station so far.
         sku_shelf: Shelf id storing each SKU.
+
+    The cycle has exactly ``orders.n_tasks`` picking tasks (plus those of ``faults.order_bursts``): orders
+    are drawn as they arrive until their lines have made that many tasks. With ``orders.merge_lines`` a
+    line whose shelf already has an open task for the same station joins that task, so a cycle may hold
+    more order lines than tasks (at most ``n_tasks`` lines join, so that a small warehouse, whose every
+    shelf and station already has an open task, still reaches its count); the line that would make one
+    task too many is not drawn.
     """
 
     def __init__(self, model: RMFSModel) -> None:
@@ -55,29 +62,20 @@ class OrderProcessingAgent(Agent):
         self._n_skus = n_skus
         self.station_load_s = np.zeros(len(model.layout.station_cells))
         self._rr = 0
-        self.pending: list[Order] = self._draw_orders()
-        self._next = 0
-        self.released = 0
+        self.orders: list[Order] = []
+        self._next_arrival_s = 0.0 if oc.arrival == "batch" else self._interarrival()
+        self._tasks_made = 0
+        self._merged = 0
+        self._bursts = sorted(cfg.faults.order_bursts, key=lambda b: b.start_s)
         self._open_key: dict[tuple[int, int], Task] = {}
         model.bus.subscribe(Topic.TASK_REROUTED, self._on_rerouted)
 
-    def _draw_orders(self) -> list[Order]:
-        """All orders of the cycle, ``n_tasks`` order lines in total."""
-        model = self.model
-        oc = model.config.orders
-        rng = model.rng
-        orders: list[Order] = []
-        lines_left = oc.n_tasks
-        t = 0.0
-        while lines_left > 0:
-            n_lines = min(lines_left, int(rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1)))
-            order = self._order(len(orders), n_lines, t)
-            if oc.arrival == "poisson":
-                t += float(rng.exponential(3600.0 / oc.arrival_rate_per_h))
-                order.arrival_s = t
-            orders.append(order)
-            lines_left -= n_lines
-        return self._draw_bursts(orders)
+    def _interarrival(self) -> float:
+        return float(self.model.rng.exponential(3600.0 / self.model.config.orders.arrival_rate_per_h))
+
+    def _n_lines(self) -> int:
+        oc = self.model.config.orders
+        return int(self.model.rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1))
 
     def _order(self, oid: int, n_lines: int, arrival_s: float) -> Order:
         """One order of ``n_lines`` random SKUs arriving at ``arrival_s``."""
@@ -91,37 +89,55 @@ class OrderProcessingAgent(Agent):
         ]
         return Order(oid, lines, arrival_s)
 
-    def _draw_bursts(self, orders: list[Order]) -> list[Order]:
-        """Add the configured order bursts (``faults.order_bursts``) and sort all orders by arrival."""
-        oc = self.model.config.orders
-        rng = self.model.rng
-        for burst in self.model.config.faults.order_bursts:
-            left = burst.n_lines
-            while left > 0:
-                n_lines = min(left, int(rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1)))
-                orders.append(self._order(len(orders), n_lines, burst.start_s))
-                left -= n_lines
-        orders.sort(key=lambda o: (o.arrival_s, o.id))
-        return orders
-
     @property
     def all_released(self) -> bool:
-        """Whether every order of the cycle has arrived."""
-        return self._next >= len(self.pending)
+        """Whether every order of the cycle has arrived (all its tasks exist)."""
+        return self._tasks_made >= self.model.config.orders.n_tasks and not self._bursts
 
     def step(self) -> None:
-        """Release the orders that have arrived by now, batch them and create their tasks."""
+        """Release the orders that arrive by now, batch them and create their tasks."""
+        now = self.model.time_s
+        n_tasks = self.model.config.orders.n_tasks
+        poisson = self.model.config.orders.arrival == "poisson"
+        while self._tasks_made < n_tasks and self._next_arrival_s <= now:
+            self._release(self._order(len(self.orders), self._n_lines(), self._next_arrival_s), n_tasks)
+            if poisson:
+                self._next_arrival_s += self._interarrival()
+        while self._bursts and self._bursts[0].start_s <= now:  # faults.order_bursts: extra orders at once
+            burst = self._bursts.pop(0)
+            left = burst.n_lines
+            while left > 0:
+                n = min(left, self._n_lines())
+                self._release(self._order(len(self.orders), n, burst.start_s), None)
+                left -= n
+
+    def _release(self, order: Order, task_limit: int | None) -> None:
+        """An order arrives: batch it to a station, keep the lines that fit ``task_limit``, make their tasks."""
         model = self.model
-        now = model.time_s
-        while self._next < len(self.pending) and self.pending[self._next].arrival_s <= now:
-            order = self.pending[self._next]
-            self._next += 1
-            self.released += 1
-            model.info.orders[order.id] = order
-            model.bus.publish(Topic.ORDER_ARRIVED, self.unique_id, order=order.id, lines=len(order.lines))
-            order.station = self._batch(order)
-            for line in order.lines:
-                self._line_to_task(order, line)
+        order.station = self._batch(order)
+        merge = model.config.orders.merge_lines
+        made, merged, new_keys, keep, merges = self._tasks_made, self._merged, set(), [], []
+        for line in order.lines:  # which lines fit: a line that merges into an open task costs no task
+            key = (line.shelf, order.station)
+            task = self._open_key.get(key)
+            can_merge = merge and (task_limit is None or merged < task_limit)  # at most n_tasks merged lines
+            joins = can_merge and (key in new_keys or (task is not None and task.id in model.picking.open_tasks))
+            if joins:
+                merged += 1
+            else:
+                if task_limit is not None and made >= task_limit:
+                    break
+                made += 1
+                new_keys.add(key)
+            keep.append(line)
+            merges.append(joins)
+        order.lines = keep
+        self._merged = merged
+        self.orders.append(order)
+        model.info.orders[order.id] = order
+        model.bus.publish(Topic.ORDER_ARRIVED, self.unique_id, order=order.id, lines=len(order.lines))
+        for line, joins in zip(order.lines, merges, strict=True):
+            self._line_to_task(order, line, joins)
 
     def _batch(self, order: Order) -> int:
         """The station for ``order`` by the batching rule, among the open stations (all, if none is open)."""
@@ -149,17 +165,19 @@ class OrderProcessingAgent(Agent):
         if self._open_key.get(key) is task:
             del self._open_key[key]
 
-    def _line_to_task(self, order: Order, line: OrderLine) -> None:
+    def _line_to_task(self, order: Order, line: OrderLine, merge: bool) -> None:
+        """Turn ``line`` into a new task, or (``merge``) add it to the open task of its shelf and station."""
         model = self.model
         cfg = model.config
         station = order.station
         self.station_load_s[station] += line.qty * cfg.stations.pick_s_per_item
         key = (line.shelf, station)
-        task = self._open_key.get(key)
-        if cfg.orders.merge_lines and task is not None and task.id in model.picking.open_tasks:
+        if merge:
+            task = self._open_key[key]
             task.lines.append(line)
             model.picking.update_task(task)
             return
+        self._tasks_made += 1
         self.station_load_s[station] += cfg.stations.pick_setup_s
         tid = len(model.info.tasks)
         revenue = float(model.rng.uniform(cfg.orders.revenue_min, cfg.orders.revenue_max))
@@ -178,4 +196,4 @@ class OrderProcessingAgent(Agent):
                           shelf=line.shelf, station=station)
 
     def __repr__(self) -> str:
-        return f"OrderProcessing(released={self._next}/{len(self.pending)} orders, tasks={len(self.model.info.tasks)})"
+        return f"OrderProcessing(orders={len(self.orders)}, tasks={self._tasks_made}/{self.model.config.orders.n_tasks})"

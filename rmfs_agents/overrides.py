@@ -1,0 +1,150 @@
+"""User input shared by every ``rmfs`` command: the ``--set KEY=VALUE`` parser and output-path checks.
+
+``rmfs run``, ``rmfs config``, ``rmfs layout``, ``rmfs train`` and ``rmfs compare`` all read ``--set``
+with :func:`parse_overrides`, so one rule holds everywhere: ``KEY=VALUE``, split at the first ``=``,
+the key stripped and not empty, the value stripped and parsed by
+:func:`rmfs_agents.config.parse_value` (JSON if it parses: numbers, booleans, lists, objects; else
+the string). A key given twice keeps its last value, as on most command lines.
+
+Every command checks its output paths with :func:`check_output_file` or :func:`check_output_dir`
+*before* any work is done, so that a run is never lost at its end because its output cannot be
+written (a parent that is a file, a folder where a file is wanted, no write permission).
+
+Errors are :class:`UsageError` (a ``ValueError``) naming the option and the value; the CLI prints
+them as one paragraph and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["OverrideError", "UsageError", "check_output_dir", "check_output_file", "parse_override",
+           "parse_overrides"]
+
+
+class UsageError(ValueError):
+    """Bad user input that is not a scenario setting (an option, a path); the message names it and the value."""
+
+
+class OverrideError(UsageError):
+    """A malformed ``--set KEY=VALUE`` pair."""
+
+
+def parse_override(pair: str, option: str = "--set") -> tuple[str, Any]:
+    """Parse one ``KEY=VALUE`` pair.
+
+    Args:
+        pair: The text given to the option, e.g. ``"n_robots=20"`` or ``"training.hidden=[32, 32]"``.
+        option: The option's name, for the message.
+
+    Returns:
+        ``(key, value)`` with the key stripped and the value parsed (JSON if it parses, else the string).
+
+    Raises:
+        OverrideError: ``pair`` is not a string, has no ``=``, or has an empty key.
+    """
+    from rmfs_agents.config import parse_value
+
+    if not isinstance(pair, str):
+        raise OverrideError(f"{option} expects KEY=VALUE text, got {pair!r} ({type(pair).__name__})")
+    key, sep, value = pair.partition("=")
+    key = key.strip()
+    if not sep:
+        raise OverrideError(f"{option} expects key=value (KEY=VALUE), got {pair!r}")
+    if not key:
+        raise OverrideError(f"{option} expects KEY=VALUE with a non-empty key, got {pair!r}")
+    return key, parse_value(value.strip())
+
+
+def parse_overrides(pairs: Iterable[str] | None, option: str = "--set") -> dict[str, Any]:
+    """Parse repeated ``--set KEY=VALUE`` pairs into an override dict (a repeated key keeps its last value).
+
+    Args:
+        pairs: The option's values in the order given (``None``: none).
+        option: The option's name, for the message.
+
+    Returns:
+        The overrides for :func:`rmfs_agents.config.build_config`, in the order given.
+
+    Raises:
+        OverrideError: A pair is malformed; the message quotes it.
+    """
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, value = parse_override(pair, option)
+        out.pop(key, None)  # keep the order of the last occurrence
+        out[key] = value
+    return out
+
+
+def _first_existing(path: Path) -> Path:
+    """The path itself or its nearest ancestor that exists (``.`` at worst)."""
+    for candidate in (path, *path.parents):
+        if candidate.exists() or candidate.is_symlink():
+            return candidate
+    return Path(".")
+
+
+def _check_ancestors(path: Path, option: str) -> None:
+    """Refuse a path that cannot be created: an ancestor is a file, or the nearest folder is read-only."""
+    parent = _first_existing(path.parent)
+    if not parent.is_dir():
+        raise UsageError(
+            f"{option} {str(path)!r}: {str(parent)!r} is a file, not a folder, so nothing can be written under it"
+        )
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {str(path)!r}: the folder {str(parent)!r} is not writable")
+
+
+def check_output_file(path: str | os.PathLike[str], option: str) -> Path:
+    """Check, before any work, that a file can be written at ``path`` (its folders are created later).
+
+    Args:
+        path: The output file.
+        option: The option or argument that named it (``--json``), for the message.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        UsageError: ``path`` is empty or a folder, an ancestor is a file, or it is not writable.
+    """
+    if not isinstance(path, str | os.PathLike) or not str(path).strip():
+        raise UsageError(f"{option} expects a file path, got {path!r}")
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{option} {str(p)!r} is a folder; give a file path")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{option} {str(p)!r} exists and is not writable")
+    if not p.exists():
+        _check_ancestors(p, option)
+    return p
+
+
+def check_output_dir(path: str | os.PathLike[str], option: str) -> Path:
+    """Check, before any work, that ``path`` is or can become a writable folder.
+
+    Args:
+        path: The output folder.
+        option: The option or argument that named it (``--out``), for the message.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        UsageError: ``path`` is empty or an existing file, an ancestor is a file, or it is not writable.
+    """
+    if not isinstance(path, str | os.PathLike) or not str(path).strip():
+        raise UsageError(f"{option} expects a folder path, got {path!r}")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{option} {str(p)!r} is a file, not a folder")
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise UsageError(f"{option} {str(p)!r} is not writable")
+    else:
+        _check_ancestors(p, option)
+    return p
