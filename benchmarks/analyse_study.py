@@ -21,7 +21,10 @@ def main() -> None:
     p.add_argument("study", type=Path)
     p.add_argument("--window", type=int, default=100)
     args = p.parse_args()
-    print("| variant | seed | episodes | revenue | makespan | loss | mean makespan, last window (s) | conflicts/episode, last window |")
+    print(
+        "| variant | seed | episodes | revenue | makespan | loss | mean makespan, last window (s) | "
+        "conflicts/episode, last window |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for variant in VARIANTS:
         for run in sorted(args.study.glob(f"{variant}_s*")):
@@ -32,8 +35,10 @@ def main() -> None:
             conv = [convergence_episode(rows[c], w) for c in ("total_revenue", "makespan_s")]
             conv.append(convergence_episode(loss, w))
             cells = ["-" if c is None else str(c) for c in conv]
-            print(f"| {variant} | {run.name.split('_s')[-1]} | {n} | {' | '.join(cells)} | "
-                  f"{rows['makespan_s'][-w:].mean():.0f} | {rows['conflicts'][-w:].mean():.1f} |")
+            print(
+                f"| {variant} | {run.name.split('_s')[-1]} | {n} | {' | '.join(cells)} | "
+                f"{rows['makespan_s'][-w:].mean():.0f} | {rows['conflicts'][-w:].mean():.1f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -68,7 +68,11 @@ def _measure_in(tree: Path, what: str, arg: int, ticks: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     out = subprocess.run(
         [sys.executable, "-c", code, str(tree), str(Path(__file__).parent), what, str(arg), str(ticks)],
-        cwd=tree, env=env, check=True, capture_output=True, text=True,
+        cwd=tree,
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
     ).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -80,16 +84,20 @@ def main() -> None:
     p.add_argument("--baseline", type=Path, help="another checkout to measure side by side")
     p.add_argument("--scales", default="100,500,1000", help="fleet sizes, comma-separated")
     args = p.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"python {platform.python_version()}, {time.strftime('%Y-%m-%d')}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"python {platform.python_version()}, {time.strftime('%Y-%m-%d')}"
+    )
     scales = [int(s) for s in args.scales.split(",")]
     if args.baseline is None:
         med, best = paper_cycle(args.repeats)
         print(f"paper cycle (greedy): median {med:.3f} s, best {best:.3f} s over {args.repeats} seeds")
         for n in scales:
             rate, build, done = robot_steps(n, args.ticks)
-            print(f"{n:5d} robots: {rate:9.0f} robot-steps/s (build {build:.2f} s, {done} tasks done in "
-                  f"{args.ticks + 50} ticks)")
+            print(
+                f"{n:5d} robots: {rate:9.0f} robot-steps/s (build {build:.2f} s, {done} tasks done in "
+                f"{args.ticks + 50} ticks)"
+            )
         return
     trees = {"new": ROOT, "baseline": args.baseline.resolve()}
     for what, arg in [("paper", args.repeats), *(("steps", n) for n in scales)]:
@@ -97,12 +105,16 @@ def main() -> None:
         for name, tree in trees.items():  # alternate: new, baseline
             res[name] = _measure_in(tree, what, arg, args.ticks)
         if what == "paper":
-            print(f"paper cycle median s: new {res['new'][0]:.3f}, baseline {res['baseline'][0]:.3f}, "
-                  f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}")
+            print(
+                f"paper cycle median s: new {res['new'][0]:.3f}, baseline {res['baseline'][0]:.3f}, "
+                f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}"
+            )
         else:
-            print(f"{arg:5d} robots robot-steps/s: new {res['new'][0]:9.0f} ({res['new'][2]} tasks done), "
-                  f"baseline {res['baseline'][0]:9.0f} ({res['baseline'][2]} done), "
-                  f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}")
+            print(
+                f"{arg:5d} robots robot-steps/s: new {res['new'][0]:9.0f} ({res['new'][2]} tasks done), "
+                f"baseline {res['baseline'][0]:9.0f} ({res['baseline'][2]} done), "
+                f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/bench_training.py speed [--episodes 5]
-    python benchmarks/bench_training.py study [--episodes 6000] [--seeds 0 1 2] [--set key=value ...] [--out DIR]
+    python benchmarks/bench_training.py study [--episodes 6000] [--seeds 0 1 2] \
+        [--set key=value ...] [--out DIR]
 
 ``speed`` measures, in one run and on the same network and batch: (a) ``learner.update()`` (replay
 sampling, target, backward, Adam, priority update) on a full replay buffer, (b) a bare torch loop of the

@@ -43,10 +43,19 @@ def _height(rows: int) -> int:
 
 
 def draw_scenario(rng: np.random.Generator, policies: list[str]) -> tuple[dict[str, Any], float]:
-    """Scenario overrides and the target density; the grid is kept small enough for <= 80 robots to reach it."""
+    """Scenario overrides and the target density.
+
+    The grid is kept small enough for <= 80 robots to reach it.
+    """
     density = float(rng.uniform(0.002, 0.3))
-    rows = int(rng.integers(2, max(r for r in range(2, 13) if r == 2 or density * _width(2) * _height(r) <= 80) + 1))
-    cols = int(rng.integers(2, max(c for c in range(2, 15) if c == 2 or density * _width(c) * _height(rows) <= 80) + 1))
+    rows = int(
+        rng.integers(2, max(r for r in range(2, 13) if r == 2 or density * _width(2) * _height(r) <= 80) + 1)
+    )
+    cols = int(
+        rng.integers(
+            2, max(c for c in range(2, 15) if c == 2 or density * _width(c) * _height(rows) <= 80) + 1
+        )
+    )
     n_stations = int(rng.integers(1, min(12, max(1, (_width(cols) - 3) // 4)) + 1))
     n_chargers = int(rng.integers(1, 4))
     params: dict[str, Any] = {
@@ -66,14 +75,24 @@ def draw_scenario(rng: np.random.Generator, policies: list[str]) -> tuple[dict[s
         params["faults.robot_repair_s"] = float(rng.choice([30.0, 60.0, 300.0]))
         if rng.random() < 0.5:
             params["faults.charger_outages"] = [
-                {"charger": int(rng.integers(n_chargers)), "start_s": float(rng.integers(0, 600)), "duration_s": 300.0}
+                {
+                    "charger": int(rng.integers(n_chargers)),
+                    "start_s": float(rng.integers(0, 600)),
+                    "duration_s": 300.0,
+                }
             ]
         if rng.random() < 0.5:
             params["faults.station_closures"] = [
-                {"station": int(rng.integers(n_stations)), "start_s": float(rng.integers(0, 600)), "duration_s": 400.0}
+                {
+                    "station": int(rng.integers(n_stations)),
+                    "start_s": float(rng.integers(0, 600)),
+                    "duration_s": 400.0,
+                }
             ]
         if rng.random() < 0.5:
-            params["faults.order_bursts"] = [{"start_s": float(rng.integers(0, 900)), "n_lines": int(rng.integers(1, 30))}]
+            params["faults.order_bursts"] = [
+                {"start_s": float(rng.integers(0, 900)), "n_lines": int(rng.integers(1, 30))}
+            ]
     return params, density
 
 
@@ -88,7 +107,10 @@ def _observe(model: RMFSModel, prev: list[int] | None, cur: list[int], breaches:
         seen: dict[int, int] = {}
         for i, c in enumerate(cur):
             if c in seen:
-                note("shared_cell", f"robots {model.robots[seen[c]].unique_id}, {model.robots[i].unique_id} share {xy(c)}")
+                note(
+                    "shared_cell",
+                    f"robots {model.robots[seen[c]].unique_id}, {model.robots[i].unique_id} share {xy(c)}",
+                )
             seen[c] = i
     if prev is not None:
         was_at = {c: i for i, c in enumerate(prev)}
@@ -100,7 +122,11 @@ def _observe(model: RMFSModel, prev: list[int] | None, cur: list[int], breaches:
                 note("jump", f"robot {model.robots[i].unique_id} jumped from {xy(a)} to {xy(b)}")
             j = was_at.get(b)
             if j is not None and j > i and cur[j] == a:
-                note("swap", f"robots {model.robots[i].unique_id}, {model.robots[j].unique_id} swapped {xy(a)}, {xy(b)}")
+                note(
+                    "swap",
+                    f"robots {model.robots[i].unique_id}, {model.robots[j].unique_id} swapped {xy(a)}, "
+                    f"{xy(b)}",
+                )
     for r in model.robots:
         if not 0.0 <= float(r.battery) <= 100.0:
             note("battery", f"robot {r.unique_id} battery {r.battery!r} %")
@@ -113,7 +139,9 @@ def run_scenario(job: tuple[int, dict[str, Any], float]) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         keys = ("block_rows", "block_cols", "n_stations", "n_chargers")
-        free = int(build_layout(build_config(n_robots=1, **{k: params[k] for k in keys})).through_unloaded.sum())
+        free = int(
+            build_layout(build_config(n_robots=1, **{k: params[k] for k in keys})).through_unloaded.sum()
+        )
     except (ConfigError, LayoutError) as exc:  # the layout cannot be built
         return {**out, "invalid": str(exc)}
     params = {**params, "n_robots": max(1, min(80, round(density * free)))}
@@ -131,8 +159,12 @@ def run_scenario(job: tuple[int, dict[str, Any], float]) -> dict[str, Any]:
         s = model.summary()
         model.close()
     except Exception as exc:
-        return {**out, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
-                "wall_s": time.perf_counter() - t0}
+        return {
+            **out,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+            "wall_s": time.perf_counter() - t0,
+        }
     bound = s.get("lower_bound_s") or 0.0
     makespan = s.get("makespan_s")  # None for an incomplete cycle
     out.update(
@@ -161,14 +193,17 @@ def table(results: list[dict[str, Any]]) -> str:
     """Counts by density band (robots per free cell), and the worst makespan / lower bound."""
     runs = [r for r in results if "density" in r]
     rows = [(name, [r for r in runs if _band(r["density"]) == name]) for *_, name in BANDS] + [("all", runs)]
-    head = (f"{'density':>9} {'count':>6} {'complete':>9} {'stalled':>8} {'breaches':>9} {'livelocks':>10} "
-            f"{'errors':>7} {'wall s':>7} {'worst x':>8}")
+    head = (
+        f"{'density':>9} {'count':>6} {'complete':>9} {'stalled':>8} {'breaches':>9} {'livelocks':>10} "
+        f"{'errors':>7} {'wall s':>7} {'worst x':>8}"
+    )
     lines = [head, "-" * len(head)]
     for name, group in rows:
         ok = [r for r in group if "error" not in r]
         ratios = [r["ratio"] for r in ok if r.get("ratio") is not None]
         lines.append(
-            f"{name:>9} {len(group):6d} {sum(r['complete'] for r in ok):9d} {sum(r['stalled'] for r in ok):8d} "
+            f"{name:>9} {len(group):6d} {sum(r['complete'] for r in ok):9d} "
+            f"{sum(r['stalled'] for r in ok):8d} "
             f"{sum(bool(r['observer_breaches']) or r['invariant_violations'] > 0 for r in ok):9d} "
             f"{sum(r['livelocks'] > 0 for r in ok):10d} {len(group) - len(ok):7d} "
             f"{np.mean([r['wall_s'] for r in group]) if group else float('nan'):7.2f} "
@@ -195,22 +230,34 @@ def main() -> None:
         for r in pool.imap_unordered(run_scenario, jobs):
             results.append(r)
             if "error" in r or r.get("observer_breaches") or (r.get("complete") is False):
-                print(f"scenario {r['index']}: {r.get('error') or r.get('first_breach') or r.get('incomplete_reason')} "
-                      f"{r['params']}", flush=True)
+                print(
+                    f"scenario {r['index']}: "
+                    f"{r.get('error') or r.get('first_breach') or r.get('incomplete_reason')} "
+                    f"{r['params']}",
+                    flush=True,
+                )
     results.sort(key=lambda r: r["index"])
     wall = time.perf_counter() - t0
-    print(f"\n{args.scenarios} scenarios, seed {args.seed}, {args.processes} processes, {wall:.0f} s "
-          f"({platform.processor() or platform.machine()}, python {platform.python_version()})\n")
+    print(
+        f"\n{args.scenarios} scenarios, seed {args.seed}, {args.processes} processes, {wall:.0f} s "
+        f"({platform.processor() or platform.machine()}, python {platform.python_version()})\n"
+    )
     print(table(results))
     ranked = [r for r in results if r.get("ratio") is not None]
     if ranked:
         worst = max(ranked, key=lambda r: r["ratio"])
-        print(f"\nworst makespan / lower bound: {worst['ratio']:.2f} ({worst['makespan_s']:.0f} s / "
-              f"{worst['lower_bound_s']:.0f} s), scenario {worst['params']}")
+        print(
+            f"\nworst makespan / lower bound: {worst['ratio']:.2f} ({worst['makespan_s']:.0f} s / "
+            f"{worst['lower_bound_s']:.0f} s), scenario {worst['params']}"
+        )
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "wall_s": wall,
-                                        "results": results}, indent=1))
+        args.out.write_text(
+            json.dumps(
+                {"args": {k: str(v) for k, v in vars(args).items()}, "wall_s": wall, "results": results},
+                indent=1,
+            )
+        )
         print(f"results: {args.out}")
 
 

@@ -28,8 +28,12 @@ class ExecutionLayer(Layer):
         super().__init__(model)
         layout = model.layout
         cfg = model.config
-        self.stations = [self.add(PickingStationAgent(model, i, c)) for i, c in enumerate(layout.station_cells)]
-        self.chargers = [self.add(ChargingStationAgent(model, i, c)) for i, c in enumerate(layout.charger_cells)]
+        self.stations = [
+            self.add(PickingStationAgent(model, i, c)) for i, c in enumerate(layout.station_cells)
+        ]
+        self.chargers = [
+            self.add(ChargingStationAgent(model, i, c)) for i, c in enumerate(layout.charger_cells)
+        ]
         self.shelves = [ShelfAgent(model, s, int(c), []) for s, c in enumerate(layout.shelf_cells)]
         self.robots: list[RobotAgent] = []
         e = cfg.energy

@@ -19,8 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def sequence_costs(avail: np.ndarray, first: np.ndarray, follow: np.ndarray,
-                   seqs: list[list[int]]) -> np.ndarray:
+def sequence_costs(
+    avail: np.ndarray, first: np.ndarray, follow: np.ndarray, seqs: list[list[int]]
+) -> np.ndarray:
     """Finish time of every robot's sequence: its available time plus the chained task costs.
 
     Args:
@@ -61,9 +62,16 @@ class AuctionBook:
         load: Picking seconds bound to each station.
     """
 
-    def __init__(self, avail: np.ndarray, first: np.ndarray, follow: np.ndarray, n_stations: int,
-                 station: np.ndarray | None = None, pick: np.ndarray | None = None,
-                 station_load: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        avail: np.ndarray,
+        first: np.ndarray,
+        follow: np.ndarray,
+        n_stations: int,
+        station: np.ndarray | None = None,
+        pick: np.ndarray | None = None,
+        station_load: np.ndarray | None = None,
+    ) -> None:
         self.first, self.follow = first, follow
         n_r, n_t = first.shape
         self.seqs: list[list[int]] = [[] for _ in range(n_r)]
@@ -72,8 +80,9 @@ class AuctionBook:
         self.last = np.full(n_r, -1, dtype=np.int64)
         self.free = np.ones(n_t, dtype=bool)
         self.station, self.pick = station, pick
-        self.load = (np.zeros(n_stations) if station_load is None
-                     else np.asarray(station_load, dtype=float).copy())
+        self.load = (
+            np.zeros(n_stations) if station_load is None else np.asarray(station_load, dtype=float).copy()
+        )
 
     def increments(self, cand: np.ndarray) -> np.ndarray:
         """Cost of appending each candidate task to each robot's sequence.
@@ -128,8 +137,9 @@ def auction_round(book: AuctionBook, cand: np.ndarray, rule: str) -> int:
     return r
 
 
-def ssi_auction(avail: np.ndarray, first: np.ndarray, follow: np.ndarray,
-                rule: str = "minisum") -> list[list[int]]:
+def ssi_auction(
+    avail: np.ndarray, first: np.ndarray, follow: np.ndarray, rule: str = "minisum"
+) -> list[list[int]]:
     """Sequential single-item auction: every round, every robot bids on every unallocated task.
 
     Args:

@@ -56,8 +56,15 @@ def _links(first_row: np.ndarray, follow: np.ndarray, prev: np.ndarray, nxt: np.
     return np.where(nxt >= 0, np.where(prev < 0, first_row[n], follow[p, n]), 0.0)
 
 
-def _balance(avail: np.ndarray, first: np.ndarray, follow: np.ndarray, seqs: list[list[int]], moves: int,
-             candidates: int, tol: float = 1e-9) -> int:
+def _balance(
+    avail: np.ndarray,
+    first: np.ndarray,
+    follow: np.ndarray,
+    seqs: list[list[int]],
+    moves: int,
+    candidates: int,
+    tol: float = 1e-9,
+) -> int:
     """Stage 4: move single tasks from the most-loaded robot to a less-loaded one.
 
     A move is made while it lowers the pair's later finish time (hence the makespan). Returns the
@@ -147,8 +154,9 @@ def balanced_auction(
     station = np.asarray(station, dtype=np.int64)
     shelf = np.asarray(shelf, dtype=np.int64)
     n_s = int(n_stations if n_stations is not None else (station.max(initial=-1) + 1))
-    book = AuctionBook(avail, first, follow, max(n_s, 1), station, np.asarray(pick, dtype=np.float64),
-                       station_load)
+    book = AuctionBook(
+        avail, first, follow, max(n_s, 1), station, np.asarray(pick, dtype=np.float64), station_load
+    )
     if initial:
         near = first if first_dist is None else np.where(np.isfinite(first), first_dist, _INF)
         for r in np.argsort(book.fin, kind="stable"):

@@ -92,7 +92,9 @@ def _factory(name: str) -> Callable[..., Policy]:
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        raise ValueError(f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}") from None
+        raise ValueError(
+            f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}"
+        ) from None
 
 
 def policy_parameters(name: str) -> frozenset[str] | None:
@@ -107,7 +109,11 @@ def policy_parameters(name: str) -> frozenset[str] | None:
     import inspect
 
     factory = _factory(name)
-    targets = [c.__init__ for c in factory.__mro__ if "__init__" in vars(c)] if isinstance(factory, type) else [factory]
+    targets = (
+        [c.__init__ for c in factory.__mro__ if "__init__" in vars(c)]
+        if isinstance(factory, type)
+        else [factory]
+    )
     names: set[str] = set()
     for func in targets:
         if func is object.__init__:

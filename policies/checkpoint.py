@@ -59,10 +59,14 @@ CHECKPOINT_KIND = "rmfs-dqn"
 MAGIC = b"RMFS-CHECKPOINT\n"
 _MAX_HEADER = 4096
 #: SHA-256 of the version-1 files (no checksum inside) that are still read: the shipped pretrained ones.
-LEGACY_SHA256 = frozenset({
-    "de9429d39993acebafd9c795d8b30b0d97e40f1a7aa678ddd47bb88bf7b46d27",  # rmfs_agents/data/dqn_paper.pt
-    "bb3a7654de589514d3ca7459a8315c716ac81d3934f9f2de18bde8cbad26f2ae",  # rmfs_agents/data/improved_dqn_paper.pt
-})
+LEGACY_SHA256 = frozenset(
+    {
+        # rmfs_agents/data/dqn_paper.pt
+        "de9429d39993acebafd9c795d8b30b0d97e40f1a7aa678ddd47bb88bf7b46d27",
+        # rmfs_agents/data/improved_dqn_paper.pt
+        "bb3a7654de589514d3ca7459a8315c716ac81d3934f9f2de18bde8cbad26f2ae",
+    }
+)
 _ALGOS = ("dqn", "improved_dqn", "dqn_learner")
 
 
@@ -145,16 +149,20 @@ def _decode(data: bytes, source: str) -> Any:
             if digest in LEGACY_SHA256:
                 return _torch_load(data, source)
             raise CheckpointError(
-                f"{source} is in checkpoint format version 1, which carries no checksum (sha256 {digest[:16]}...), "
-                f"and is not one of the shipped pretrained files; it is refused since corruption could not be "
+                f"{source} is in checkpoint format version 1, which carries no checksum (sha256 "
+                f"{digest[:16]}...), "
+                "and is not one of the shipped pretrained files; it is refused since corruption could not "
+                "be "
                 f"detected. If you trust it, rewrite it with policies.checkpoint.upgrade_legacy(path)"
             )
-        raise CheckpointError(f"{source} cannot be read: not an rmfs checkpoint file (no {MAGIC.strip().decode()} header)")
+        raise CheckpointError(
+            f"{source} cannot be read: not an rmfs checkpoint file (no {MAGIC.strip().decode()} header)"
+        )
     end = data.find(b"\n", len(MAGIC), len(MAGIC) + _MAX_HEADER)
     if end < 0:
         raise CheckpointError(f"{source} cannot be read: the checkpoint header is cut off or corrupted")
     try:
-        header = json.loads(data[len(MAGIC):end].decode("ascii"))
+        header = json.loads(data[len(MAGIC) : end].decode("ascii"))
     except (UnicodeDecodeError, json.JSONDecodeError):
         raise CheckpointError(f"{source} cannot be read: the checkpoint header is corrupted") from None
     if not isinstance(header, dict):
@@ -162,17 +170,19 @@ def _decode(data: bytes, source: str) -> Any:
     version = header.get("format_version")
     if version != FORMAT_VERSION:
         raise CheckpointError(
-            f"{source}: checkpoint format version {version!r} is not supported (this code reads version {FORMAT_VERSION})"
+            f"{source}: checkpoint format version {version!r} is not supported (this code reads version "
+            f"{FORMAT_VERSION})"
         )
     if header.get("kind") != CHECKPOINT_KIND:
         raise CheckpointError(f"{source}: not an rmfs DQN checkpoint (kind {header.get('kind')!r})")
-    payload = data[end + 1:]
+    payload = data[end + 1 :]
     size, digest = header.get("payload_bytes"), header.get("sha256")
     if not isinstance(size, int) or not isinstance(digest, str):
         raise CheckpointError(f"{source} cannot be read: the checkpoint header lacks payload_bytes or sha256")
     if len(payload) != size:
         raise CheckpointError(
-            f"{source} is truncated or padded: the header says {size} payload bytes, the file holds {len(payload)}"
+            f"{source} is truncated or padded: the header says {size} payload bytes, the file holds "
+            f"{len(payload)}"
         )
     actual = hashlib.sha256(payload).hexdigest()
     if actual != digest:
@@ -259,11 +269,14 @@ def _is_int(x: Any) -> bool:
 
 def _check_weights(weights: Any, name: str, shapes: dict[str, tuple[int, ...]], source: str) -> None:
     if not isinstance(weights, Mapping):
-        raise CheckpointError(f"{source}: {name} must be a mapping of weight tensors, got {type(weights).__name__}")
+        raise CheckpointError(
+            f"{source}: {name} must be a mapping of weight tensors, got {type(weights).__name__}"
+        )
     missing, extra = sorted(set(shapes) - set(weights)), sorted(set(weights) - set(shapes))
     if missing or extra:
         raise CheckpointError(
-            f"{source}: {name} does not match training.hidden: missing weights {missing}, unexpected weights {extra}"
+            f"{source}: {name} does not match training.hidden: missing weights {missing}, unexpected weights "
+            f"{extra}"
         )
     for key, shape in shapes.items():
         t = weights[key]
@@ -301,7 +314,9 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
     from rmfs_agents.mdp import OBS_FEATURES, observation_schema
 
     if not isinstance(state, dict):
-        raise CheckpointError(f"{source}: not an rmfs DQN checkpoint: it holds a {type(state).__name__}, not a mapping")
+        raise CheckpointError(
+            f"{source}: not an rmfs DQN checkpoint: it holds a {type(state).__name__}, not a mapping"
+        )
     if state.get("kind") != CHECKPOINT_KIND:
         raise CheckpointError(f"{source}: not an rmfs DQN checkpoint (kind {state.get('kind')!r})")
     if state.get("format_version") not in (1, FORMAT_VERSION):
@@ -311,7 +326,9 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
         )
     schema, mine = state.get("observation_schema"), observation_schema()
     if schema != mine:
-        raise CheckpointError(f"{source}: observation schema mismatch: checkpoint has {schema}, this code has {mine}")
+        raise CheckpointError(
+            f"{source}: observation schema mismatch: checkpoint has {schema}, this code has {mine}"
+        )
     required = ("algo", "utilitarian", "prioritized", "training", "obs_dim", "online", "target", "counters")
     missing = [k for k in required if k not in state]
     if missing:
@@ -339,7 +356,9 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
         _check_weights(state[name], name, shapes, source)
     counters = state["counters"]
     if not isinstance(counters, dict):
-        raise CheckpointError(f"{source}: counters = {counters!r}, expected a mapping of steps, updates, episodes")
+        raise CheckpointError(
+            f"{source}: counters = {counters!r}, expected a mapping of steps, updates, episodes"
+        )
     for key in ("steps", "updates", "episodes"):
         value = counters.get(key)
         if not _is_int(value) or value < 0:

@@ -140,18 +140,22 @@ def check_sizes(training: TrainingConfig, obs_dim: int, prioritized: bool) -> No
     hidden = list(training.hidden)
     if len(hidden) > MAX_HIDDEN_LAYERS:
         raise ConfigError(
-            f"training.hidden = {hidden}: {len(hidden)} hidden layers, at most MAX_HIDDEN_LAYERS = {MAX_HIDDEN_LAYERS}"
+            f"training.hidden = {hidden}: {len(hidden)} hidden layers, at most MAX_HIDDEN_LAYERS = "
+            f"{MAX_HIDDEN_LAYERS}"
         )
     wide = [h for h in hidden if h > MAX_HIDDEN_WIDTH]
     if wide:
         raise ConfigError(
-            f"training.hidden = {hidden}: layer width {wide[0]} exceeds MAX_HIDDEN_WIDTH = {MAX_HIDDEN_WIDTH} units"
+            f"training.hidden = {hidden}: layer width {wide[0]} exceeds MAX_HIDDEN_WIDTH = "
+            f"{MAX_HIDDEN_WIDTH} units"
         )
     need = replay_bytes(training.replay_size, obs_dim, training.max_next, prioritized)
     if need > MAX_REPLAY_BYTES:
         raise ConfigError(
-            f"training.replay_size = {training.replay_size} with training.max_next = {training.max_next}: the replay "
-            f"buffer would take {need / 2**30:.1f} GiB, more than MAX_REPLAY_BYTES = {MAX_REPLAY_BYTES / 2**30:.0f} GiB; "
+            f"training.replay_size = {training.replay_size} with training.max_next = {training.max_next}: "
+            "the replay "
+            f"buffer would take {need / 2**30:.1f} GiB, more than MAX_REPLAY_BYTES = "
+            f"{MAX_REPLAY_BYTES / 2**30:.0f} GiB; "
             f"lower replay_size or max_next"
         )
 
@@ -427,13 +431,15 @@ class DQNLearner(BasePolicy):
             mine = self.scenario.get("reward", {})
             if not isinstance(mine, dict):
                 raise CheckpointError(
-                    f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward = {mine!r}, expected a mapping"
+                    f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward = {mine!r}, expected "
+                    "a mapping"
                 )
             theirs = model.config.reward.model_dump()
             for key in _REWARD_KEYS:
                 if key in mine and (isinstance(mine[key], bool) or not isinstance(mine[key], int | float)):
                     raise CheckpointError(
-                        f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward.{key} = {mine[key]!r}, "
+                        f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward.{key} = "
+                        f"{mine[key]!r}, "
                         f"expected a number"
                     )
                 if key in mine and float(mine[key]) != float(theirs[key]):
@@ -574,7 +580,9 @@ class DQNLearner(BasePolicy):
             try:
                 self.optimizer.load_state_dict(state["optimizer"])
             except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-                raise CheckpointError(f"{source}: optimizer state does not fit this learner ({exc})") from None
+                raise CheckpointError(
+                    f"{source}: optimizer state does not fit this learner ({exc})"
+                ) from None
         if replay is not None:
             try:
                 self.buffer.load_state_dict(replay)
@@ -595,14 +603,18 @@ class DQNLearner(BasePolicy):
                 if not isinstance(b, np.ndarray) or b.shape != a.shape or b.dtype != a.dtype:
                     what = f"{b.dtype}{list(b.shape)}" if isinstance(b, np.ndarray) else type(b).__name__
                     raise CheckpointError(
-                        f"{source}: replay.{name} is {what}, this learner's buffer has {a.dtype}{list(a.shape)} "
-                        f"(training.replay_size {self.training.replay_size}, max_next {self.training.max_next})"
+                        f"{source}: replay.{name} is {what}, this learner's buffer has "
+                        f"{a.dtype}{list(a.shape)} "
+                        f"(training.replay_size {self.training.replay_size}, max_next "
+                        f"{self.training.max_next})"
                     )
                 if a.dtype.kind == "f" and not np.isfinite(b).all():
                     raise CheckpointError(f"{source}: replay.{name} holds non-finite values")
             elif isinstance(a, dict) and name != "rng_state":
                 if not isinstance(b, dict):
-                    raise CheckpointError(f"{source}: replay.{name} must be a mapping, got {type(b).__name__}")
+                    raise CheckpointError(
+                        f"{source}: replay.{name} must be a mapping, got {type(b).__name__}"
+                    )
                 for k in a:
                     if k not in b:
                         raise CheckpointError(f"{source}: replay.{name}.{k} is missing")
@@ -616,24 +628,34 @@ class DQNLearner(BasePolicy):
             walk(mine[key], replay[key], key)
         size, pos, cap = replay["size"], replay["pos"], mine["capacity"]
         if not (0 <= size <= cap and 0 <= pos < cap) or int(size) != size or int(pos) != pos:
-            raise CheckpointError(f"{source}: replay size = {size!r}, pos = {pos!r} do not fit capacity {cap}")
+            raise CheckpointError(
+                f"{source}: replay size = {size!r}, pos = {pos!r} do not fit capacity {cap}"
+            )
         try:
             np.random.default_rng().bit_generator.state = replay["rng_state"]
         except (TypeError, ValueError, KeyError) as exc:
-            raise CheckpointError(f"{source}: replay.rng_state is not a valid generator state ({exc})") from None
+            raise CheckpointError(
+                f"{source}: replay.rng_state is not a valid generator state ({exc})"
+            ) from None
 
     def _check_optimizer(self, opt: dict[str, Any], source: str) -> None:
         """Refuse an optimizer state whose moment tensors do not match this learner's parameters."""
         params = list(self.online.parameters())
         groups, per_param = opt.get("param_groups"), opt.get("state")
         if not isinstance(groups, list) or not isinstance(per_param, dict):
-            raise CheckpointError(f"{source}: optimizer must hold param_groups (a list) and state (a mapping)")
+            raise CheckpointError(
+                f"{source}: optimizer must hold param_groups (a list) and state (a mapping)"
+            )
         n = sum(len(g.get("params", [])) for g in groups if isinstance(g, dict))
         if n != len(params):
-            raise CheckpointError(f"{source}: optimizer covers {n} parameter tensors, this network has {len(params)}")
+            raise CheckpointError(
+                f"{source}: optimizer covers {n} parameter tensors, this network has {len(params)}"
+            )
         for idx, st in per_param.items():
             if not isinstance(idx, int) or not 0 <= idx < len(params) or not isinstance(st, dict):
-                raise CheckpointError(f"{source}: optimizer.state has an entry {idx!r} that is not a parameter index")
+                raise CheckpointError(
+                    f"{source}: optimizer.state has an entry {idx!r} that is not a parameter index"
+                )
             for key in ("exp_avg", "exp_avg_sq"):
                 t = st.get(key)
                 if t is not None and (not isinstance(t, torch.Tensor) or t.shape != params[idx].shape):

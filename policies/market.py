@@ -55,15 +55,28 @@ class MarketPolicy(SequencePlanner):
         ValueError: ``nearest_by`` is neither ``distance`` nor ``cost``.
     """
 
-    def __init__(self, initial: bool = True, correlation: bool = True, chain_after_win: bool = True,
-                 station_balance: bool = True, balance_moves: int = 200, balance_candidates: int = 3,
-                 nearest_by: str = "distance", **kwargs: Any) -> None:
+    def __init__(
+        self,
+        initial: bool = True,
+        correlation: bool = True,
+        chain_after_win: bool = True,
+        station_balance: bool = True,
+        balance_moves: int = 200,
+        balance_candidates: int = 3,
+        nearest_by: str = "distance",
+        **kwargs: Any,
+    ) -> None:
         super().__init__(**kwargs)
         if nearest_by not in ("distance", "cost"):
             raise ValueError(f"market: nearest_by must be 'distance' or 'cost', got {nearest_by!r}")
-        self.options = dict(initial=initial, correlation=correlation, chain_after_win=chain_after_win,
-                            station_balance=station_balance, balance_moves=int(balance_moves),
-                            balance_candidates=int(balance_candidates))
+        self.options = dict(
+            initial=initial,
+            correlation=correlation,
+            chain_after_win=chain_after_win,
+            station_balance=station_balance,
+            balance_moves=int(balance_moves),
+            balance_candidates=int(balance_candidates),
+        )
         self.nearest_by = nearest_by
 
     def plan(self, inst: PlanningInstance) -> list[list[int]]:
@@ -76,7 +89,14 @@ class MarketPolicy(SequencePlanner):
             Task indices (into ``inst.task_ids``) in execution order, per robot of ``inst.rows``.
         """
         return balanced_auction(
-            inst.avail, inst.first, inst.follow, inst.shelf, inst.station, inst.pick,
-            n_stations=inst.n_stations, station_load=inst.station_load,
-            first_dist=inst.first_dist if self.nearest_by == "distance" else None, **self.options,
+            inst.avail,
+            inst.first,
+            inst.follow,
+            inst.shelf,
+            inst.station,
+            inst.pick,
+            n_stations=inst.n_stations,
+            station_load=inst.station_load,
+            first_dist=inst.first_dist if self.nearest_by == "distance" else None,
+            **self.options,
         )

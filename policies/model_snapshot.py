@@ -26,8 +26,9 @@ if TYPE_CHECKING:
     from rmfs_agents.layout import Layout
 
 #: Task states before the pick ends: a same-shelf task may still be chained.
-_BEFORE_PICK = frozenset({RobotState.TO_SHELF, RobotState.LIFTING, RobotState.CARRYING, RobotState.QUEUEING,
-                          RobotState.PICKING})
+_BEFORE_PICK = frozenset(
+    {RobotState.TO_SHELF, RobotState.LIFTING, RobotState.CARRYING, RobotState.QUEUEING, RobotState.PICKING}
+)
 
 
 @dataclass(frozen=True)
@@ -139,8 +140,9 @@ def fleet_snapshot(model: Any, setup: PlannerSetup) -> dict[int, RobotStart]:
             if robot.battery >= thr:
                 out[robot.idx] = RobotStart(0.0, -1, -1, 0.0, int(robot.c))
             continue
-        if task is None or st not in (_BEFORE_PICK | {RobotState.HOLDING, RobotState.RETURNING,
-                                                      RobotState.SETTING_DOWN}):
+        if task is None or st not in (
+            _BEFORE_PICK | {RobotState.HOLDING, RobotState.RETURNING, RobotState.SETTING_DOWN}
+        ):
             continue
         home = int(layout.shelf_cells[task.shelf])
         back = task.return_cells * tick
@@ -149,10 +151,16 @@ def fleet_snapshot(model: Any, setup: PlannerSetup) -> dict[int, RobotStart]:
         path = left * tick
         wait = station_wait(model, robot, tick)
         left_s, loaded_cells, lifts = {
-            RobotState.TO_SHELF: (path + lift + task.carry_cells * tick + pick + back + down,
-                                  task.carry_cells + task.return_cells, 2),
-            RobotState.LIFTING: (robot.timer * tick + task.carry_cells * tick + pick + back + down,
-                                 task.carry_cells + task.return_cells, 1),
+            RobotState.TO_SHELF: (
+                path + lift + task.carry_cells * tick + pick + back + down,
+                task.carry_cells + task.return_cells,
+                2,
+            ),
+            RobotState.LIFTING: (
+                robot.timer * tick + task.carry_cells * tick + pick + back + down,
+                task.carry_cells + task.return_cells,
+                1,
+            ),
             RobotState.CARRYING: (path + pick + back + down, left + task.return_cells, 1),
             RobotState.QUEUEING: (wait + pick + back + down, task.return_cells, 1),
             RobotState.PICKING: (wait + back + down, task.return_cells, 1),
@@ -165,10 +173,12 @@ def fleet_snapshot(model: Any, setup: PlannerSetup) -> dict[int, RobotStart]:
         if robot.battery - need < thr:
             continue  # it will go charging after this task
         chainable = st in _BEFORE_PICK or st is RobotState.HOLDING
-        station = (model.station_at.get(int(robot.c), task.station) if st is RobotState.HOLDING
-                   else task.station)
-        out[robot.idx] = RobotStart(float(left_s), task.shelf if chainable else -1, int(station), float(back),
-                                    home)
+        station = (
+            model.station_at.get(int(robot.c), task.station) if st is RobotState.HOLDING else task.station
+        )
+        out[robot.idx] = RobotStart(
+            float(left_s), task.shelf if chainable else -1, int(station), float(back), home
+        )
     return out
 
 

@@ -82,8 +82,12 @@ class SequencePlanner(BasePolicy):
 
     learning = False
 
-    def __init__(self, replan_on_idle: bool = False, chain_overhead_s: float | None = None,
-                 task_overhead_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        replan_on_idle: bool = False,
+        chain_overhead_s: float | None = None,
+        task_overhead_s: float = 0.0,
+    ) -> None:
         self.replan_on_idle = bool(replan_on_idle)
         self.chain_overhead_s = chain_overhead_s
         self.task_overhead_s = float(task_overhead_s)
@@ -132,8 +136,9 @@ class SequencePlanner(BasePolicy):
         rows = ctx.info.get("rows", np.arange(ctx.n_robots))
         stale = bool(open_ids - self._planned) or frozenset(fleet) != self._robots
         if not stale and self.replan_on_idle:
-            stale = (any(not self.plans.get(int(r)) for r in rows)
-                     and any(len(p) > 1 for p in self.plans.values()))
+            stale = any(not self.plans.get(int(r)) for r in rows) and any(
+                len(p) > 1 for p in self.plans.values()
+            )
         if stale:
             self._replan(fleet, ctx)
         col = {int(t): k for k, t in enumerate(ctx.task_ids)}
@@ -150,8 +155,12 @@ class SequencePlanner(BasePolicy):
         return Decision(accepts)
 
     # ----------------------------------------------------------------------------- planning
-    def instance(self, fleet: dict[int, RobotStart], ctx: DecisionContext | None = None,
-                 tasks: TaskSnapshot | None = None) -> PlanningInstance:
+    def instance(
+        self,
+        fleet: dict[int, RobotStart],
+        ctx: DecisionContext | None = None,
+        tasks: TaskSnapshot | None = None,
+    ) -> PlanningInstance:
         """The planning instance for the plannable robots ``fleet`` and all open tasks (vectorised).
 
         Args:
@@ -182,11 +191,22 @@ class SequencePlanner(BasePolicy):
         starts = np.concatenate([r_cell, layout.shelf_cells[shelf]])
         unloaded = unloaded_distances(layout, starts, shelf) * tick
         costs = follow_costs(
-            np.concatenate([r_shelf, shelf]), np.concatenate([r_station, station]),
-            np.concatenate([r_back, back_s]), shelf, station, out_s, back_s, pick, unloaded, setup.station_s,
-            setup.lift_s, setup.set_down_s, self._chain, self.task_overhead_s,
+            np.concatenate([r_shelf, shelf]),
+            np.concatenate([r_station, station]),
+            np.concatenate([r_back, back_s]),
+            shelf,
+            station,
+            out_s,
+            back_s,
+            pick,
+            unloaded,
+            setup.station_s,
+            setup.lift_s,
+            setup.set_down_s,
+            self._chain,
+            self.task_overhead_s,
         )
-        first, follow = costs[: len(rows)], costs[len(rows):]
+        first, follow = costs[: len(rows)], costs[len(rows) :]
         np.fill_diagonal(follow, _INF)
         if ctx is not None:  # a free robot may not start with a task the scheduling layer forbids it now
             row_pos = {int(r): i for i, r in enumerate(rows)}
@@ -204,9 +224,17 @@ class SequencePlanner(BasePolicy):
                 ok = (shelf != held) | feas if held >= 0 else feas | tasks.busy
                 first[j, ~ok] = _INF
         return PlanningInstance(
-            rows=rows, task_ids=tasks.ids, avail=avail, first=first, follow=follow,
-            first_dist=unloaded[: len(rows)], shelf=shelf, station=station, pick=pick,
-            station_load=tasks.station_load, n_stations=len(layout.station_cells),
+            rows=rows,
+            task_ids=tasks.ids,
+            avail=avail,
+            first=first,
+            follow=follow,
+            first_dist=unloaded[: len(rows)],
+            shelf=shelf,
+            station=station,
+            pick=pick,
+            station_load=tasks.station_load,
+            n_stations=len(layout.station_cells),
         )
 
     def _replan(self, fleet: dict[int, RobotStart], ctx: DecisionContext) -> None:

@@ -41,6 +41,7 @@ _SCAN_NODES = 4096  # tree levels up to this size are searched with one prefix s
 
 def _default_arity(capacity: int) -> int:
     """Branching factor in 8..16 with the fewest padded leaves (10 for 10,000: exactly 4 levels)."""
+
     def padded(k: int) -> int:
         n = k
         while n < capacity:
@@ -55,10 +56,11 @@ class SumTree:
 
     The tree has branching factor ``arity`` (by default the one in 8..16 with the least padding: 10 for
     the paper's 10,000 samples, 4 levels, so a batched search or update is a handful of numpy operations
-    per level instead of one per binary level). It is one float64 array ``tree`` holding the levels from the root down: level ``l`` has
-    ``arity**l`` nodes starting at offset ``(arity**l - 1) / (arity - 1)``, node ``j`` of level ``l`` has
-    the children ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the
-    leaves (the priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
+    per level instead of one per binary level). It is one float64 array ``tree`` holding the levels
+    from the root down: level ``l`` has ``arity**l`` nodes starting at offset
+    ``(arity**l - 1) / (arity - 1)``, node ``j`` of level ``l`` has the children
+    ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the leaves (the
+    priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
     Search and update cost O(arity * log_arity N) per item; a batched search scans the top of the tree
     (a level of at most 4096 nodes) with one prefix sum, then descends the levels below.
 

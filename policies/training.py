@@ -269,16 +269,20 @@ def _prepare(
     source = f"checkpoint {str(ckpt_path)!r}"
     if ckpt_path.exists() and not resume:
         raise UsageError(
-            f"train: {str(ckpt_path)!r} exists; pass resume=True (--resume) to continue it or use a new {option}"
+            f"train: {str(ckpt_path)!r} exists; pass resume=True (--resume) to continue it or use a new "
+            f"{option}"
         )
     if not ckpt_path.exists():
         results = [name for name in RESULT_FILES if (out_dir / name).exists()]
         if results:
             raise UsageError(
-                f"train: {option} {str(out_dir)!r} holds results of another run ({', '.join(results)}) but no "
+                f"train: {option} {str(out_dir)!r} holds results of another run ({', '.join(results)}) but "
+                "no "
                 f"checkpoint.pt to resume; they are left as they are: use a new {option} or move them away"
             )
-    learner = ALGOS[algo](learning=True, training=config.training, seed=config.seed, scenario=config.to_dict())
+    learner = ALGOS[algo](
+        learning=True, training=config.training, seed=config.seed, scenario=config.to_dict()
+    )
     start, prior_wall = 0, 0.0
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path)
@@ -356,7 +360,9 @@ def train(
                 folder.rmdir()
         raise
     try:
-        return _run(config, algo, episodes, out_dir, learner, start, prior_wall, rows, progress, checkpoint_every)
+        return _run(
+            config, algo, episodes, out_dir, learner, start, prior_wall, rows, progress, checkpoint_every
+        )
     finally:
         _release_lock(lock)
 
@@ -496,7 +502,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``rmfs train`` argument parser (errors are one paragraph, exit status 2)."""
     p = CommandParser(prog="rmfs train", description="Train DQN / improved DQN inside the RMFS model.")
     p.add_argument("--algo", required=True, choices=sorted(ALGOS), help="learning policy")
-    p.add_argument("--episodes", type=positive_int, default=None, help="total episodes (default: training.episodes)")
+    p.add_argument(
+        "--episodes", type=positive_int, default=None, help="total episodes (default: training.episodes)"
+    )
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the config's)")
     p.add_argument("--config", type=Path, default=None, help="scenario file (TOML, YAML or JSON)")
     p.add_argument(
@@ -507,7 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a setting, e.g. training.learning_rate=0.0005 or n_robots=20",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder (locked while the training writes it)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="output folder (locked while the training writes it)"
+    )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -537,13 +547,18 @@ def train_main(argv: list[str] | None = None) -> int:
             option="--out",
         )
     except ValueError as exc:
-        text = str(exc) if isinstance(exc, CLIError) else f"rmfs train: error: {str(exc).removeprefix('train: ')}"
+        text = (
+            str(exc)
+            if isinstance(exc, CLIError)
+            else f"rmfs train: error: {str(exc).removeprefix('train: ')}"
+        )
         print(paragraph(text), file=sys.stderr)
         return 2
     last = result["last"]
     print(
         f"trained {args.algo} for {result['episodes']} episodes ({result['updates']} updates, "
-        f"{result['wall_s']:.1f} s); last revenue {last.get('total_revenue', '-')}; policy: {result['policy']}"
+        f"{result['wall_s']:.1f} s); last revenue {last.get('total_revenue', '-')}; policy: "
+        f"{result['policy']}"
     )
     return 0
 

@@ -100,7 +100,8 @@ def animate(
         out_path: The GIF file to write (parent folders are created).
         fps: Frames per second of the GIF (GIF stores delays in 10 ms units, so e.g. 30 plays at 33.3).
         max_frames: At most this many frames (at least 1).
-        every: Model steps between frames (at least 1); e.g. ``every=10`` shows a 2200-step cycle in 220 frames.
+        every: Model steps between frames (at least 1); e.g. ``every=10`` shows a 2200-step cycle in
+            220 frames.
         width_px: Frame width in pixels.
         loop: GIF loop count, 0 = forever.
         progress: Optional callable ``progress(frame_index, model)`` after each frame.

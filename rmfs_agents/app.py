@@ -74,7 +74,9 @@ class VizModel(RMFSModel):
         seed: int = DEFAULTS["seed"],
         **kwargs: Any,
     ) -> None:
-        super().__init__(policy=policy, seed=int(seed), n_robots=int(n_robots), n_tasks=int(n_tasks), **kwargs)
+        super().__init__(
+            policy=policy, seed=int(seed), n_robots=int(n_robots), n_tasks=int(n_tasks), **kwargs
+        )
 
 
 def model_params() -> dict[str, dict[str, Any]]:
@@ -85,12 +87,30 @@ def model_params() -> dict[str, dict[str, Any]]:
     policies = registered_policies()
     return {
         "policy": {"type": "Select", "value": DEFAULTS["policy"], "values": policies, "label": "Policy"},
-        "n_robots": {"type": "SliderInt", "value": DEFAULTS["n_robots"], "min": 1, "max": 200, "step": 1,
-                     "label": "Robots"},
-        "n_tasks": {"type": "SliderInt", "value": DEFAULTS["n_tasks"], "min": 10, "max": 1000, "step": 10,
-                    "label": "Tasks"},
-        "seed": {"type": "SliderInt", "value": DEFAULTS["seed"], "min": 0, "max": 999, "step": 1,
-                 "label": "Seed"},
+        "n_robots": {
+            "type": "SliderInt",
+            "value": DEFAULTS["n_robots"],
+            "min": 1,
+            "max": 200,
+            "step": 1,
+            "label": "Robots",
+        },
+        "n_tasks": {
+            "type": "SliderInt",
+            "value": DEFAULTS["n_tasks"],
+            "min": 10,
+            "max": 1000,
+            "step": 10,
+            "label": "Tasks",
+        },
+        "seed": {
+            "type": "SliderInt",
+            "value": DEFAULTS["seed"],
+            "min": 0,
+            "max": 999,
+            "step": 1,
+            "label": "Seed",
+        },
     }
 
 
@@ -139,8 +159,12 @@ def DecisionView(model: RMFSModel) -> solara.Element:
     record = model.decisions[-1] if model.decisions else None
     text = solara.use_memo(lambda: decision_html(record), [record])
     with solara.Card("Last allocation decision", margin=0) as card:
-        solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-decision"],
-                    style="max-height:520px;overflow:auto")
+        solara.HTML(
+            tag="div",
+            unsafe_innerHTML=text,
+            classes=["rmfs-decision"],
+            style="max-height:520px;overflow:auto",
+        )
     return card
 
 
@@ -150,8 +174,9 @@ def BusView(model: RMFSModel) -> solara.Element:
     update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
     with solara.Card("Bus messages", margin=0) as card:
         text = solara.use_memo(lambda: bus_html(model), [model, model.steps])
-        solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-bus"],
-                    style="max-height:520px;overflow:auto")
+        solara.HTML(
+            tag="div", unsafe_innerHTML=text, classes=["rmfs-bus"], style="max-height:520px;overflow:auto"
+        )
     return card
 
 

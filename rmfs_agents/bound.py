@@ -32,8 +32,9 @@ Four terms, each a valid lower bound on the makespan (in seconds):
 
 ``bound = max(...)`` of the four, and ``gap = makespan / bound - 1`` is the optimality gap. The bound
 is tick-exact (it reproduces the simulation's per-tick sequencing: a robot moves in the tick it is
-assigned and in the last tick of a lift, the station starts a pick the tick after the robot arrives, the return starts in the tick
-the pick ends) and checked against every policy in ``tests/test_bound.py``.
+assigned and in the last tick of a lift, the station starts a pick the tick after the robot arrives,
+the return starts in the tick the pick ends) and checked against every policy in
+``tests/test_bound.py``.
 """
 
 from __future__ import annotations
@@ -145,9 +146,18 @@ def bound_from_tasks(
     n_t, n_r = len(shelf), len(robots)
     terms = {"robot_work_s": 0.0, "station_s": 0.0, "shelf_s": 0.0, "longest_task_s": 0.0}
     if n_t == 0 or n_r == 0:
-        return {**terms, "bound": 0.0, "binding": "none", "total_work_s": 0.0, "n_tasks": n_t, "n_shelves": 0,
-                "n_robots": n_r}
-    lift = float(max(0.0, ticks(config.fleet.lift_s, tick) - 1))  # the carry's first move is in the lift's last tick
+        return {
+            **terms,
+            "bound": 0.0,
+            "binding": "none",
+            "total_work_s": 0.0,
+            "n_tasks": n_t,
+            "n_shelves": 0,
+            "n_robots": n_r,
+        }
+    lift = float(
+        max(0.0, ticks(config.fleet.lift_s, tick) - 1)
+    )  # the carry's first move is in the lift's last tick
     down = float(ticks(config.fleet.set_down_s, tick))
     pick = np.maximum(1.0, ticks(pick_s, tick))
     created = np.rint(np.asarray(created_s, dtype=np.float64) / tick)  # the tick a task appears in
@@ -255,7 +265,9 @@ def _scenario_model(config: Any, **overrides: Any) -> RMFSModel:
     return model
 
 
-def makespan_lower_bound(model_or_config: RMFSModel | ScenarioConfig | dict | None = None, **overrides: Any) -> dict:
+def makespan_lower_bound(
+    model_or_config: RMFSModel | ScenarioConfig | dict | None = None, **overrides: Any
+) -> dict:
     """The makespan lower bound of a scenario or of a model's allocation cycle.
 
     Args:
@@ -280,7 +292,9 @@ def makespan_lower_bound(model_or_config: RMFSModel | ScenarioConfig | dict | No
         if model.info.tasks and model.order_processing.all_released:
             return bound_from_tasks(model.layout, model.config, *_task_arrays(model))
         if model.config.orders.arrival != "batch":
-            raise ValueError("makespan_lower_bound: not every order of this model has arrived yet; run it first")
+            raise ValueError(
+                "makespan_lower_bound: not every order of this model has arrived yet; run it first"
+            )
         model_or_config = model.config
     scratch = _scenario_model(model_or_config, **overrides)
     try:

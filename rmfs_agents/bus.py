@@ -91,7 +91,9 @@ class MessageBus:
     def __init__(self, history_size: int = 5000) -> None:
         self._subscribers: dict[Topic, list[Handler]] = defaultdict(list)
         self._mailboxes: dict[int, deque[Message]] = defaultdict(deque)
-        self._history: deque[Message] = deque(maxlen=history_size or None) if history_size else deque(maxlen=0)
+        self._history: deque[Message] = (
+            deque(maxlen=history_size or None) if history_size else deque(maxlen=0)
+        )
         self.counts: dict[Topic, int] = defaultdict(int)
         self._seq = 0
         self.step = 0

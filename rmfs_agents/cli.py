@@ -35,7 +35,11 @@ NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
 #: Commands with their own argument parser: name -> (module, entry point taking argv).
 DELEGATES: dict[str, tuple[str, str, str]] = {
     "train": ("policies.training", "train_main", "train dqn / improved_dqn inside the simulation"),
-    "compare": ("rmfs_agents.compare", "compare_main", "compare policies over order sizes and seeds (Fig. 8)"),
+    "compare": (
+        "rmfs_agents.compare",
+        "compare_main",
+        "compare policies over order sizes and seeds (Fig. 8)",
+    ),
     "viz": ("rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
 }
 
@@ -72,7 +76,10 @@ def paragraph(text: str) -> str:
 
 
 def build_scenario(args: argparse.Namespace):
-    """The scenario config of a command: ``--config`` file, then ``--set`` overrides, ``--policy``, ``--seed``."""
+    """The scenario config of a command.
+
+    Read from the ``--config`` file, then ``--set`` overrides, ``--policy``, ``--seed``.
+    """
     from rmfs_agents.config import ScenarioConfig, build_config
 
     overrides = parse_overrides(getattr(args, "set", []))
@@ -109,14 +116,23 @@ def scenario_label(args: argparse.Namespace) -> str:
 
 
 def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
-    p.add_argument("--config", metavar="FILE", help="scenario file (.toml, .yaml or .json); default: the paper's scenario")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="scenario file (.toml, .yaml or .json); default: the paper's scenario",
+    )
     if policy:
-        p.add_argument("--policy", metavar="NAME", help="allocation policy (see 'rmfs policies'); default: greedy")
+        p.add_argument(
+            "--policy", metavar="NAME", help="allocation policy (see 'rmfs policies'); default: greedy"
+        )
     p.add_argument("--seed", type=int, metavar="N", help="the one seed all randomness flows from")
     p.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE",
-        help="override a setting: a flat name (n_robots=50, n_tasks=300, batching=shelf_affinity) or a dotted "
-        "path (energy.threshold_pct=20); repeatable",
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting: a flat name (n_robots=50, n_tasks=300, batching=shelf_affinity) "
+        "or a dotted path (energy.threshold_pct=20); repeatable",
     )
 
 
@@ -126,8 +142,9 @@ def _seconds(x: Any, missing: str = "n/a") -> str:
 
 def _kpi_table(summary: dict[str, Any]) -> str:
     complete = summary.get("complete", True)
-    throughput = (f"{summary['throughput_tasks_per_h']:.1f} tasks/h, "
-                  f"{summary['throughput_lines_per_h']:.1f} lines/h")
+    throughput = (
+        f"{summary['throughput_tasks_per_h']:.1f} tasks/h, {summary['throughput_lines_per_h']:.1f} lines/h"
+    )
     if not complete:
         throughput += f" (over the elapsed {_seconds(summary.get('elapsed_s'))})"
     status = "complete" if complete else f"INCOMPLETE ({summary.get('incomplete_reason') or 'tasks open'})"
@@ -136,18 +153,30 @@ def _kpi_table(summary: dict[str, Any]) -> str:
         ("seed", summary["seed"]),
         ("robots / stations", f"{summary['n_robots']} / {summary['n_stations']}"),
         ("cycle", status),
-        ("tasks done", f"{summary['completed_tasks']} / {summary['n_tasks']} ({summary['n_order_lines']} order lines)"),
+        (
+            "tasks done",
+            f"{summary['completed_tasks']} / {summary['n_tasks']} ({summary['n_order_lines']} order lines)",
+        ),
         ("makespan", _seconds(summary["makespan_s"], "n/a (incomplete)")),
         ("throughput", throughput),
-        ("task cycle time", f"mean {summary['cycle_time_mean_s']:.0f} s, p95 {summary['cycle_time_p95_s']:.0f} s"),
+        (
+            "task cycle time",
+            f"mean {summary['cycle_time_mean_s']:.0f} s, p95 {summary['cycle_time_p95_s']:.0f} s",
+        ),
         ("robot utilisation", f"{100 * summary['utilisation']:.1f} %"),
         ("station idle share", f"{100 * summary['station_idle_share']:.1f} %"),
-        ("distance / energy", f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery"),
+        (
+            "distance / energy",
+            f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery",
+        ),
         ("charging events", summary["charging_events"]),
         ("total revenue (Eq. 7)", f"{summary['total_revenue']:.2f}"),
         ("waits / livelocks", f"{summary['waits']} / {summary.get('livelocks', 0)}"),
         ("conflicts", summary["conflicts"]),
-        ("decision time", f"{summary['decision_ms_per_epoch']:.3f} ms per epoch ({summary['decision_epochs']} epochs)"),
+        (
+            "decision time",
+            f"{summary['decision_ms_per_epoch']:.3f} ms per epoch ({summary['decision_epochs']} epochs)",
+        ),
         ("invariant violations", summary["invariant_violations"]),
         ("wall time", f"{summary['wall_s']:.2f} s"),
     ]
@@ -250,8 +279,10 @@ def cmd_config(args: argparse.Namespace) -> int:
     if args.out:
         check_output_file(args.out, "--out")
         if Path(args.out).suffix.lower() not in (".toml", ".yaml", ".yml", ".json"):
-            raise CLIError(f"rmfs config: --out {args.out!r}: unsupported suffix {Path(args.out).suffix!r} "
-                           f"(use .toml, .yaml or .json)")
+            raise CLIError(
+                f"rmfs config: --out {args.out!r}: unsupported suffix {Path(args.out).suffix!r} "
+                f"(use .toml, .yaml or .json)"
+            )
     cfg = build_scenario(args)
     if args.out:
         cfg.save(args.out, commented=True)
@@ -294,7 +325,9 @@ def _delegate(module: str, func: str, argv: list[str]) -> int:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``rmfs`` (every option documented in ``--help``)."""
-    p = CommandParser(prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems.")
+    p = CommandParser(
+        prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems."
+    )
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     r = sub.add_parser("run", help="run one allocation cycle and print its KPIs")
     _add_scenario_args(r)
@@ -310,19 +343,33 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--animate", metavar="GIF", help="write an animation of the run (matplotlib + Pillow)")
     r.add_argument("--fps", type=positive_int, default=10, help="animation frames per second (default 10)")
     r.add_argument("--frames", type=positive_int, default=300, help="animation frames at most (default 300)")
-    r.add_argument("--every", type=positive_int, default=10, help="model steps per animation frame (default 10)")
+    r.add_argument(
+        "--every", type=positive_int, default=10, help="model steps per animation frame (default 10)"
+    )
     r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
-    r.add_argument("--quiet", action="store_true", help="print nothing on stdout (use with --json); an incomplete cycle is still reported on stderr")
+    r.add_argument(
+        "--quiet",
+        action="store_true",
+        help="print nothing on stdout (use with --json); an incomplete cycle is still reported on stderr",
+    )
     r.set_defaults(func=cmd_run)
     pol = sub.add_parser("policies", help="list the registered allocation policies")
     pol.set_defaults(func=cmd_policies)
     c = sub.add_parser("config", help="print or save the scenario config with all defaults")
     _add_scenario_args(c)
-    c.add_argument("--out", metavar="FILE",
-                   help="write it (.toml, .yaml or .json) instead of printing; TOML gets each field's description")
-    c.add_argument("--keys", action="store_true",
-                   help="list the flat override names (for --set and batch_run) with defaults and descriptions")
-    c.add_argument("--all", action="store_true", help="with --keys: every dotted setting, not only the flat names")
+    c.add_argument(
+        "--out",
+        metavar="FILE",
+        help="write it (.toml, .yaml or .json) instead of printing; TOML gets each field's description",
+    )
+    c.add_argument(
+        "--keys",
+        action="store_true",
+        help="list the flat override names (for --set and batch_run) with defaults and descriptions",
+    )
+    c.add_argument(
+        "--all", action="store_true", help="with --keys: every dotted setting, not only the flat names"
+    )
     c.set_defaults(func=cmd_config)
     lay = sub.add_parser("layout", help="print the scenario's warehouse map as ASCII")
     _add_scenario_args(lay, policy=False)

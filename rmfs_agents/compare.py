@@ -42,15 +42,45 @@ import numpy as np
 
 #: Columns of ``runs.csv``.
 RUN_COLUMNS = [
-    "policy", "n_tasks", "seed", "makespan_s", "bound_s", "gap", "throughput_tasks_per_h", "revenue",
-    "utilisation", "conflicts", "livelocks", "invariant_violations", "complete", "stalled", "incomplete_reason",
-    "steps", "wall_s",
+    "policy",
+    "n_tasks",
+    "seed",
+    "makespan_s",
+    "bound_s",
+    "gap",
+    "throughput_tasks_per_h",
+    "revenue",
+    "utilisation",
+    "conflicts",
+    "livelocks",
+    "invariant_violations",
+    "complete",
+    "stalled",
+    "incomplete_reason",
+    "steps",
+    "wall_s",
 ]
 #: Columns of ``summary.csv``.
 SUMMARY_COLUMNS = [
-    "policy", "n_tasks", "n", "incomplete", "makespan_mean", "makespan_ci95", "bound_mean", "gap_mean", "gap_ci95",
-    "throughput_mean", "revenue_mean", "utilisation_mean", "conflicts_mean", "reference", "diff_mean",
-    "diff_ci95", "improvement_mean", "improvement_ci95", "improvement_of_means",
+    "policy",
+    "n_tasks",
+    "n",
+    "incomplete",
+    "makespan_mean",
+    "makespan_ci95",
+    "bound_mean",
+    "gap_mean",
+    "gap_ci95",
+    "throughput_mean",
+    "revenue_mean",
+    "utilisation_mean",
+    "conflicts_mean",
+    "reference",
+    "diff_mean",
+    "diff_ci95",
+    "improvement_mean",
+    "improvement_ci95",
+    "improvement_of_means",
 ]
 _DEFAULT_MAX_STEPS = 200_000
 
@@ -71,8 +101,11 @@ def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, flo
 
 def _grid(policies: Sequence[str], tasks: Sequence[int], seeds: Sequence[int], base: dict[str, Any]) -> dict:
     """batch_run parameters: the three swept axes, every base override as a single value."""
-    params: dict[str, Any] = {"policy": list(policies), "n_tasks": [int(n) for n in tasks],
-                              "seed": [int(s) for s in seeds]}
+    params: dict[str, Any] = {
+        "policy": list(policies),
+        "n_tasks": [int(n) for n in tasks],
+        "seed": [int(s) for s in seeds],
+    }
     for key, value in base.items():
         if key in params:
             raise ValueError(f"compare: {key!r} is swept by compare; do not pass it as an override")
@@ -110,8 +143,12 @@ def _float_or_none(x: Any) -> float | None:
     return None if x != x else x
 
 
-def _tidy(rows: list[dict[str, Any]], params: dict[str, list[Any]], bounds: dict[tuple[int, int], float],
-          max_steps: int | None = None) -> list[dict[str, Any]]:
+def _tidy(
+    rows: list[dict[str, Any]],
+    params: dict[str, list[Any]],
+    bounds: dict[tuple[int, int], float],
+    max_steps: int | None = None,
+) -> list[dict[str, Any]]:
     """One row per run, sorted by run; an incomplete run gets no makespan and no gap (``None``)."""
     by_run = _kwargs_by_run(params)
     out = []
@@ -127,20 +164,27 @@ def _tidy(rows: list[dict[str, Any]], params: dict[str, list[Any]], bounds: dict
             reason = row.get("incomplete_reason") or "stopped with tasks open"
             if reason.startswith("still running") and max_steps is not None:
                 reason = f"stopped by the step limit max_steps = {max_steps}"
-        out.append({
-            "policy": kw["policy"], "n_tasks": n, "seed": s, "makespan_s": makespan, "bound_s": bound, "gap": gap,
-            "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
-            "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
-            "utilisation": float(row.get("utilisation", float("nan"))),
-            "conflicts": int(row.get("conflicts", 0)),
-            "livelocks": int(row.get("livelocks", 0)),
-            "invariant_violations": int(row.get("invariant_violations", 0)),
-            "complete": complete,
-            "stalled": bool(row.get("stalled", False)),
-            "incomplete_reason": reason,
-            "steps": int(row["Step"]) + 1,
-            "wall_s": float(row.get("wall_s", float("nan"))),
-        })
+        out.append(
+            {
+                "policy": kw["policy"],
+                "n_tasks": n,
+                "seed": s,
+                "makespan_s": makespan,
+                "bound_s": bound,
+                "gap": gap,
+                "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
+                "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
+                "utilisation": float(row.get("utilisation", float("nan"))),
+                "conflicts": int(row.get("conflicts", 0)),
+                "livelocks": int(row.get("livelocks", 0)),
+                "invariant_violations": int(row.get("invariant_violations", 0)),
+                "complete": complete,
+                "stalled": bool(row.get("stalled", False)),
+                "incomplete_reason": reason,
+                "steps": int(row["Step"]) + 1,
+                "wall_s": float(row.get("wall_s", float("nan"))),
+            }
+        )
     return out
 
 
@@ -181,23 +225,38 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
             g, gci = t_interval([_nan(v["gap"]) for v in vals])
             seeds = sorted(s for s in set(rs) & set(ref) if _complete(rs[s]) and _complete(ref[s]))
             diff = [ref[s]["makespan_s"] - rs[s]["makespan_s"] for s in seeds]
-            imp = [d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0]
+            imp = [
+                d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0
+            ]
             d, dci = t_interval(diff)
             i, ici = t_interval(imp)
             ref_mean = float(np.mean([ref[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
             pol_mean = float(np.mean([rs[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
-            out.append({
-                "policy": p, "n_tasks": n, "n": len(every), "incomplete": len(every) - len(vals),
-                "makespan_mean": m, "makespan_ci95": mci,
-                "bound_mean": t_interval([v["bound_s"] for v in every])[0], "gap_mean": g, "gap_ci95": gci,
-                "throughput_mean": t_interval([v["throughput_tasks_per_h"] for v in vals])[0],
-                "revenue_mean": t_interval([v["revenue"] for v in vals])[0],
-                "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
-                "conflicts_mean": t_interval([v["conflicts"] for v in vals])[0],
-                "reference": reference, "diff_mean": d, "diff_ci95": dci, "improvement_mean": i,
-                "improvement_ci95": ici,
-                "improvement_of_means": (ref_mean - pol_mean) / ref_mean if ref_mean > 0 else float("nan"),
-            })
+            out.append(
+                {
+                    "policy": p,
+                    "n_tasks": n,
+                    "n": len(every),
+                    "incomplete": len(every) - len(vals),
+                    "makespan_mean": m,
+                    "makespan_ci95": mci,
+                    "bound_mean": t_interval([v["bound_s"] for v in every])[0],
+                    "gap_mean": g,
+                    "gap_ci95": gci,
+                    "throughput_mean": t_interval([v["throughput_tasks_per_h"] for v in vals])[0],
+                    "revenue_mean": t_interval([v["revenue"] for v in vals])[0],
+                    "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
+                    "conflicts_mean": t_interval([v["conflicts"] for v in vals])[0],
+                    "reference": reference,
+                    "diff_mean": d,
+                    "diff_ci95": dci,
+                    "improvement_mean": i,
+                    "improvement_ci95": ici,
+                    "improvement_of_means": (ref_mean - pol_mean) / ref_mean
+                    if ref_mean > 0
+                    else float("nan"),
+                }
+            )
     return out
 
 
@@ -229,8 +288,10 @@ def incomplete_warning(runs: list[dict[str, Any]]) -> str | None:
     for (p, n), rs in cells.items():
         why = "; ".join(f"seed {r['seed']}: {r.get('incomplete_reason') or 'incomplete'}" for r in rs)
         parts.append(f"{p}, {n} tasks: {len(rs)} ({why})")
-    return (f"warning: {len(bad)} of {len(runs)} runs did not complete and are left out of the makespan "
-            f"statistics (and of every other per-cycle mean): {'; '.join(parts)}.")
+    return (
+        f"warning: {len(bad)} of {len(runs)} runs did not complete and are left out of the makespan "
+        f"statistics (and of every other per-cycle mean): {'; '.join(parts)}."
+    )
 
 
 def _fmt(x: Any, digits: int = 1, pct: bool = False) -> str:
@@ -262,7 +323,8 @@ def summary_markdown(summary: list[dict[str, Any]], warning: str | None = None) 
             f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {r.get('incomplete', 0)} | "
             f"{_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
             f"{_fmt(r['bound_mean'])} | {_fmt(r['gap_mean'], pct=True)} | {_fmt(r['diff_mean'])} +- "
-            f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- {_fmt(r['improvement_ci95'], 2, True)} |"
+            f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- "
+            f"{_fmt(r['improvement_ci95'], 2, True)} |"
         )
     if warning:
         lines += ["", f"**{warning}**"]
@@ -355,8 +417,10 @@ def check_compare(
     if bad:
         raise ValueError(f"compare: unknown policies {bad}; known policies: {', '.join(known)}")
     if not policies or not tasks or not seeds:
-        raise ValueError("compare: need at least one policy, one order size and one seed "
-                         f"(policies {list(policies)}, tasks {list(tasks)}, seeds {list(seeds)})")
+        raise ValueError(
+            "compare: need at least one policy, one order size and one seed "
+            f"(policies {list(policies)}, tasks {list(tasks)}, seeds {list(seeds)})"
+        )
     dupes = sorted({p for p in policies if list(policies).count(p) > 1})
     if dupes:
         raise ValueError(f"compare: policies {dupes} are listed twice")
@@ -374,7 +438,8 @@ def check_compare(
         return "market" if "market" in policies else policies[0]
     if reference not in policies:
         raise ValueError(
-            f"compare: reference policy {reference!r} is not among the compared policies ({', '.join(policies)}); "
+            f"compare: reference policy {reference!r} is not among the compared policies "
+            f"({', '.join(policies)}); "
             f"add it to the policies or choose one of them"
         )
     return reference
@@ -439,8 +504,15 @@ def run_compare(
         out_dir = check_output_dir(out_dir, "out_dir")
     params = _grid(policies, tasks, seeds, base)
     limit = max_steps or build_config(None, **base).max_ticks
-    rows = batch_run(RMFSModel, parameters=params, iterations=1, max_steps=limit, number_processes=jobs,
-                     data_collection_period=-1, display_progress=progress)
+    rows = batch_run(
+        RMFSModel,
+        parameters=params,
+        iterations=1,
+        max_steps=limit,
+        number_processes=jobs,
+        data_collection_period=-1,
+        display_progress=progress,
+    )
     bounds = {} if rows and "lower_bound_s" in rows[0] else _bounds(tasks, seeds, base)
     runs = _tidy(rows, params, bounds, limit)
     summary = summarise(runs, reference)
@@ -450,8 +522,12 @@ def run_compare(
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        files = {"runs": out / "runs.csv", "summary": out / "summary.csv", "markdown": out / "summary.md",
-                 "figure": out / "figure8.png"}
+        files = {
+            "runs": out / "runs.csv",
+            "summary": out / "summary.csv",
+            "markdown": out / "summary.md",
+            "figure": out / "figure8.png",
+        }
         _write_csv(files["runs"], runs, RUN_COLUMNS)
         _write_csv(files["summary"], summary, SUMMARY_COLUMNS)
         files["markdown"].write_text(md)
@@ -471,20 +547,39 @@ def make_parser() -> argparse.ArgumentParser:
     from rmfs_agents.cli import CommandParser, positive_int
 
     p = CommandParser(prog="rmfs compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--policies", default="market,greedy,hungarian",
-                   help="comma-separated policy names (default market,greedy,hungarian)")
-    p.add_argument("--tasks", type=_int_list, default=[60, 120, 180, 240, 300],
-                   help="comma-separated order sizes (default 60,120,180,240,300)")
-    p.add_argument("--seeds", type=positive_int, default=5, help="number of seeds per combination (default 5)")
+    p.add_argument(
+        "--policies",
+        default="market,greedy,hungarian",
+        help="comma-separated policy names (default market,greedy,hungarian)",
+    )
+    p.add_argument(
+        "--tasks",
+        type=_int_list,
+        default=[60, 120, 180, 240, 300],
+        help="comma-separated order sizes (default 60,120,180,240,300)",
+    )
+    p.add_argument(
+        "--seeds", type=positive_int, default=5, help="number of seeds per combination (default 5)"
+    )
     p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--jobs", type=positive_int, default=1, help="parallel processes (default 1)")
-    p.add_argument("--reference", default=None,
-                   help="policy of the paired differences, one of --policies (default market if compared, "
-                   "else the first policy)")
-    p.add_argument("--max-steps", type=positive_int, default=None, help="step limit per run (default: max_ticks)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="config override applied to every run (repeatable), e.g. --set n_robots=20")
+    p.add_argument(
+        "--reference",
+        default=None,
+        help="policy of the paired differences, one of --policies (default market if compared, "
+        "else the first policy)",
+    )
+    p.add_argument(
+        "--max-steps", type=positive_int, default=None, help="step limit per run (default: max_ticks)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override applied to every run (repeatable), e.g. --set n_robots=20",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
@@ -504,8 +599,17 @@ def compare_main(argv: list[str]) -> int:
         raise ValueError(f"compare: --seed-start = {args.seed_start}: seeds are whole numbers >= 0")
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     seeds = range(args.seed_start, args.seed_start + args.seeds)
-    res = run_compare(policies, args.tasks, seeds, args.out, jobs=args.jobs, base_overrides=base,
-                      progress=not args.no_progress, max_steps=args.max_steps, reference=args.reference)
+    res = run_compare(
+        policies,
+        args.tasks,
+        seeds,
+        args.out,
+        jobs=args.jobs,
+        base_overrides=base,
+        progress=not args.no_progress,
+        max_steps=args.max_steps,
+        reference=args.reference,
+    )
     print(res["markdown"], end="")
     print(f"wrote {', '.join(str(p) for p in res['files'].values())}")
     if res["warning"]:

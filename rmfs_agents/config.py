@@ -95,8 +95,9 @@ class LayoutConfig(_Strict):
     )
     ascii_map: str | None = Field(
         None,
-        description="A hand-drawn map instead of the generator ('S' shelf, 'P' station, 'C' charger, 'R' robot, "
-        "'#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.layout); unset: the block generator.",
+        description="A hand-drawn map instead of the generator ('S' shelf, 'P' station, 'C' charger, "
+        "'R' robot, '#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.layout); unset: the "
+        "block generator.",
     )
 
 
@@ -186,11 +187,13 @@ class EnergyConfig(_Strict):
     def _ordered(self) -> EnergyConfig:
         if self.initial_min_pct > self.initial_max_pct:
             raise ValueError(
-                f"initial_min_pct ({self.initial_min_pct}) must not exceed initial_max_pct ({self.initial_max_pct})"
+                f"initial_min_pct ({self.initial_min_pct}) must not exceed initial_max_pct "
+                f"({self.initial_max_pct})"
             )
         if self.charge_target_pct <= self.threshold_pct:
             raise ValueError(
-                f"charge_target_pct ({self.charge_target_pct}) must exceed threshold_pct ({self.threshold_pct})"
+                f"charge_target_pct ({self.charge_target_pct}) must exceed threshold_pct "
+                f"({self.threshold_pct})"
             )
         return self
 
@@ -202,8 +205,9 @@ class OrderConfig(_Strict):
         180,
         gt=0,
         le=1_000_000,
-        description="Picking tasks (shelf trips) per allocation cycle, exactly (paper: 180). Orders are drawn "
-        "until their lines make this many tasks; with merge_lines a cycle may hold more order lines (tasks).",
+        description="Picking tasks (shelf trips) per allocation cycle, exactly (paper: 180). Orders are "
+        "drawn until their lines make this many tasks; with merge_lines a cycle may hold more order lines "
+        "(tasks).",
     )
     lines_per_order_min: int = Field(1, gt=0, le=100, description="Fewest order lines in one order (lines).")
     lines_per_order_max: int = Field(3, gt=0, le=100, description="Most order lines in one order (lines).")
@@ -226,8 +230,9 @@ class OrderConfig(_Strict):
         "least_loaded", description="Order-to-station rule: round_robin, least_loaded or shelf_affinity."
     )
     merge_lines: bool = Field(
-        True, description="An order line whose shelf already has an open task for the same station joins that "
-        "task (one shelf trip serves several lines)."
+        True,
+        description="An order line whose shelf already has an open task for the same station joins that "
+        "task (one shelf trip serves several lines).",
     )
     revenue_min: float = Field(
         1.0, ge=0, le=1e6, description="Lowest task revenue omega_k, uniform draw (revenue units)."
@@ -462,12 +467,14 @@ class ScenarioConfig(_Strict):
         for i, o in enumerate(self.faults.charger_outages):
             if o.charger >= self.energy.n_chargers:
                 raise ValueError(
-                    f"faults.charger_outages[{i}].charger = {o.charger}: there are {self.energy.n_chargers} chargers"
+                    f"faults.charger_outages[{i}].charger = {o.charger}: there are {self.energy.n_chargers} "
+                    "chargers"
                 )
         for i, c in enumerate(self.faults.station_closures):
             if c.station >= self.stations.n_stations:
                 raise ValueError(
-                    f"faults.station_closures[{i}].station = {c.station}: there are {self.stations.n_stations} stations"
+                    f"faults.station_closures[{i}].station = {c.station}: there are "
+                    f"{self.stations.n_stations} stations"
                 )
         return self
 
@@ -504,7 +511,8 @@ class ScenarioConfig(_Strict):
             text = tomli_w.dumps(data)
         else:
             raise ValueError(
-                f"config file: unsupported suffix {path.suffix!r} of {str(path)!r} (use .toml, .yaml or .json)"
+                f"config file: unsupported suffix {path.suffix!r} of {str(path)!r} (use .toml, .yaml or "
+                ".json)"
             )
         path.write_text(text)
 
@@ -533,7 +541,8 @@ class ScenarioConfig(_Strict):
                 data = tomllib.loads(text)
             else:
                 raise ConfigError(
-                    f"config file {str(path)!r}: unsupported suffix {path.suffix!r} (use .toml, .yaml or .json)"
+                    f"config file {str(path)!r}: unsupported suffix {path.suffix!r} (use .toml, .yaml or "
+                    ".json)"
                 )
         except ConfigError:
             raise
@@ -873,7 +882,8 @@ def flat_keys_help(*, every: bool = False, width: int = 110) -> str:
             if path not in flat_paths and "." in path and _section_model(field.annotation) is None
         ]
     lines = [
-        "Settings for --set NAME=VALUE, also keyword arguments of RMFSModel and parameters of mesa.batch_run:",
+        "Settings for --set NAME=VALUE, also keyword arguments of RMFSModel and parameters of "
+        "mesa.batch_run:",
         "NAME = default, its dotted path in a config file, then what it means and its unit.",
     ]
     for name, path in rows:

@@ -137,10 +137,12 @@ class DecisionRecord:
 
     def __repr__(self) -> str:
         pairs = ", ".join(
-            f"robot {int(self.context.robot_ids[i])} <- task {int(self.context.task_ids[k])}" for i, k in self.assigned
+            f"robot {int(self.context.robot_ids[i])} <- task {int(self.context.task_ids[k])}"
+            for i, k in self.assigned
         )
         return (
             f"DecisionRecord(step={self.context.step}, policy={self.policy!r}, offered="
-            f"{self.context.n_robots}x{self.context.n_tasks}, assigned=[{pairs}], conflicts={self.conflicts}, "
+            f"{self.context.n_robots}x{self.context.n_tasks}, assigned=[{pairs}], "
+            f"conflicts={self.conflicts}, "
             f"reward={self.total_reward:.3f})"
         )

@@ -53,10 +53,16 @@ def decision_rows(record: DecisionRecord, limit: int = 30) -> list[dict[str, Any
         for k, v in (dec.info or {}).items()
         if isinstance(v, np.ndarray | list) and np.shape(v) == shape
     }
-    scores = (np.asarray(dec.scores, dtype=np.float64)
-              if dec.scores is not None and np.shape(dec.scores) == shape else None)
-    key = (np.nan_to_num(-scores, nan=np.inf, posinf=np.inf, neginf=-np.inf) if scores is not None
-           else np.zeros(shape))
+    scores = (
+        np.asarray(dec.scores, dtype=np.float64)
+        if dec.scores is not None and np.shape(dec.scores) == shape
+        else None
+    )
+    key = (
+        np.nan_to_num(-scores, nan=np.inf, posinf=np.inf, neginf=-np.inf)
+        if scores is not None
+        else np.zeros(shape)
+    )
     order = np.lexsort((key.ravel(), rank.ravel()))[:limit]
     robot_rows = context_robot_rows(ctx)
     names = ("assigned", "accepted, dropped", "refused", "infeasible")
@@ -131,8 +137,9 @@ def decision_html(record: DecisionRecord | None, limit: int = 20) -> str:
     columns = [c for c in rows[0] if c != "status"] + ["status"]
     label = {"travel_s": "travel s", "energy": "G_k %", "reward": "Eq.7 r", "battery": "B_i %"}
     out = [head, '<table style="border-collapse:collapse;font-size:11px">', "<tr>"]
-    out += [f'<th style="padding:1px 4px;text-align:right">{html.escape(label.get(c, c))}</th>'
-            for c in columns]
+    out += [
+        f'<th style="padding:1px 4px;text-align:right">{html.escape(label.get(c, c))}</th>' for c in columns
+    ]
     out.append("</tr>")
     for r in rows:
         out.append(f'<tr style="{_STATUS_STYLE[r["status"]]}">')
@@ -165,6 +172,6 @@ def bus_html(model: RMFSModel, limit: int = 15) -> str:
         f"<li><code>{html.escape(names.message(m, short=True))}</code></li>" for m in reversed(recent)
     )
     return (
-        f'<p>{len(model.bus)} messages kept; latest {len(recent)}:</p>'
+        f"<p>{len(model.bus)} messages kept; latest {len(recent)}:</p>"
         f'<ul style="font-size:11px;padding-left:14px;margin:0">{items}</ul>'
     )

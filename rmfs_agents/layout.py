@@ -45,8 +45,16 @@ INF = np.iinfo(np.int32).max // 2
 EAST, WEST, NORTH, SOUTH = 1, 2, 4, 8
 ANY = EAST | WEST | NORTH | SOUTH
 NONE = 0
-LANE_CHAR = {EAST: ">", WEST: "<", NORTH: "^", SOUTH: "v", ANY: ".", EAST | WEST: "-", NORTH | SOUTH: "|",
-             NONE: "_"}
+LANE_CHAR = {
+    EAST: ">",
+    WEST: "<",
+    NORTH: "^",
+    SOUTH: "v",
+    ANY: ".",
+    EAST | WEST: "-",
+    NORTH | SOUTH: "|",
+    NONE: "_",
+}
 LANE_CHAR.update({m: format(m, "x") for m in range(16) if m not in LANE_CHAR})  # crossings: hex bit mask
 CHAR_LANE = {ch: m for m, ch in LANE_CHAR.items()} | {"R": NONE}
 #: The legend of an ASCII map, one line per character (printed by ``rmfs layout``).
@@ -114,7 +122,9 @@ class Layout:
         self.robot_cells = [self.cell(*p) for p in robots]
         self.has_walls = bool((flat == WALL).any())
         self.lanes = (
-            np.full(self.kinds.shape, ANY, dtype=np.uint8) if lanes is None else np.asarray(lanes, dtype=np.uint8)
+            np.full(self.kinds.shape, ANY, dtype=np.uint8)
+            if lanes is None
+            else np.asarray(lanes, dtype=np.uint8)
         )
         flat_lanes = self.lanes.reshape(-1)
         self.through_unloaded = (flat == FLOOR) | (flat == SHELF)
@@ -124,10 +134,14 @@ class Layout:
         self.facility_cells = [*self.station_cells, *self.charger_cells]
         self._build_queues(queues)
         self.moves_unloaded, self.moves_loaded, self.push_loaded = self._build_moves(flat_lanes)
-        self._rev = (self._reverse_graph(self.moves_unloaded, self.through_unloaded),
-                     self._reverse_graph(self.moves_loaded, self.through_loaded))
-        self._exits = (self._exit_table(self.moves_unloaded, self.through_unloaded),
-                       self._exit_table(self.moves_loaded, self.through_loaded))
+        self._rev = (
+            self._reverse_graph(self.moves_unloaded, self.through_unloaded),
+            self._reverse_graph(self.moves_loaded, self.through_loaded),
+        )
+        self._exits = (
+            self._exit_table(self.moves_unloaded, self.through_unloaded),
+            self._exit_table(self.moves_loaded, self.through_loaded),
+        )
         border = np.zeros(self.kinds.shape, dtype=bool)
         border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
         blocked = ~self.through_unloaded
@@ -190,13 +204,17 @@ class Layout:
             else:
                 chain, prev, cur = [], f, f
                 while True:
-                    nxt = [m for m in self.neighbors[cur] if is_q[m] and m != prev and self.queue_owner[m] < 0
-                           and m not in chain]
+                    nxt = [
+                        m
+                        for m in self.neighbors[cur]
+                        if is_q[m] and m != prev and self.queue_owner[m] < 0 and m not in chain
+                    ]
                     if len(nxt) != 1:
                         if len(nxt) > 1:
                             x, y = self.xy(cur)
                             raise LayoutError(
-                                f"layout: the queue lane at ({x}, {y}) forks; a lane is one single file of Q cells"
+                                f"layout: the queue lane at ({x}, {y}) forks; a lane is one single file of Q "
+                                "cells"
                             )
                         break
                     prev, cur = cur, nxt[0]
@@ -205,7 +223,9 @@ class Layout:
             for q in chain:
                 if not is_q[q] or self.queue_owner[q] >= 0 or prev not in self.neighbors[q]:
                     x, y = self.xy(q)
-                    raise LayoutError(f"layout: queue cell ({x}, {y}) does not continue the lane of {self.xy(f)}")
+                    raise LayoutError(
+                        f"layout: queue cell ({x}, {y}) does not continue the lane of {self.xy(f)}"
+                    )
                 self.queue_next[q] = prev
                 self.queue_owner[q] = f
                 prev = q
@@ -216,12 +236,15 @@ class Layout:
             raise LayoutError(f"layout: queue cell ({x}, {y}) belongs to no station or charger lane")
         self.entry = {f: (chain[-1] if chain else f) for f, chain in self.queue_cells.items()}
 
-    def _build_moves(self, flat_lanes: np.ndarray) -> tuple[list[list[int]], list[list[int]], list[list[int]]]:
+    def _build_moves(
+        self, flat_lanes: np.ndarray
+    ) -> tuple[list[list[int]], list[list[int]], list[list[int]]]:
         """Move tables: unloaded, loaded (lane direction) and loaded pushes (aisles both ways).
 
         From a floor or shelf cell a robot moves to through-cells (a loaded robot along its lane); from a
         station, charger or shelf it may leave to any through-cell beside it; on a lane only forward.
-        Entering a goal cell (shelf, station, lane tail) is added by the planner for the one robot bound there.
+        Entering a goal cell (shelf, station, lane tail) is added by the planner for the one robot bound
+        there.
         """
         w = self.width
         thru_u, thru_l = self._through
@@ -239,8 +262,10 @@ class Layout:
             both = [n for n in nb if thru_l[n]] if kinds[c] != WALL else []
             if thru_l[c]:
                 lane = [
-                    n for n in both
-                    if lanes[c] & (EAST if n == c + 1 else WEST if n == c - 1 else NORTH if n == c + w else SOUTH)
+                    n
+                    for n in both
+                    if lanes[c]
+                    & (EAST if n == c + 1 else WEST if n == c - 1 else NORTH if n == c + w else SOUTH)
                 ]
             else:
                 lane = both  # a start-only cell (shelf, station, charger, parking): any way out
@@ -265,7 +290,10 @@ class Layout:
         return csr_matrix((data, (rows, cols)), shape=(self.n_cells, self.n_cells))
 
     def _exit_table(self, moves: list[list[int]], through: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Start-only cells (shelves, stations, chargers, closed floor) and their exits, padded with ``n_cells``."""
+        """Start-only cells (shelves, stations, chargers, closed floor) and their exits.
+
+        Both are padded with ``n_cells``.
+        """
         kinds = self.flat_kinds
         cells = np.flatnonzero(~through & (kinds != WALL) & (kinds != QUEUE)).tolist()
         exits = np.full((len(cells), 4), self.n_cells, dtype=np.int64)
@@ -290,8 +318,9 @@ class Layout:
         entry = chain[-1] if chain else goal
         sources = [n for n in self.neighbors[entry] if through[n]]
         if sources:
-            d = dijkstra(self._rev[1 if loaded else 0], directed=True, indices=sources, unweighted=True,
-                         min_only=True)
+            d = dijkstra(
+                self._rev[1 if loaded else 0], directed=True, indices=sources, unweighted=True, min_only=True
+            )
             finite = np.isfinite(d) & through
             dist[finite] = d[finite].astype(np.int32) + 1 + len(chain)
         cells, exits = self._exits[1 if loaded else 0]  # start-only cells: one more than their best way out
@@ -329,8 +358,12 @@ class Layout:
 
     def uses_manhattan(self, goal: int, loaded: bool) -> bool:
         """Whether the Manhattan metric is the exact driving distance to ``goal`` (no field needed)."""
-        return not loaded and self.manhattan_exact and bool(self._interior[goal]) and self.flat_kinds[goal] in (
-            FLOOR, SHELF)
+        return (
+            not loaded
+            and self.manhattan_exact
+            and bool(self._interior[goal])
+            and self.flat_kinds[goal] in (FLOOR, SHELF)
+        )
 
     def distances_to(self, goal: int, starts: np.ndarray, loaded: bool) -> np.ndarray:
         """Shortest driving distance (cells) from each of ``starts`` to ``goal``."""
@@ -383,8 +416,9 @@ class Layout:
             _, labels = connected_components(rev[idx][:, idx], directed=True, connection="strong")
             core = idx[labels == np.argmax(np.bincount(labels))]
             to_core = np.isfinite(dijkstra(rev, directed=True, indices=core, unweighted=True, min_only=True))
-            from_core = np.isfinite(dijkstra(rev.T.tocsr(), directed=True, indices=core, unweighted=True,
-                                             min_only=True))
+            from_core = np.isfinite(
+                dijkstra(rev.T.tocsr(), directed=True, indices=core, unweighted=True, min_only=True)
+            )
             trap = np.flatnonzero(through & ~to_core)
             if len(trap):
                 x, y = self.xy(int(trap[0]))
@@ -407,7 +441,9 @@ class Layout:
                 if not any(through[n] and from_core[n] for n in self.neighbors[entry]):
                     raise LayoutError(f"layout: {robot} cannot reach the {what} at ({x}, {y})")
                 if not any(to_core[n] for n in moves[c]):
-                    raise LayoutError(f"layout: {robot} cannot leave the {what} at ({x}, {y}) by a free cell beside it")
+                    raise LayoutError(
+                        f"layout: {robot} cannot leave the {what} at ({x}, {y}) by a free cell beside it"
+                    )
         del self._reach
         for c in self.robot_cells:
             if not self.through_unloaded[c]:
@@ -418,7 +454,10 @@ class Layout:
     def to_ascii(self) -> str:
         """The map as text (first line = top row). Robot starts are drawn as ``R``, lanes as arrows."""
         rows = [
-            [LANE_CHAR.get(int(lane), ".") if k == FLOOR else KIND_CHAR[int(k)] for k, lane in zip(row, lrow, strict=True)]
+            [
+                LANE_CHAR.get(int(lane), ".") if k == FLOOR else KIND_CHAR[int(k)]
+                for k, lane in zip(row, lrow, strict=True)
+            ]
             for row, lrow in zip(self.kinds, self.lanes, strict=True)
         ]
         for c in self.robot_cells:
@@ -429,7 +468,9 @@ class Layout:
 
     @classmethod
     def from_ascii(cls, text: str) -> Layout:
-        """Parse a hand-drawn map (see the module docstring). Stations are indexed left to right, top to bottom.
+        """Parse a hand-drawn map (see the module docstring).
+
+        Stations are indexed left to right, top to bottom.
 
         Raises:
             LayoutError: an empty map, ragged rows, an unknown character, or a map that breaks a layout rule.
@@ -438,10 +479,13 @@ class Layout:
         if not lines or not any(ln.strip() for ln in lines):
             raise LayoutError("layout.ascii_map is empty")
         width = max(len(ln) for ln in lines)
-        ragged = next((i for i, ln in enumerate(lines) if len(ln.rstrip()) != width and len(ln) != width), None)
+        ragged = next(
+            (i for i, ln in enumerate(lines) if len(ln.rstrip()) != width and len(ln) != width), None
+        )
         if ragged is not None:
             raise LayoutError(
-                f"layout.ascii_map: line {ragged + 1} has {len(lines[ragged])} characters, the widest has {width}; "
+                f"layout.ascii_map: line {ragged + 1} has {len(lines[ragged])} characters, the widest has "
+                f"{width}; "
                 "every row must be equally long"
             )
         height = len(lines)
@@ -470,7 +514,8 @@ class Layout:
 
     def __repr__(self) -> str:
         return (
-            f"Layout({self.width}x{self.height}, shelves={self.n_shelves}, stations={len(self.station_cells)}, "
+            f"Layout({self.width}x{self.height}, shelves={self.n_shelves}, "
+            f"stations={len(self.station_cells)}, "
             f"chargers={len(self.charger_cells)}, robots={len(self.robot_cells)})"
         )
 
@@ -478,8 +523,18 @@ class Layout:
 # --------------------------------------------------------------------------------- generator
 def _block_grid(cfg: ScenarioConfig) -> np.ndarray:
     lc = cfg.layout
-    width = lc.margin_left + lc.block_cols * lc.block_width + (lc.block_cols - 1) * lc.aisle_width + lc.margin_right
-    height = lc.margin_bottom + lc.block_rows * lc.block_depth + (lc.block_rows - 1) * lc.aisle_width + lc.margin_top
+    width = (
+        lc.margin_left
+        + lc.block_cols * lc.block_width
+        + (lc.block_cols - 1) * lc.aisle_width
+        + lc.margin_right
+    )
+    height = (
+        lc.margin_bottom
+        + lc.block_rows * lc.block_depth
+        + (lc.block_rows - 1) * lc.aisle_width
+        + lc.margin_top
+    )
     kinds = np.full((height, width), FLOOR, dtype=np.int8)
     for j in range(lc.block_rows):
         y0 = lc.margin_bottom + j * (lc.block_depth + lc.aisle_width)
@@ -600,7 +655,9 @@ def _robot_rule(n: int, kinds: np.ndarray, taken: set[tuple[int, int]]) -> list[
     if n <= len(column):
         return column[:n]
     shelves = [
-        (int(cx), int(cy)) for cy, cx in zip(*np.nonzero(kinds == SHELF), strict=True) if (int(cx), int(cy)) not in taken
+        (int(cx), int(cy))
+        for cy, cx in zip(*np.nonzero(kinds == SHELF), strict=True)
+        if (int(cx), int(cy)) not in taken
     ]
     floor = [
         (int(cx), int(cy))
@@ -630,8 +687,14 @@ def _check_cells(
         seen[(x, y)] = i
 
 
-_KIND_NAME = {FLOOR: "floor cell", SHELF: "shelf", STATION: "picking station", CHARGER: "charger", WALL: "wall",
-              QUEUE: "queue-lane cell"}
+_KIND_NAME = {
+    FLOOR: "floor cell",
+    SHELF: "shelf",
+    STATION: "picking station",
+    CHARGER: "charger",
+    WALL: "wall",
+    QUEUE: "queue-lane cell",
+}
 
 
 _LAYOUTS: OrderedDict[str, Layout] = OrderedDict()
@@ -644,14 +707,23 @@ def build_layout(cfg: ScenarioConfig) -> Layout:
     builds hundreds of models of one warehouse); the few most recent are kept.
 
     Raises:
-        LayoutError: a position off the grid, on a shelf or wall, shared by two objects, or counts that do not fit.
+        LayoutError: a position off the grid, on a shelf or wall, shared by two objects, or counts that do
+            not fit.
     """
     import json
 
     key = json.dumps(
-        [cfg.layout.model_dump(), cfg.fleet.n_robots, cfg.fleet.positions, cfg.stations.n_stations,
-         cfg.stations.positions, cfg.energy.n_chargers, cfg.energy.charger_positions, cfg.stations.queue_length,
-         cfg.energy.charger_queue_length]
+        [
+            cfg.layout.model_dump(),
+            cfg.fleet.n_robots,
+            cfg.fleet.positions,
+            cfg.stations.n_stations,
+            cfg.stations.positions,
+            cfg.energy.n_chargers,
+            cfg.energy.charger_positions,
+            cfg.stations.queue_length,
+            cfg.energy.charger_queue_length,
+        ]
     )
     layout = _LAYOUTS.get(key)
     if layout is None:
@@ -699,20 +771,28 @@ def _build_layout(cfg: ScenarioConfig) -> Layout:
         for x, y in chargers:
             kinds[y, x] = CHARGER
         queues = {p: _place_queue(kinds, p, sq, _STATION_LANE, "stations.queue_length") for p in stations}
-        queues |= {p: _place_queue(kinds, p, cq, _CHARGER_LANE, "energy.charger_queue_length") for p in chargers}
+        queues |= {
+            p: _place_queue(kinds, p, cq, _CHARGER_LANE, "energy.charger_queue_length") for p in chargers
+        }
         robots = cfg.fleet.positions or _robot_rule(n_robots, kinds, set())
         lanes = _block_lanes(kinds)
     if cfg.stations.positions is not None and len(cfg.stations.positions) != cfg.stations.n_stations:
         raise LayoutError(
-            f"stations.positions has {len(cfg.stations.positions)} cells but stations.n_stations = {cfg.stations.n_stations}"
+            f"stations.positions has {len(cfg.stations.positions)} cells but stations.n_stations = "
+            f"{cfg.stations.n_stations}"
         )
-    if cfg.energy.charger_positions is not None and len(cfg.energy.charger_positions) != cfg.energy.n_chargers:
+    if (
+        cfg.energy.charger_positions is not None
+        and len(cfg.energy.charger_positions) != cfg.energy.n_chargers
+    ):
         raise LayoutError(
             f"energy.charger_positions has {len(cfg.energy.charger_positions)} cells but energy.n_chargers = "
             f"{cfg.energy.n_chargers}"
         )
     if cfg.fleet.positions is not None and len(cfg.fleet.positions) != n_robots:
-        raise LayoutError(f"fleet.positions has {len(cfg.fleet.positions)} cells but fleet.n_robots = {n_robots}")
+        raise LayoutError(
+            f"fleet.positions has {len(cfg.fleet.positions)} cells but fleet.n_robots = {n_robots}"
+        )
     allowed_robot = (FLOOR,) if cfg.fleet.positions else (FLOOR, SHELF)
     _check_cells("fleet.positions", robots, kinds, allowed_robot)
     return Layout(kinds, stations, chargers, robots, lanes, queues)

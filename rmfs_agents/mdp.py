@@ -45,7 +45,10 @@ def eq7_reward(
         beta: Normalised loss index.
     """
     omega = np.broadcast_to(revenue, energy.shape)
-    r = omega * alpha - np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
+    r = (
+        omega * alpha
+        - np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
+    )
     return np.where(feasible, r, 0.0)
 
 

@@ -83,7 +83,9 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
     busy_cols = sorted(int(s) for s in BUSY_STATES)
     utilisation = float(state_time[:, busy_cols].sum() / total_time) if total_time else 0.0
     by_state = {
-        RobotState(i).name.lower(): round(float(state_time[:, i].sum() / total_time), 4) if total_time else 0.0
+        RobotState(i).name.lower(): round(float(state_time[:, i].sum() / total_time), 4)
+        if total_time
+        else 0.0
         for i in range(state_time.shape[1])
     }
     elapsed_ticks = max(1, model.steps)

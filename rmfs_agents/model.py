@@ -5,8 +5,13 @@
 (``model.run()``, ``model.summary()``), and with ``mesa.batch_run`` on the flat override names::
 
     from mesa import batch_run
-    batch_run(RMFSModel, parameters={"policy": ["greedy", "hungarian"], "n_tasks": [60, 180], "seed": range(5)},
-              iterations=1, max_steps=20_000, number_processes=1)
+    batch_run(
+        RMFSModel,
+        parameters={"policy": ["greedy", "hungarian"], "n_tasks": [60, 180], "seed": range(5)},
+        iterations=1,
+        max_steps=20_000,
+        number_processes=1,
+    )
 
 All randomness flows from one seed (``config.seed`` or ``seed=``): same seed, same results.
 """
@@ -31,7 +36,10 @@ from rmfs_agents.metrics import KPICollector, compute_summary
 
 
 def _whole_seed(seed: Any) -> int:
-    """``seed`` as an int: a whole number (``3``, ``np.int64(3)``, ``3.0``); bools, fractions, NaN, inf refused."""
+    """``seed`` as an int: a whole number (``3``, ``np.int64(3)``, ``3.0``).
+
+    Bools, fractions, NaN, inf are refused.
+    """
     if isinstance(seed, bool) or not isinstance(seed, int | float | np.integer | np.floating):
         raise ConfigError(f"seed = {seed!r}: expected a whole number >= 0")
     if isinstance(seed, float | np.floating) and not (math.isfinite(seed) and float(seed).is_integer()):
@@ -98,9 +106,14 @@ class RMFSModel(mesa.Model):
     ) -> None:
         if config is not None and not isinstance(config, ScenarioConfig | dict | str | Path):
             raise ConfigError(
-                f"config = {config!r}: expected a ScenarioConfig, a dict, a path to a .toml/.yaml/.json file or None"
+                f"config = {config!r}: expected a ScenarioConfig, a dict, a path to a .toml/.yaml/.json file "
+                "or None"
             )
-        if policy is not None and not isinstance(policy, str) and not callable(getattr(policy, "decide", None)):
+        if (
+            policy is not None
+            and not isinstance(policy, str)
+            and not callable(getattr(policy, "decide", None))
+        ):
             raise ConfigError(
                 f"policy = {policy!r}: expected a registered policy name (see 'rmfs policies') or an object "
                 f"with a decide(ctx) method"
@@ -110,7 +123,8 @@ class RMFSModel(mesa.Model):
                 raise ConfigError(f"checkpoint = {checkpoint!r}: expected a path to a checkpoint file")
             if policy is not None and not isinstance(policy, str):
                 raise ConfigError(
-                    f"checkpoint = {str(checkpoint)!r}: a checkpoint is loaded only for a policy given by name "
+                    f"checkpoint = {str(checkpoint)!r}: a checkpoint is loaded only for a policy given by "
+                    "name "
                     f"(policy='improved_dqn' or 'dqn'), not for the policy object {policy!r}"
                 )
         if seed is not None:
@@ -142,10 +156,15 @@ class RMFSModel(mesa.Model):
         self.time_s = 0.0
         self.time_scale_s = (self.layout.width + self.layout.height) * cfg.tick_s
         # Battery of a long task (there and back across the warehouse, loaded): feature normalisation.
-        self.energy_scale = 2 * (self.layout.width + self.layout.height) * cfg.energy.move_loaded_pct + 2 * cfg.energy.lift_pct
+        self.energy_scale = (
+            2 * (self.layout.width + self.layout.height) * cfg.energy.move_loaded_pct
+            + 2 * cfg.energy.lift_pct
+        )
         self.violations: list[str] = []
         self.bus = MessageBus(cfg.history_size)
-        self.grid = OrthogonalVonNeumannGrid((self.layout.width, self.layout.height), torus=False, random=self.random)
+        self.grid = OrthogonalVonNeumannGrid(
+            (self.layout.width, self.layout.height), torus=False, random=self.random
+        )
         w = self.layout.width
         self.cells = [self.grid._cells[(c % w, c // w)] for c in range(self.layout.n_cells)]
         self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}
@@ -199,7 +218,10 @@ class RMFSModel(mesa.Model):
         return st.pick_setup_s + st.pick_s_per_item * task.items
 
     def fault_interval_ticks(self) -> float:
-        """Ticks from now until a robot's next breakdown (exponential: a constant rate), or infinity if off."""
+        """Ticks from now until a robot's next breakdown, or infinity if off.
+
+        The interval is exponential (a constant rate).
+        """
         if self._fault_mean_ticks is None:
             return math.inf
         return max(1, int(self.rng.exponential(self._fault_mean_ticks)))
@@ -298,7 +320,9 @@ class RMFSModel(mesa.Model):
             other = occ[pos[moved]]
             swapped = (other >= 0) & (pos[np.maximum(other, 0)] == prev[moved])
             if swapped.any():
-                self.invariant_violation(f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells")
+                self.invariant_violation(
+                    f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells"
+                )
             occ[prev] = -1
             prev[:] = pos
         if self.info.battery.min(initial=0.0) < 0:
@@ -331,8 +355,8 @@ class RMFSModel(mesa.Model):
 
     def __repr__(self) -> str:
         return (
-            f"RMFSModel(step={self.steps}, time={self.time_s:.0f}s, policy={getattr(self.policy, 'name', '?')!r}, "
+            f"RMFSModel(step={self.steps}, time={self.time_s:.0f}s, "
+            f"policy={getattr(self.policy, 'name', '?')!r}, "
             f"robots={len(self.robots)}, tasks done={self.picking.completed}/{len(self.info.tasks)}, "
             f"running={self.running})"
         )
-

@@ -21,12 +21,21 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["OverrideError", "UsageError", "check_output_dir", "check_output_file", "parse_override",
-           "parse_overrides"]
+__all__ = [
+    "OverrideError",
+    "UsageError",
+    "check_output_dir",
+    "check_output_file",
+    "parse_override",
+    "parse_overrides",
+]
 
 
 class UsageError(ValueError):
-    """Bad user input that is not a scenario setting (an option, a path); the message names it and the value."""
+    """Bad user input that is not a scenario setting (an option, a path).
+
+    The message names it and the value.
+    """
 
 
 class OverrideError(UsageError):
@@ -93,7 +102,8 @@ def _check_ancestors(path: Path, option: str) -> None:
     parent = _first_existing(path.parent)
     if not parent.is_dir():
         raise UsageError(
-            f"{option} {str(path)!r}: {str(parent)!r} is a file, not a folder, so nothing can be written under it"
+            f"{option} {str(path)!r}: {str(parent)!r} is a file, not a folder, so nothing can be written "
+            "under it"
         )
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {str(path)!r}: the folder {str(parent)!r} is not writable")

@@ -153,15 +153,25 @@ class GridRenderer:
             for c in layout.station_cells:
                 x, y = layout.xy(c)
                 self._station_text.append(
-                    self.ax.text(x, y - 1.0, "", ha="center", va="center", fontsize=6, color="#14306b",
-                                 zorder=4)
+                    self.ax.text(
+                        x, y - 1.0, "", ha="center", va="center", fontsize=6, color="#14306b", zorder=4
+                    )
                 )
         if legend:
-            handles = [Patch(facecolor=col, edgecolor="none", label=name)
-                       for name, col in CATEGORY_COLOURS.items()]
+            handles = [
+                Patch(facecolor=col, edgecolor="none", label=name) for name, col in CATEGORY_COLOURS.items()
+            ]
             handles.append(
-                Line2D([], [], marker="o", linestyle="none", markerfacecolor="white",
-                       markeredgecolor="#1a9850", markeredgewidth=1.5, label="ring: battery")
+                Line2D(
+                    [],
+                    [],
+                    marker="o",
+                    linestyle="none",
+                    markerfacecolor="white",
+                    markeredgecolor="#1a9850",
+                    markeredgewidth=1.5,
+                    label="ring: battery",
+                )
             )
             self.fig.legend(
                 handles=handles,

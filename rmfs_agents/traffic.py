@@ -148,7 +148,10 @@ class TrafficPlanner:
 
     # ----------------------------------------------------------------------------- one tick
     def step(self) -> list[tuple[int, int, int]]:
-        """Plan and apply one joint move. Returns ``(robot, from_cell, to_cell)`` of every robot that moved."""
+        """Plan and apply one joint move.
+
+        Returns ``(robot, from_cell, to_cell)`` of every robot that moved.
+        """
         self._tick += 1
         pos, goal, busy, parking = self.pos, self.goal, self.busy, self.parking
         nxt, res = self._next, self._reserved
@@ -245,7 +248,9 @@ class TrafficPlanner:
                 # Its best cell holds a robot whose only way out is through this robot's cell (a dead end,
                 # e.g. a loaded robot under the shelf it just lifted): step aside first, never wait there.
                 cands = [v for v in cands[1:] if v != c] + [c]
-            elif not self.parking[k] and pos[k] != self.goal[k] and self._candidates(k, pos[k], False)[0] == c:
+            elif (
+                not self.parking[k] and pos[k] != self.goal[k] and self._candidates(k, pos[k], False)[0] == c
+            ):
                 # Head to head: the robot in its best cell wants this one. Step aside if it can, so that
                 # the other follows into the freed cell in the same tick; else push it, else wait.
                 cands = [v for v in cands[1:] if v != c] + [v0, c]
@@ -289,8 +294,9 @@ class Watchdog:
         self.reports: list[Livelock] = []
 
     def observe(self, tick: int, waiting_ok) -> list[Livelock]:
-        """Every ``every`` ticks: note each moving robot's distance to its goal and examine those without progress.
+        """Every ``every`` ticks: note each moving robot's distance to its goal.
 
+        Those without progress are examined.
         Progress is sampled, not tracked every tick (a robot's best distance is the least one seen at a
         look), so the watchdog costs nothing on most ticks.
 
@@ -341,7 +347,9 @@ class Watchdog:
         p = self.planner
         e = p._entry[i]
         if p.occupant[e] not in (NOBODY, i):
-            return None  # the way in (a full queue lane, a station or shelf in use) is taken: it waits its turn
+            return (
+                None  # the way in (a full queue lane, a station or shelf in use) is taken: it waits its turn
+            )
         chain = [(i, p.pos[i])]
         seen = {i}
         cur = i

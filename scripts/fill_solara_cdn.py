@@ -214,7 +214,8 @@ def _pack_one(npm: str, spec: str, dest: Path) -> Path:
     tarballs = sorted(dest.glob("*.tgz"))
     if len(tarballs) != 1:
         raise FillError(
-            f"`npm pack {spec}` left {len(tarballs)} tarballs instead of one; its output: {proc.stdout[-1000:]}"
+            f"`npm pack {spec}` left {len(tarballs)} tarballs instead of one; its output: "
+            f"{proc.stdout[-1000:]}"
         )
     return tarballs[0]
 

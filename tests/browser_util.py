@@ -262,7 +262,8 @@ def launch_browser(
         from playwright.sync_api import sync_playwright
     except ImportError as exc:
         raise BrowserTestError(
-            f"the playwright package is not importable ({exc}); install the dev extra (pip install -e '.[dev]')"
+            f"the playwright package is not importable ({exc}); install the dev extra (pip install -e "
+            "'.[dev]')"
         ) from exc
     with sync_playwright() as playwright:
         try:

@@ -33,8 +33,11 @@ _FETCH_GRID = """async () => {
     let s = ''; for (let i = 0; i < buf.length; i++) s += String.fromCharCode(buf[i]);
     return btoa(s);
 }"""
-_COUNT_FRAMES = """() => { window.__frames = 0; const img = document.querySelector('img.rmfs-grid');
-    new MutationObserver(() => { window.__frames++; }).observe(img, {attributes: true, attributeFilter: ['src']}); }"""
+_COUNT_FRAMES = (
+    """() => { window.__frames = 0; const img = document.querySelector('img.rmfs-grid');
+    new MutationObserver(() => { window.__frames++; }).observe(img, """
+    """{attributes: true, attributeFilter: ['src']}); }"""
+)
 
 
 def _steps(page) -> int:
@@ -68,7 +71,9 @@ def _wait_grid_matches(page, steps: int, timeout: float = 15.0) -> np.ndarray:
             if diff < 0.5:
                 return shown
         time.sleep(0.25)
-    raise AssertionError(f"the grid in the browser does not show the model after {steps} steps (mean |diff| {diff})")
+    raise AssertionError(
+        f"the grid in the browser does not show the model after {steps} steps (mean |diff| {diff})"
+    )
 
 
 def _assert_robots_by_row(page, n_robots: int) -> None:
@@ -126,12 +131,16 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         s0 = _steps(page)
         deadline = t0 + 40.0
         while _steps(page) < 30:
-            assert time.monotonic() < deadline, f"Play did not advance the model (still at step {_steps(page)})"
+            assert time.monotonic() < deadline, (
+                f"Play did not advance the model (still at step {_steps(page)})"
+            )
             time.sleep(0.2)
         frames = page.evaluate("() => window.__frames")
         fps = frames / (time.monotonic() - t0)
         page.get_by_role("button", name="❚❚").click()
-        page.get_by_role("button", name="Step").and_(page.locator(":not([disabled])")).wait_for(timeout=15_000)
+        page.get_by_role("button", name="Step").and_(page.locator(":not([disabled])")).wait_for(
+            timeout=15_000
+        )
         time.sleep(0.5)
         played = _steps(page)
         assert played >= 30 > s0

@@ -59,8 +59,13 @@ def _flip(data: bytes, at: int) -> bytes:
 
 def _policy_variant(name: str, state: dict[str, Any]) -> Any:
     """The slim policy state with one defect."""
-    s = {**state, "online": dict(state["online"]), "target": dict(state["target"]),
-         "counters": dict(state["counters"]), "training": dict(state["training"])}
+    s = {
+        **state,
+        "online": dict(state["online"]),
+        "target": dict(state["target"]),
+        "counters": dict(state["counters"]),
+        "training": dict(state["training"]),
+    }
     if name == "list":
         return [1, 2, 3]
     if name == "nokey":
@@ -93,8 +98,12 @@ def _policy_variant(name: str, state: dict[str, Any]) -> Any:
         s["training"]["hidden"] = [5000]
         d = s["obs_dim"]
         for net in ("online", "target"):
-            s[net] = {"net.0.weight": torch.zeros(5000, d), "net.0.bias": torch.zeros(5000),
-                      "net.2.weight": torch.zeros(2, 5000), "net.2.bias": torch.zeros(2)}
+            s[net] = {
+                "net.0.weight": torch.zeros(5000, d),
+                "net.0.bias": torch.zeros(5000),
+                "net.2.weight": torch.zeros(2, 5000),
+                "net.2.bias": torch.zeros(2),
+            }
     elif name == "obs_dim":
         s["obs_dim"] = 3
     elif name == "episode_neg":
@@ -162,8 +171,12 @@ def _make_run(name: str, run: Path, assets: Path) -> None:
         state["replay"] = {**state["replay"], "obs": state["replay"]["obs"][:5]}
     elif name == "optimizer":
         opt = state["optimizer"]
-        state["optimizer"] = {**opt, "state": {0: {"step": torch.tensor(1.0), "exp_avg": torch.zeros(2),
-                                                   "exp_avg_sq": torch.zeros(2)}}}
+        state["optimizer"] = {
+            **opt,
+            "state": {
+                0: {"step": torch.tensor(1.0), "exp_avg": torch.zeros(2), "exp_avg_sq": torch.zeros(2)}
+            },
+        }
     elif name == "episode":
         state["episode"] = 5
     else:  # pragma: no cover
@@ -185,8 +198,12 @@ def _prepare(d: Path, prep: list[str], assets: Path) -> None:
         elif kind == "run":
             _make_run(name or "ok", d / "run", assets)
         elif kind == "cfg":
-            files = {"txt": ("scenario.txt", "n_robots = 3\n"), "malformed": ("bad.json", "{not json"),
-                     "list": ("list.json", "[1, 2]"), "badvalue": ("neg.json", '{"fleet": {"n_robots": -2}}')}
+            files = {
+                "txt": ("scenario.txt", "n_robots = 3\n"),
+                "malformed": ("bad.json", "{not json"),
+                "list": ("list.json", "[1, 2]"),
+                "badvalue": ("neg.json", '{"fleet": {"n_robots": -2}}'),
+            }
             fname, text = files[name]
             (d / fname).write_text(text)
         else:  # pragma: no cover
@@ -201,16 +218,32 @@ def _snapshot(d: Path) -> dict[str, bytes | None]:
 RUN = ["run", "--quiet", *SET]
 DQN_RUN = [*RUN, "--policy", "dqn", "--checkpoint"]
 _CKPT_WORDS = {
-    "list": ["mapping"], "nokey": ["online"], "nocounters": ["counters"], "shape": ["net.0.weight", "(3, 3)"],
-    "extra_weight": ["net.9.weight"], "neg_counter": ["counters.steps", "-1"],
-    "str_counter": ["counters.updates", "many"], "bool_flag": ["utilitarian", "yes"],
-    "nan": ["net.0.bias", "non-finite"], "kind": ["kind", "not-rmfs"], "version": ["format version 99"],
-    "schema": ["observation schema"], "algo": ["algo", "ppo"], "training": ["training.gamma", "7"],
-    "hidden_huge": ["training.hidden", "5000", "MAX_HIDDEN_WIDTH"], "obs_dim": ["obs_dim", "3"],
-    "episode_neg": ["episode", "-2"], "wall_nan": ["wall_s", "nan"], "scenario_list": ["scenario", "[1]"],
+    "list": ["mapping"],
+    "nokey": ["online"],
+    "nocounters": ["counters"],
+    "shape": ["net.0.weight", "(3, 3)"],
+    "extra_weight": ["net.9.weight"],
+    "neg_counter": ["counters.steps", "-1"],
+    "str_counter": ["counters.updates", "many"],
+    "bool_flag": ["utilitarian", "yes"],
+    "nan": ["net.0.bias", "non-finite"],
+    "kind": ["kind", "not-rmfs"],
+    "version": ["format version 99"],
+    "schema": ["observation schema"],
+    "algo": ["algo", "ppo"],
+    "training": ["training.gamma", "7"],
+    "hidden_huge": ["training.hidden", "5000", "MAX_HIDDEN_WIDTH"],
+    "obs_dim": ["obs_dim", "3"],
+    "episode_neg": ["episode", "-2"],
+    "wall_nan": ["wall_s", "nan"],
+    "scenario_list": ["scenario", "[1]"],
     "reward_text": ["scenario.reward.alpha", "'x'"],
-    "bitflip": ["corrupted", "SHA-256"], "bitflip_header": ["SHA-256"], "truncated": ["truncated"],
-    "junk": ["cannot be read"], "empty": ["cannot be read"], "legacy": ["format version 1", "checksum"],
+    "bitflip": ["corrupted", "SHA-256"],
+    "bitflip_header": ["SHA-256"],
+    "truncated": ["truncated"],
+    "junk": ["cannot be read"],
+    "empty": ["cannot be read"],
+    "legacy": ["format version 1", "checksum"],
     "dir": ["folder"],
 }
 
@@ -227,24 +260,55 @@ CLI_CASES: list[tuple[str, list[str], list[str], list[str]]] = [
     ("run-seed-huge", [], ["run", "--seed", str(2**64)], ["seed", str(2**64)]),
     ("run-config-missing", [], ["run", "--config", "{d}/none.toml"], ["none.toml", "does not exist"]),
     ("run-config-suffix", ["cfg:txt"], ["run", "--config", "{d}/scenario.txt"], ["scenario.txt", ".txt"]),
-    ("run-config-malformed", ["cfg:malformed"], ["run", "--config", "{d}/bad.json"], ["bad.json", "malformed"]),
+    (
+        "run-config-malformed",
+        ["cfg:malformed"],
+        ["run", "--config", "{d}/bad.json"],
+        ["bad.json", "malformed"],
+    ),
     ("run-config-list", ["cfg:list"], ["run", "--config", "{d}/list.json"], ["list.json", "mapping"]),
     ("run-config-bad-value", ["cfg:badvalue"], ["run", "--config", "{d}/neg.json"], ["fleet.n_robots", "-2"]),
     ("run-bogus-option", [], ["run", "--bogus"], ["--bogus"]),
-    ("run-json-under-file", ["file"], [*RUN, "--json", "{d}/file.txt/s.json"], ["--json", "file.txt", "is a file"]),
+    (
+        "run-json-under-file",
+        ["file"],
+        [*RUN, "--json", "{d}/file.txt/s.json"],
+        ["--json", "file.txt", "is a file"],
+    ),
     ("run-json-is-folder", [], [*RUN, "--json", "{d}"], ["--json", "folder"]),
-    ("run-animate-under-file", ["file"], [*RUN, "--animate", "{d}/file.txt/a.gif"], ["--animate", "file.txt"]),
+    (
+        "run-animate-under-file",
+        ["file"],
+        [*RUN, "--animate", "{d}/file.txt/a.gif"],
+        ["--animate", "file.txt"],
+    ),
     ("run-fps-zero", [], [*RUN, "--fps", "0"], ["--fps", "'0'"]),
     ("run-frames-negative", [], [*RUN, "--frames", "-3"], ["--frames", "'-3'"]),
     ("run-every-text", [], [*RUN, "--every", "x"], ["--every", "'x'"]),
-    ("run-policy-kwargs-unknown", [], [*RUN, "--set", 'policy_kwargs={"foo": 1}'], ["policy_kwargs.foo", "greedy"]),
+    (
+        "run-policy-kwargs-unknown",
+        [],
+        [*RUN, "--set", 'policy_kwargs={"foo": 1}'],
+        ["policy_kwargs.foo", "greedy"],
+    ),
     ("run-policy-kwargs-list", [], [*RUN, "--set", "policy_kwargs=[1,2]"], ["policy_kwargs", "[1, 2]"]),
-    ("run-policy-kwargs-type", [], [*RUN, "--policy", "random", "--set", 'policy_kwargs={"seed": "x"}'],
-     ["random", "policy_kwargs", "'x'"]),
-    ("run-checkpoint-for-greedy", ["ckpt:good"], [*RUN, "--policy", "greedy", "--checkpoint", "{d}/good.pt"],
-     ["checkpoint", "good.pt", "greedy", "takes no checkpoint"]),
+    (
+        "run-policy-kwargs-type",
+        [],
+        [*RUN, "--policy", "random", "--set", 'policy_kwargs={"seed": "x"}'],
+        ["random", "policy_kwargs", "'x'"],
+    ),
+    (
+        "run-checkpoint-for-greedy",
+        ["ckpt:good"],
+        [*RUN, "--policy", "greedy", "--checkpoint", "{d}/good.pt"],
+        ["checkpoint", "good.pt", "greedy", "takes no checkpoint"],
+    ),
     ("run-checkpoint-missing", [], [*DQN_RUN, "{d}/none.pt"], ["none.pt", "does not exist"]),
-    *[(f"run-checkpoint-{v}", [f"ckpt:{v}"], [*DQN_RUN, f"{{d}}/{v}.pt"], [f"{v}.pt", *w]) for v, w in _CKPT_WORDS.items()],
+    *[
+        (f"run-checkpoint-{v}", [f"ckpt:{v}"], [*DQN_RUN, f"{{d}}/{v}.pt"], [f"{v}.pt", *w])
+        for v, w in _CKPT_WORDS.items()
+    ],
     # rmfs config / rmfs layout
     ("config-out-under-file", ["file"], ["config", "--out", "{d}/file.txt/c.toml"], ["--out", "file.txt"]),
     ("config-out-suffix", [], ["config", "--out", "{d}/c.txt"], ["--out", "c.txt", ".txt"]),
@@ -259,66 +323,174 @@ CLI_CASES: list[tuple[str, list[str], list[str], list[str]]] = [
     ("train-no-out", [], ["train", "--algo", "dqn"], ["--out"]),
     ("train-out-is-file", ["file"], [*TRAIN, "--out", "{d}/file.txt"], ["--out", "file.txt", "is a file"]),
     ("train-out-under-file", ["file"], [*TRAIN, "--out", "{d}/file.txt/run"], ["--out", "file.txt"]),
-    ("train-results-without-checkpoint", ["results"], [*TRAIN, "--out", "{d}/res"],
-     ["res", "history.csv", "loss.png", "no checkpoint.pt"]),
-    ("train-results-without-checkpoint-resume", ["results"], [*TRAIN, "--out", "{d}/res", "--resume"],
-     ["res", "history.csv", "no checkpoint.pt"]),
+    (
+        "train-results-without-checkpoint",
+        ["results"],
+        [*TRAIN, "--out", "{d}/res"],
+        ["res", "history.csv", "loss.png", "no checkpoint.pt"],
+    ),
+    (
+        "train-results-without-checkpoint-resume",
+        ["results"],
+        [*TRAIN, "--out", "{d}/res", "--resume"],
+        ["res", "history.csv", "no checkpoint.pt"],
+    ),
     ("train-checkpoint-without-resume", ["run"], [*TRAIN, "--out", "{d}/run"], ["checkpoint.pt", "--resume"]),
     ("train-episodes-zero", [], [*TRAIN, "--episodes", "0", "--out", "{d}/run"], ["--episodes", "'0'"]),
     ("train-episodes-negative", [], [*TRAIN, "--episodes", "-3", "--out", "{d}/run"], ["--episodes", "'-3'"]),
     ("train-episodes-text", [], [*TRAIN, "--episodes", "many", "--out", "{d}/run"], ["--episodes", "'many'"]),
-    ("train-checkpoint-every-zero", [], [*TRAIN, "--checkpoint-every", "0", "--out", "{d}/run"],
-     ["--checkpoint-every", "'0'"]),
-    ("train-hidden-wide", [], [*TRAIN, "--set", "training.hidden=[5000]", "--out", "{d}/run"],
-     ["training.hidden", "5000", "MAX_HIDDEN_WIDTH"]),
-    ("train-hidden-deep", [], [*TRAIN, "--set", f"training.hidden={[8] * 20}", "--out", "{d}/run"],
-     ["training.hidden", "20 hidden layers", "MAX_HIDDEN_LAYERS"]),
-    ("train-hidden-zero", [], [*TRAIN, "--set", "training.hidden=[0]", "--out", "{d}/run"], ["training.hidden", "[0]"]),
-    ("train-replay-huge", [], [*TRAIN, "--set", "training.replay_size=10000000", "--out", "{d}/run"],
-     ["training.replay_size", "10000000", "MAX_REPLAY_BYTES"]),
+    (
+        "train-checkpoint-every-zero",
+        [],
+        [*TRAIN, "--checkpoint-every", "0", "--out", "{d}/run"],
+        ["--checkpoint-every", "'0'"],
+    ),
+    (
+        "train-hidden-wide",
+        [],
+        [*TRAIN, "--set", "training.hidden=[5000]", "--out", "{d}/run"],
+        ["training.hidden", "5000", "MAX_HIDDEN_WIDTH"],
+    ),
+    (
+        "train-hidden-deep",
+        [],
+        [*TRAIN, "--set", f"training.hidden={[8] * 20}", "--out", "{d}/run"],
+        ["training.hidden", "20 hidden layers", "MAX_HIDDEN_LAYERS"],
+    ),
+    (
+        "train-hidden-zero",
+        [],
+        [*TRAIN, "--set", "training.hidden=[0]", "--out", "{d}/run"],
+        ["training.hidden", "[0]"],
+    ),
+    (
+        "train-replay-huge",
+        [],
+        [*TRAIN, "--set", "training.replay_size=10000000", "--out", "{d}/run"],
+        ["training.replay_size", "10000000", "MAX_REPLAY_BYTES"],
+    ),
     ("train-gamma", [], [*TRAIN, "--set", "training.gamma=7", "--out", "{d}/run"], ["training.gamma", "7"]),
     ("train-seed-negative", [], [*TRAIN, "--seed", "-1", "--out", "{d}/run"], ["seed", "-1"]),
     ("train-set-no-equals", [], [*TRAIN, "--set", "nonsense", "--out", "{d}/run"], ["key=value", "nonsense"]),
     ("train-config-missing", [], [*TRAIN, "--config", "{d}/none.yaml", "--out", "{d}/run"], ["none.yaml"]),
-    ("train-locked-by-live-process", ["run:lock"], [*TRAIN, "--out", "{d}/run", "--resume"],
-     ["run", "PID", str(os.getpid()), ".rmfs-train.lock"]),
-    ("train-resume-bitflip", ["run:bitflip"], [*TRAIN, "--out", "{d}/run", "--resume"], ["checkpoint.pt", "SHA-256"]),
-    ("train-resume-policy-checkpoint", ["run:policy"], [*TRAIN, "--out", "{d}/run", "--resume"],
-     ["checkpoint.pt", "training state"]),
+    (
+        "train-locked-by-live-process",
+        ["run:lock"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["run", "PID", str(os.getpid()), ".rmfs-train.lock"],
+    ),
+    (
+        "train-resume-bitflip",
+        ["run:bitflip"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["checkpoint.pt", "SHA-256"],
+    ),
+    (
+        "train-resume-policy-checkpoint",
+        ["run:policy"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["checkpoint.pt", "training state"],
+    ),
     ("train-resume-bad-rng", ["run:rng"], [*TRAIN, "--out", "{d}/run", "--resume"], ["rng_states.torch"]),
     ("train-resume-bad-replay", ["run:replay"], [*TRAIN, "--out", "{d}/run", "--resume"], ["replay.obs"]),
-    ("train-resume-bad-optimizer", ["run:optimizer"], [*TRAIN, "--out", "{d}/run", "--resume"],
-     ["optimizer.state[0].exp_avg"]),
-    ("train-resume-fewer-episodes", ["run:episode"], [*TRAIN, "--episodes", "2", "--out", "{d}/run", "--resume"],
-     ["episodes = 2", "5 episodes"]),
-    ("train-resume-incompatible", ["run"], [*TRAIN, "--set", "n_robots=4", "--out", "{d}/run", "--resume"],
-     ["fleet.n_robots", "3", "4"]),
-    ("train-resume-other-algo", ["run"], [*TRAIN, "--algo", "improved_dqn", "--out", "{d}/run", "--resume"],
-     ["--algo 'dqn'", "improved_dqn"]),
-    ("train-resume-bad-history", ["run:csv"], [*TRAIN, "--out", "{d}/run", "--resume"], ["history.csv", "episode", "'x'"]),
-    ("train-resume-history-columns", ["run:csv_cols"], [*TRAIN, "--out", "{d}/run", "--resume"],
-     ["history.csv", "columns"]),
+    (
+        "train-resume-bad-optimizer",
+        ["run:optimizer"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["optimizer.state[0].exp_avg"],
+    ),
+    (
+        "train-resume-fewer-episodes",
+        ["run:episode"],
+        [*TRAIN, "--episodes", "2", "--out", "{d}/run", "--resume"],
+        ["episodes = 2", "5 episodes"],
+    ),
+    (
+        "train-resume-incompatible",
+        ["run"],
+        [*TRAIN, "--set", "n_robots=4", "--out", "{d}/run", "--resume"],
+        ["fleet.n_robots", "3", "4"],
+    ),
+    (
+        "train-resume-other-algo",
+        ["run"],
+        [*TRAIN, "--algo", "improved_dqn", "--out", "{d}/run", "--resume"],
+        ["--algo 'dqn'", "improved_dqn"],
+    ),
+    (
+        "train-resume-bad-history",
+        ["run:csv"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["history.csv", "episode", "'x'"],
+    ),
+    (
+        "train-resume-history-columns",
+        ["run:csv_cols"],
+        [*TRAIN, "--out", "{d}/run", "--resume"],
+        ["history.csv", "columns"],
+    ),
     # rmfs compare
-    ("compare-reference-missing", [], [*COMPARE, "--policies", "greedy,hungarian", "--reference", "market",
-                                       "--out", "{d}/cmp"], ["reference", "market", "greedy, hungarian"]),
+    (
+        "compare-reference-missing",
+        [],
+        [*COMPARE, "--policies", "greedy,hungarian", "--reference", "market", "--out", "{d}/cmp"],
+        ["reference", "market", "greedy, hungarian"],
+    ),
     ("compare-unknown-policy", [], [*COMPARE, "--policies", "greedy,nope", "--out", "{d}/cmp"], ["nope"]),
     ("compare-no-policies", [], [*COMPARE, "--policies", ",", "--out", "{d}/cmp"], ["at least one policy"]),
-    ("compare-duplicate-policy", [], [*COMPARE, "--policies", "greedy,greedy", "--out", "{d}/cmp"], ["greedy", "twice"]),
+    (
+        "compare-duplicate-policy",
+        [],
+        [*COMPARE, "--policies", "greedy,greedy", "--out", "{d}/cmp"],
+        ["greedy", "twice"],
+    ),
     ("compare-tasks-text", [], [*COMPARE, "--tasks", "a,b", "--out", "{d}/cmp"], ["--tasks", "a,b"]),
     ("compare-tasks-zero", [], [*COMPARE, "--tasks", "0", "--out", "{d}/cmp"], ["n_tasks", "0"]),
     ("compare-seeds-zero", [], [*COMPARE, "--seeds", "0", "--out", "{d}/cmp"], ["--seeds", "'0'"]),
-    ("compare-seed-start-negative", [], [*COMPARE, "--seed-start", "-1", "--out", "{d}/cmp"], ["--seed-start", "-1"]),
+    (
+        "compare-seed-start-negative",
+        [],
+        [*COMPARE, "--seed-start", "-1", "--out", "{d}/cmp"],
+        ["--seed-start", "-1"],
+    ),
     ("compare-jobs-zero", [], [*COMPARE, "--jobs", "0", "--out", "{d}/cmp"], ["--jobs", "'0'"]),
-    ("compare-max-steps-zero", [], [*COMPARE, "--max-steps", "0", "--out", "{d}/cmp"], ["--max-steps", "'0'"]),
-    ("compare-out-is-file", ["file"], [*COMPARE, "--policies", "greedy", "--out", "{d}/file.txt"],
-     ["--out", "file.txt", "is a file"]),
-    ("compare-out-under-file", ["file"], [*COMPARE, "--policies", "greedy", "--out", "{d}/file.txt/cmp"],
-     ["--out", "file.txt"]),
+    (
+        "compare-max-steps-zero",
+        [],
+        [*COMPARE, "--max-steps", "0", "--out", "{d}/cmp"],
+        ["--max-steps", "'0'"],
+    ),
+    (
+        "compare-out-is-file",
+        ["file"],
+        [*COMPARE, "--policies", "greedy", "--out", "{d}/file.txt"],
+        ["--out", "file.txt", "is a file"],
+    ),
+    (
+        "compare-out-under-file",
+        ["file"],
+        [*COMPARE, "--policies", "greedy", "--out", "{d}/file.txt/cmp"],
+        ["--out", "file.txt"],
+    ),
     ("compare-set-swept", [], [*COMPARE, "--set", "seed=1", "--out", "{d}/cmp"], ["seed", "swept"]),
-    ("compare-set-invalid", [], [*COMPARE, "--set", "n_robots=0", "--out", "{d}/cmp"], ["fleet.n_robots", "0"]),
-    ("compare-policy-kwargs", [], [*COMPARE, "--policies", "greedy", "--set", 'policy_kwargs={"foo": 1}',
-                                   "--out", "{d}/cmp"], ["policy_kwargs.foo", "greedy"]),
-    ("compare-set-no-equals", [], [*COMPARE, "--set", "nonsense", "--out", "{d}/cmp"], ["key=value", "nonsense"]),
+    (
+        "compare-set-invalid",
+        [],
+        [*COMPARE, "--set", "n_robots=0", "--out", "{d}/cmp"],
+        ["fleet.n_robots", "0"],
+    ),
+    (
+        "compare-policy-kwargs",
+        [],
+        [*COMPARE, "--policies", "greedy", "--set", 'policy_kwargs={"foo": 1}', "--out", "{d}/cmp"],
+        ["policy_kwargs.foo", "greedy"],
+    ),
+    (
+        "compare-set-no-equals",
+        [],
+        [*COMPARE, "--set", "nonsense", "--out", "{d}/cmp"],
+        ["key=value", "nonsense"],
+    ),
     ("compare-no-out", [], [*COMPARE], ["--out"]),
 ]
 
@@ -368,42 +540,109 @@ def _api_cases() -> list[tuple[str, list[str], Callable[[Path], Any], list[str]]
         ("model-unknown-override", [], model(wheels=4), ["wheels"]),
         ("model-config-file-missing", [], lambda d: RMFSModel(d / "none.toml"), ["none.toml"]),
         ("model-config-dict-bad", [], lambda d: RMFSModel({"fleet": 3}), ["fleet", "3"]),
-        ("model-checkpoint-for-greedy", ["ckpt:good"], lambda d: RMFSModel(policy="greedy", checkpoint=d / "good.pt", **TINY),
-         ["checkpoint", "good.pt", "greedy"]),
-        ("model-checkpoint-with-policy-object", ["ckpt:good"],
-         lambda d: RMFSModel(policy=GreedyPolicy(), checkpoint=d / "good.pt", **TINY), ["checkpoint", "policy object"]),
+        (
+            "model-checkpoint-for-greedy",
+            ["ckpt:good"],
+            lambda d: RMFSModel(policy="greedy", checkpoint=d / "good.pt", **TINY),
+            ["checkpoint", "good.pt", "greedy"],
+        ),
+        (
+            "model-checkpoint-with-policy-object",
+            ["ckpt:good"],
+            lambda d: RMFSModel(policy=GreedyPolicy(), checkpoint=d / "good.pt", **TINY),
+            ["checkpoint", "policy object"],
+        ),
         ("model-checkpoint-int", [], model(policy="dqn", checkpoint=123), ["checkpoint = 123"]),
-        ("model-checkpoint-bitflip", ["ckpt:bitflip"], lambda d: RMFSModel(policy="dqn", checkpoint=d / "bitflip.pt", **TINY),
-         ["bitflip.pt", "SHA-256"]),
+        (
+            "model-checkpoint-bitflip",
+            ["ckpt:bitflip"],
+            lambda d: RMFSModel(policy="dqn", checkpoint=d / "bitflip.pt", **TINY),
+            ["bitflip.pt", "SHA-256"],
+        ),
         ("model-policy-kwargs-unknown", [], model(policy_kwargs={"foo": 1}), ["policy_kwargs.foo", "greedy"]),
-        ("model-policy-kwargs-market", [], model(policy="market", policy_kwargs={"bogus": 1}), ["policy_kwargs.bogus", "market"]),
+        (
+            "model-policy-kwargs-market",
+            [],
+            model(policy="market", policy_kwargs={"bogus": 1}),
+            ["policy_kwargs.bogus", "market"],
+        ),
         ("make-policy-kwarg", [], lambda d: make_policy("greedy", foo=1), ["foo", "greedy"]),
         ("make-policy-unknown", [], lambda d: make_policy("nope"), ["nope"]),
-        ("learner-hidden-wide", [], lambda d: DQNLearner(training={"hidden": [5000]}), ["training.hidden", "MAX_HIDDEN_WIDTH"]),
-        ("learner-hidden-deep", [], lambda d: DQNLearner(training={"hidden": [4] * 17}), ["training.hidden", "MAX_HIDDEN_LAYERS"]),
-        ("learner-replay-huge", [], lambda d: DQNLearner(training={"replay_size": 10_000_000}),
-         ["training.replay_size", "10000000"]),
+        (
+            "learner-hidden-wide",
+            [],
+            lambda d: DQNLearner(training={"hidden": [5000]}),
+            ["training.hidden", "MAX_HIDDEN_WIDTH"],
+        ),
+        (
+            "learner-hidden-deep",
+            [],
+            lambda d: DQNLearner(training={"hidden": [4] * 17}),
+            ["training.hidden", "MAX_HIDDEN_LAYERS"],
+        ),
+        (
+            "learner-replay-huge",
+            [],
+            lambda d: DQNLearner(training={"replay_size": 10_000_000}),
+            ["training.replay_size", "10000000"],
+        ),
         ("learner-training-bad", [], lambda d: DQNLearner(training={"gamma": 7}), ["training.gamma", "7"]),
         ("learner-training-type", [], lambda d: DQNLearner(training=5), ["training = 5"]),
         ("learner-seed-fraction", [], lambda d: DQNLearner(seed=1.5), ["seed = 1.5"]),
-        ("learner-checkpoint-list", ["ckpt:list"], lambda d: DQNLearner(d / "list.pt"), ["list.pt", "mapping"]),
-        ("load-checkpoint-shape", ["ckpt:shape"], lambda d: load_checkpoint(d / "shape.pt"), ["net.0.weight"]),
+        (
+            "learner-checkpoint-list",
+            ["ckpt:list"],
+            lambda d: DQNLearner(d / "list.pt"),
+            ["list.pt", "mapping"],
+        ),
+        (
+            "load-checkpoint-shape",
+            ["ckpt:shape"],
+            lambda d: load_checkpoint(d / "shape.pt"),
+            ["net.0.weight"],
+        ),
         ("load-checkpoint-not-a-path", [], lambda d: load_checkpoint(42), ["checkpoint = 42"]),
         ("train-unknown-algo", [], lambda d: train(None, "ppo", 1, d / "r"), ["ppo"]),
         ("train-episodes-fraction", [], lambda d: train(None, "dqn", 1.5, d / "r"), ["episodes = 1.5"]),
-        ("train-checkpoint-every-zero", [], lambda d: train(None, "dqn", 1, d / "r", checkpoint_every=0),
-         ["checkpoint_every = 0"]),
+        (
+            "train-checkpoint-every-zero",
+            [],
+            lambda d: train(None, "dqn", 1, d / "r", checkpoint_every=0),
+            ["checkpoint_every = 0"],
+        ),
         ("train-config-int", [], lambda d: train(123, "dqn", 1, d / "r"), ["config = 123"]),
-        ("train-out-is-file", ["file"], lambda d: train({"fleet": {"n_robots": 3}}, "dqn", 1, d / "file.txt"),
-         ["out_dir", "file.txt"]),
-        ("compare-reference-missing", [], lambda d: run_compare(["greedy"], [5], [0], None, reference="market"),
-         ["reference", "market"]),
+        (
+            "train-out-is-file",
+            ["file"],
+            lambda d: train({"fleet": {"n_robots": 3}}, "dqn", 1, d / "file.txt"),
+            ["out_dir", "file.txt"],
+        ),
+        (
+            "compare-reference-missing",
+            [],
+            lambda d: run_compare(["greedy"], [5], [0], None, reference="market"),
+            ["reference", "market"],
+        ),
         ("compare-seed-fraction", [], lambda d: run_compare(["greedy"], [5], [1.5], None), ["seed = 1.5"]),
-        ("compare-tasks-fraction", [], lambda d: run_compare(["greedy"], [5.5], [0], None), ["n_tasks = 5.5"]),
+        (
+            "compare-tasks-fraction",
+            [],
+            lambda d: run_compare(["greedy"], [5.5], [0], None),
+            ["n_tasks = 5.5"],
+        ),
         ("compare-jobs-zero", [], lambda d: run_compare(["greedy"], [5], [0], None, jobs=0), ["jobs = 0"]),
-        ("compare-base-type", [], lambda d: run_compare(["greedy"], [5], [0], None, base_overrides=[1]),
-         ["base_overrides"]),
-        ("compare-out-is-file", ["file"], lambda d: run_compare(["greedy"], [5], [0], d / "file.txt"), ["file.txt"]),
+        (
+            "compare-base-type",
+            [],
+            lambda d: run_compare(["greedy"], [5], [0], None, base_overrides=[1]),
+            ["base_overrides"],
+        ),
+        (
+            "compare-out-is-file",
+            ["file"],
+            lambda d: run_compare(["greedy"], [5], [0], d / "file.txt"),
+            ["file.txt"],
+        ),
         ("parse-overrides-no-equals", [], lambda d: parse_overrides(["x"]), ["'x'"]),
         ("parse-overrides-not-text", [], lambda d: parse_overrides([5]), ["5"]),
     ]
@@ -502,14 +741,21 @@ def test_finished_models_are_freed_without_close() -> None:
 
     gc.collect()
     alive_before = {id(o) for o in gc.get_objects() if type(o) is RMFSModel}  # other tests' unfinished models
-    rows = batch_run(RMFSModel, parameters={"seed": list(range(4)), **TINY}, iterations=1, max_steps=50_000,
-                     number_processes=1, data_collection_period=-1, display_progress=False)
+    rows = batch_run(
+        RMFSModel,
+        parameters={"seed": list(range(4)), **TINY},
+        iterations=1,
+        max_steps=50_000,
+        number_processes=1,
+        data_collection_period=-1,
+        display_progress=False,
+    )
     assert len(rows) == 4 and all(r["complete"] and r["makespan_s"] > 0 for r in rows)
     gc.collect()
     assert not [o for o in gc.get_objects() if type(o) is RMFSModel and id(o) not in alive_before]
 
 
-# ------------------------------------------------------------------------------------------ matplotlib backend
+# ----------------------------------------------------------------------------------------- matplotlib backend
 def test_plots_leave_the_matplotlib_backend_alone(assets, tmp_path) -> None:
     import matplotlib
 
@@ -520,7 +766,13 @@ def test_plots_leave_the_matplotlib_backend_alone(assets, tmp_path) -> None:
     matplotlib.use("svg")  # a notebook's backend stands in: any non-Agg one
     try:
         paths = plot_history(assets / "run" / "history.csv", tmp_path, "dqn")
-        row = {"policy": "greedy", "n_tasks": 5, "makespan_mean": 10.0, "makespan_ci95": 1.0, "bound_mean": 8.0}
+        row = {
+            "policy": "greedy",
+            "n_tasks": 5,
+            "makespan_mean": 10.0,
+            "makespan_ci95": 1.0,
+            "bound_mean": 8.0,
+        }
         fig8 = plot_figure8([row, {**row, "n_tasks": 10, "makespan_mean": 20.0}], tmp_path / "f8.png")
         assert matplotlib.get_backend() == "svg"
         for p in [*paths, fig8]:

@@ -24,13 +24,16 @@ def test_single_task_bound_is_exact(seed):
 def _scenarios(n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        yield int(rng.integers(1000)), {
-            "n_robots": int(rng.integers(2, 7)),
-            "n_tasks": int(rng.integers(10, 41)),
-            "block_rows": int(rng.integers(2, 4)),
-            "block_cols": int(rng.integers(3, 5)),
-            "n_stations": int(rng.integers(1, 3)),
-        }
+        yield (
+            int(rng.integers(1000)),
+            {
+                "n_robots": int(rng.integers(2, 7)),
+                "n_tasks": int(rng.integers(10, 41)),
+                "block_rows": int(rng.integers(2, 4)),
+                "block_cols": int(rng.integers(3, 5)),
+                "n_stations": int(rng.integers(1, 3)),
+            },
+        )
 
 
 @pytest.mark.parametrize("policy", registered_policies())

@@ -10,10 +10,29 @@ import pytest
 
 from rmfs_agents.cli import main
 
-REQUIRED = {"n_tasks", "completed_tasks", "makespan_s", "throughput_tasks_per_h", "total_revenue", "livelocks",
-            "invariant_violations", "policy", "seed"}
-SMALL = ["--set", "n_robots=3", "--set", "n_tasks=15", "--set", "block_rows=2", "--set", "block_cols=3",
-         "--set", "n_stations=2"]
+REQUIRED = {
+    "n_tasks",
+    "completed_tasks",
+    "makespan_s",
+    "throughput_tasks_per_h",
+    "total_revenue",
+    "livelocks",
+    "invariant_violations",
+    "policy",
+    "seed",
+}
+SMALL = [
+    "--set",
+    "n_robots=3",
+    "--set",
+    "n_tasks=15",
+    "--set",
+    "block_rows=2",
+    "--set",
+    "block_cols=3",
+    "--set",
+    "n_stations=2",
+]
 
 
 def test_run_writes_summary_json(tmp_path, capsys) -> None:
@@ -57,5 +76,19 @@ def test_console_script_help_and_exit_codes(tmp_path) -> None:
     assert out.read_text().count("P") == 6
     cfg = tmp_path / "c.yaml"
     assert main(["config", "--set", "n_robots=7", "--out", str(cfg)]) == 0
-    assert main(["run", "--config", str(cfg), "--quiet", "--json", str(tmp_path / "o.json"), "--set", "n_tasks=10"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--config",
+                str(cfg),
+                "--quiet",
+                "--json",
+                str(tmp_path / "o.json"),
+                "--set",
+                "n_tasks=10",
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "o.json").read_text())["n_robots"] == 7

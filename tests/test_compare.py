@@ -18,9 +18,21 @@ def test_t_interval():
 
 
 def test_paired_improvement():
-    runs = [{"policy": p, "n_tasks": 10, "seed": s, "makespan_s": t, "bound_s": 50.0, "gap": t / 50 - 1,
-             "throughput_tasks_per_h": 1.0, "revenue": 1.0, "utilisation": 1.0, "conflicts": 0}
-            for p, s, t in [("market", 0, 100.0), ("market", 1, 200.0), ("x", 0, 80.0), ("x", 1, 150.0)]]
+    runs = [
+        {
+            "policy": p,
+            "n_tasks": 10,
+            "seed": s,
+            "makespan_s": t,
+            "bound_s": 50.0,
+            "gap": t / 50 - 1,
+            "throughput_tasks_per_h": 1.0,
+            "revenue": 1.0,
+            "utilisation": 1.0,
+            "conflicts": 0,
+        }
+        for p, s, t in [("market", 0, 100.0), ("market", 1, 200.0), ("x", 0, 80.0), ("x", 1, 150.0)]
+    ]
     rows = {r["policy"]: r for r in summarise(runs)}
     assert rows["x"]["improvement_mean"] == pytest.approx((0.2 + 0.25) / 2)
     assert rows["x"]["improvement_of_means"] == pytest.approx((150 - 115) / 150)
@@ -46,7 +58,9 @@ def test_compare_tiny_grid_serial_equals_parallel(tmp_path):
     assert list(rows[0]) == RUN_COLUMNS and len(rows) == 8
     with files["summary"].open() as f:
         summary = list(csv.DictReader(f))
-    assert {(r["policy"], r["n_tasks"]) for r in summary} == {(p, str(n)) for p in ("market", "greedy") for n in (8, 12)}
+    assert {(r["policy"], r["n_tasks"]) for r in summary} == {
+        (p, str(n)) for p in ("market", "greedy") for n in (8, 12)
+    }
     assert all(r["reference"] == "market" for r in summary)
     md = files["markdown"].read_text()
     assert "| market | 8 |" in md and "| greedy | 12 |" in md and "improvement vs market" in md
@@ -55,9 +69,30 @@ def test_compare_tiny_grid_serial_equals_parallel(tmp_path):
 
 def test_compare_main_and_errors(tmp_path, capsys):
     out = tmp_path / "cli"
-    assert compare_main(["--policies", "greedy,hungarian", "--tasks", "8", "--seeds", "1", "--out", str(out),
-                         "--no-progress", "--set", "n_robots=2", "--set", "block_rows=2", "--set", "block_cols=3",
-                         "--set", "n_stations=1"]) == 0
+    assert (
+        compare_main(
+            [
+                "--policies",
+                "greedy,hungarian",
+                "--tasks",
+                "8",
+                "--seeds",
+                "1",
+                "--out",
+                str(out),
+                "--no-progress",
+                "--set",
+                "n_robots=2",
+                "--set",
+                "block_rows=2",
+                "--set",
+                "block_cols=3",
+                "--set",
+                "n_stations=1",
+            ]
+        )
+        == 0
+    )
     assert "| greedy | 8 |" in capsys.readouterr().out
     assert (out / "figure8.png").is_file()
     with pytest.raises(ValueError, match="unknown policies"):

@@ -30,15 +30,35 @@ def test_defaults_are_the_papers_scenario() -> None:
     assert cfg.energy.threshold_pct == 15.0 and cfg.energy.n_chargers >= 2
     t = cfg.training
     assert (t.learning_rate, t.replay_size, t.epsilon_start, t.epsilon_end, t.epsilon_increment) == (
-        1e-3, 10_000, 0.7, 0.9995, 1e-5)
-    assert (t.gamma, t.batch_size, t.learning_starts, t.target_update, t.episodes) == (0.9, 128, 128, 200, 6000)
+        1e-3,
+        10_000,
+        0.7,
+        0.9995,
+        1e-5,
+    )
+    assert (t.gamma, t.batch_size, t.learning_starts, t.target_update, t.episodes) == (
+        0.9,
+        128,
+        128,
+        200,
+        6000,
+    )
 
 
 @pytest.mark.parametrize("suffix", [".toml", ".yaml", ".json"])
 def test_round_trip_is_lossless(tmp_path, suffix: str) -> None:
-    cfg = build_config(n_robots=12, n_tasks=77, batching="shelf_affinity", seed=9,
-                       **{"energy.threshold_pct": 22.5, "stations.positions": [[2, 37], [6, 37]], "n_stations": 2,
-                          "policy_kwargs": {"seed": 3}})
+    cfg = build_config(
+        n_robots=12,
+        n_tasks=77,
+        batching="shelf_affinity",
+        seed=9,
+        **{
+            "energy.threshold_pct": 22.5,
+            "stations.positions": [[2, 37], [6, 37]],
+            "n_stations": 2,
+            "policy_kwargs": {"seed": 3},
+        },
+    )
     path = tmp_path / f"scenario{suffix}"
     cfg.save(path)
     again = ScenarioConfig.load(path)
@@ -47,8 +67,16 @@ def test_round_trip_is_lossless(tmp_path, suffix: str) -> None:
 
 
 def test_flat_overrides_reach_their_fields() -> None:
-    values = {"n_robots": 3, "n_stations": 2, "n_tasks": 11, "n_chargers": 3, "block_rows": 2, "block_cols": 3,
-              "policy": "hungarian", "seed": 4}
+    values = {
+        "n_robots": 3,
+        "n_stations": 2,
+        "n_tasks": 11,
+        "n_chargers": 3,
+        "block_rows": 2,
+        "block_cols": 3,
+        "policy": "hungarian",
+        "seed": 4,
+    }
     cfg = build_config(**values)
     for key, value in values.items():
         obj = cfg
@@ -102,7 +130,10 @@ def test_bad_values_name_field_and_value(overrides: dict, names: list[str]) -> N
         ({"station_positions": [[1, 1]], "n_stations": 1}, ["stations.positions[0]", "(1, 1)", "shelf"]),
         ({"station_positions": [[2, 37], [2, 37]], "n_stations": 2}, ["stations.positions[1]", "same cell"]),
         ({"charger_positions": [[-1, 3]], "n_chargers": 1}, ["energy.charger_positions[0]", "(-1, 3)"]),
-        ({"n_robots": 5000, "block_rows": 2, "block_cols": 2, "n_stations": 1}, ["fleet.n_robots", "5000", "free cells"]),
+        (
+            {"n_robots": 5000, "block_rows": 2, "block_cols": 2, "n_stations": 1},
+            ["fleet.n_robots", "5000", "free cells"],
+        ),
         ({"n_stations": 40}, ["stations.n_stations", "40"]),
     ],
 )
@@ -141,7 +172,8 @@ def _config_models() -> list[type]:
     from rmfs_agents import config
 
     return [
-        obj for obj in vars(config).values()
+        obj
+        for obj in vars(config).values()
         if isinstance(obj, type) and issubclass(obj, config._Strict) and obj is not config._Strict
     ]
 
@@ -207,7 +239,10 @@ def test_json_schema_shows_the_descriptions() -> None:
         ({"sed": 3}, "did you mean 'seed'?"),
         ({"move_pct": 0.02}, "did you mean 'energy.move_pct'?"),
         ({"enrgy.threshold_pct": 20}, "did you mean 'energy.threshold_pct'?"),
-        ({"energy.treshold_pct": 20}, "treshold_pct = 20: unknown key (did you mean 'energy.threshold_pct'?)"),
+        (
+            {"energy.treshold_pct": 20},
+            "treshold_pct = 20: unknown key (did you mean 'energy.threshold_pct'?)",
+        ),
         ({"fleet.wheels": 3}, "wheels = 3: unknown key (fleet has: n_robots, positions, lift_s, set_down_s)"),
     ],
 )
@@ -236,8 +271,13 @@ def test_commented_toml_round_trips_with_a_comment_above_every_key(tmp_path) -> 
 
     from rmfs_agents.config import setting_paths, to_commented_toml
 
-    cfg = build_config(n_robots=12, n_stations=2, seed=9, policy_kwargs={"seed": 3},
-                       **{"faults.charger_outages": [{"charger": 1, "start_s": 60, "duration_s": 30}]})
+    cfg = build_config(
+        n_robots=12,
+        n_stations=2,
+        seed=9,
+        policy_kwargs={"seed": 3},
+        **{"faults.charger_outages": [{"charger": 1, "start_s": 60, "duration_s": 30}]},
+    )
     text = to_commented_toml(cfg)
     assert build_config(tomllib.loads(text)) == cfg
     path = tmp_path / "c.toml"

@@ -1,4 +1,6 @@
-"""Faults: breakdowns give unlifted tasks back, closed stations hand their tasks on, chargers go out, bursts."""
+"""Faults: breakdowns give unlifted tasks back, closed stations hand their tasks on, chargers go out,
+bursts.
+"""
 
 from __future__ import annotations
 
@@ -21,10 +23,11 @@ def _complete_and_nothing_lost(model: RMFSModel) -> dict:
 
 
 def test_a_robot_that_breaks_before_lifting_gives_its_task_back_and_another_robot_does_it() -> None:
-    model = RMFSModel(seed=3, n_tasks=80, **{"faults.robot_rate_per_h": 30.0,
-                                                           "faults.robot_repair_s": 200.0})
+    model = RMFSModel(seed=3, n_tasks=80, **{"faults.robot_rate_per_h": 30.0, "faults.robot_repair_s": 200.0})
     released: list[tuple[int, int]] = []
-    model.bus.subscribe(Topic.TASK_RELEASED, lambda m: released.append((m.payload["task"], m.payload["robot"])))
+    model.bus.subscribe(
+        Topic.TASK_RELEASED, lambda m: released.append((m.payload["task"], m.payload["robot"]))
+    )
     _complete_and_nothing_lost(model)
     assert released, "no breakdown hit a robot on its way to a shelf"
     for task_id, _robot in released:
@@ -41,7 +44,9 @@ def test_a_closed_station_hands_its_tasks_to_open_stations_and_starts_no_pick() 
     station = model.stations[2]
     model.bus.subscribe(
         Topic.PICK_STARTED,
-        lambda m: picks_while_closed.append(m.step) if m.sender == station.unique_id and m.step > 100 else None,
+        lambda m: (
+            picks_while_closed.append(m.step) if m.sender == station.unique_id and m.step > 100 else None
+        ),
     )
     _complete_and_nothing_lost(model)
     assert model.picking.rerouted > 0
@@ -53,8 +58,11 @@ def test_a_closed_station_hands_its_tasks_to_open_stations_and_starts_no_pick() 
 
 def test_a_charger_out_of_service_sends_its_robots_to_another_charger() -> None:
     out = {"charger": 0, "start_s": 0.0, "duration_s": 100_000.0}
-    model = RMFSModel(seed=2, n_tasks=100, **{"energy.move_pct": 0.2, "energy.move_loaded_pct": 0.2,
-                                              "faults.charger_outages": [out]})
+    model = RMFSModel(
+        seed=2,
+        n_tasks=100,
+        **{"energy.move_pct": 0.2, "energy.move_loaded_pct": 0.2, "faults.charger_outages": [out]},
+    )
     s = _complete_and_nothing_lost(model)
     assert s["charging_events"] > 0
     assert model.chargers[0].sessions == 0 and model.chargers[1].sessions > 0

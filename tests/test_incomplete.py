@@ -47,8 +47,15 @@ def test_a_stalled_cycle_says_so() -> None:
 
 
 def test_batch_run_reporters_of_an_incomplete_run() -> None:
-    rows = batch_run(RMFSModel, parameters={"seed": [0], "max_ticks": [50]}, iterations=1, max_steps=1000,
-                     number_processes=1, data_collection_period=-1, display_progress=False)
+    rows = batch_run(
+        RMFSModel,
+        parameters={"seed": [0], "max_ticks": [50]},
+        iterations=1,
+        max_steps=1000,
+        number_processes=1,
+        data_collection_period=-1,
+        display_progress=False,
+    )
     (row,) = rows
     assert row["complete"] is False and row["makespan_s"] is None
     assert row["incomplete_reason"] == "hit max_ticks = 50" and row["stalled"] is False
@@ -96,23 +103,41 @@ def test_cli_run_with_overrides_is_a_custom_scenario(capsys) -> None:
 def test_scenario_label() -> None:
     parse = make_parser().parse_args
     assert scenario_label(parse(["run"])) == "paper scenario"
-    assert scenario_label(parse(["run", "--seed", "4", "--policy", "hungarian", "--set", "policy=market"])) == (
-        "paper scenario"
+    assert scenario_label(
+        parse(["run", "--seed", "4", "--policy", "hungarian", "--set", "policy=market"])
+    ) == ("paper scenario")
+    label = scenario_label(
+        parse(["run", "--config", "/x/big.toml", "--set", "n_robots=40", "--set", "n_tasks= 200"])
     )
-    label = scenario_label(parse(["run", "--config", "/x/big.toml", "--set", "n_robots=40", "--set", "n_tasks= 200"]))
     assert label == "custom scenario (from big.toml, n_robots=40, n_tasks=200)"
 
 
 def _run(policy: str, seed: int, t: float | None) -> dict:
-    return {"policy": policy, "n_tasks": 10, "seed": seed, "makespan_s": t, "bound_s": 50.0,
-            "gap": None if t is None else t / 50 - 1, "throughput_tasks_per_h": 1.0, "revenue": 1.0,
-            "utilisation": 1.0, "conflicts": 0, "complete": t is not None,
-            "incomplete_reason": None if t is not None else "hit max_ticks = 99"}
+    return {
+        "policy": policy,
+        "n_tasks": 10,
+        "seed": seed,
+        "makespan_s": t,
+        "bound_s": 50.0,
+        "gap": None if t is None else t / 50 - 1,
+        "throughput_tasks_per_h": 1.0,
+        "revenue": 1.0,
+        "utilisation": 1.0,
+        "conflicts": 0,
+        "complete": t is not None,
+        "incomplete_reason": None if t is not None else "hit max_ticks = 99",
+    }
 
 
 def test_summarise_leaves_incomplete_runs_out() -> None:
-    runs = [_run("market", 0, 100.0), _run("market", 1, 200.0), _run("market", 2, 300.0),
-            _run("x", 0, 80.0), _run("x", 1, None), _run("x", 2, 240.0)]
+    runs = [
+        _run("market", 0, 100.0),
+        _run("market", 1, 200.0),
+        _run("market", 2, 300.0),
+        _run("x", 0, 80.0),
+        _run("x", 1, None),
+        _run("x", 2, 240.0),
+    ]
     rows = {r["policy"]: r for r in summarise(runs)}
     assert rows["x"]["n"] == 3 and rows["x"]["incomplete"] == 1 and rows["market"]["incomplete"] == 0
     assert rows["x"]["makespan_mean"] == 160.0
@@ -125,7 +150,9 @@ def test_summarise_leaves_incomplete_runs_out() -> None:
 
 def test_compare_counts_incomplete_runs(tmp_path, capsys) -> None:
     base = {k: v for k, v in SMALL.items() if k != "n_tasks"}
-    res = run_compare(["greedy"], [8], range(2), tmp_path, base_overrides={**base, "max_ticks": 20}, progress=False)
+    res = run_compare(
+        ["greedy"], [8], range(2), tmp_path, base_overrides={**base, "max_ticks": 20}, progress=False
+    )
     assert all(not r["complete"] and r["makespan_s"] is None for r in res["runs"])
     (row,) = res["summary"]
     assert row["n"] == 2 and row["incomplete"] == 2 and math.isnan(row["makespan_mean"])

@@ -144,7 +144,8 @@ def test_decision_table_and_html() -> None:
     assert statuses[: len(record.assigned)] == ["assigned"] * len(record.assigned)
     rows_of = {r.unique_id: r.idx for r in model.robots}
     assert {(r["robot"], r["task"]) for r in rows if r["status"] == "assigned"} == {
-        (rows_of[int(record.context.robot_ids[i])], int(record.context.task_ids[k])) for i, k in record.assigned
+        (rows_of[int(record.context.robot_ids[i])], int(record.context.task_ids[k]))
+        for i, k in record.assigned
     }
     assert {r["robot"] for r in rows} <= set(range(len(model.robots)))  # registry rows, not Mesa ids
     assert all(r["score"] is not None for r in rows)  # greedy scores are negated travel times

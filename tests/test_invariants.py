@@ -20,7 +20,9 @@ def _random_scenario(rng: np.random.Generator) -> dict:
         "n_tasks": int(rng.integers(5, 60)),
         "block_rows": int(rng.integers(1, 5)),
         "block_cols": block_cols,
-        "n_stations": int(rng.integers(1, (3 * block_cols - 3) // 4 + 2)),  # what fits beside 2-cell queue lanes
+        "n_stations": int(
+            rng.integers(1, (3 * block_cols - 3) // 4 + 2)
+        ),  # what fits beside 2-cell queue lanes
         "n_chargers": int(rng.integers(1, 3)),
         "batching": str(rng.choice(["round_robin", "least_loaded", "shelf_affinity"])),
         "seed": int(rng.integers(0, 10_000)),
@@ -74,8 +76,15 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
 
 
 def test_low_batteries_charge_and_never_take_a_task_below_threshold() -> None:
-    model = RMFSModel(n_robots=4, n_tasks=40, block_rows=3, block_cols=4, n_stations=2, seed=5,
-                      **{"energy.move_pct": 0.3, "energy.move_loaded_pct": 0.3, "energy.initial_max_pct": 40.0})
+    model = RMFSModel(
+        n_robots=4,
+        n_tasks=40,
+        block_rows=3,
+        block_cols=4,
+        n_stations=2,
+        seed=5,
+        **{"energy.move_pct": 0.3, "energy.move_loaded_pct": 0.3, "energy.initial_max_pct": 40.0},
+    )
     thr = model.config.energy.threshold_pct
     while model.running and model.steps < 50_000:
         model.step()

@@ -60,8 +60,11 @@ def test_fields_are_shortest_paths_and_paths_follow_them() -> None:
             prev = start
             for c in path:  # each step is an allowed move
                 assert c in layout.neighbors[prev]
-                assert c in (layout.moves_loaded if loaded else layout.moves_unloaded)[prev] or c == layout.entry.get(
-                    goal_l, goal_l) or layout.queue_next[prev] == c
+                assert (
+                    c in (layout.moves_loaded if loaded else layout.moves_unloaded)[prev]
+                    or c == layout.entry.get(goal_l, goal_l)
+                    or layout.queue_next[prev] == c
+                )
                 prev = c
 
 
@@ -75,8 +78,9 @@ def test_every_station_and_charger_has_a_queue_lane_of_real_cells() -> None:
         # a robot bound for it enters at the tail and walks the lane; nobody drives through it
         assert layout.field(f, False)[lane[1]] == 2 and not layout.through_unloaded[lane].any()
     assert "Q" in layout.to_ascii() and "Q queue lane" in LEGEND
-    longer = build_layout(build_config(n_stations=5, **{"stations.queue_length": 3,
-                                                        "energy.charger_queue_length": 4}))
+    longer = build_layout(
+        build_config(n_stations=5, **{"stations.queue_length": 3, "energy.charger_queue_length": 4})
+    )
     assert {len(longer.queue_cells[f]) for f in longer.station_cells} == {3}
     assert {len(longer.queue_cells[f]) for f in longer.charger_cells} == {4}
 
@@ -119,14 +123,16 @@ def test_ascii_round_trip_is_lossless(tmp_path) -> None:
 
 
 def test_hand_drawn_map_runs() -> None:
-    text = "\n".join([
-        "..P..P..",
-        "........",
-        ".SS..SS.",
-        ".SS..SS.",
-        "R......C",
-        "R.......",
-    ])
+    text = "\n".join(
+        [
+            "..P..P..",
+            "........",
+            ".SS..SS.",
+            ".SS..SS.",
+            "R......C",
+            "R.......",
+        ]
+    )
     cfg = build_config(ascii_map=text, n_robots=2, n_tasks=12, n_stations=2, n_chargers=1)
     from rmfs_agents.model import RMFSModel
 

@@ -24,8 +24,21 @@ def _costs(prev_shelf, prev_station, prev_back):
     pick = np.array([5.0, 6.0, 7.0])
     unloaded = np.full((len(prev_shelf), 3), 4.0)
     legs = np.array([[0.0, 3.0], [3.0, 0.0]])
-    return follow_costs(np.array(prev_shelf), np.array(prev_station), np.array(prev_back), shelf, station, out,
-                        back, pick, unloaded, legs, lift_s=2.0, set_down_s=2.0, chain_s=1.0)
+    return follow_costs(
+        np.array(prev_shelf),
+        np.array(prev_station),
+        np.array(prev_back),
+        shelf,
+        station,
+        out,
+        back,
+        pick,
+        unloaded,
+        legs,
+        lift_s=2.0,
+        set_down_s=2.0,
+        chain_s=1.0,
+    )
 
 
 def test_correlation_discount_same_shelf_same_station_costs_only_the_pick():
@@ -39,7 +52,9 @@ def test_correlation_discount_same_shelf_same_station_costs_only_the_pick():
 
 def test_no_previous_shelf_means_full_cost():
     c = _costs([-1], [0], [0.0])
-    np.testing.assert_allclose(c[0], [4 + 2 + 10 + 5 + 11 + 2, 4 + 2 + 12 + 6 + 13 + 2, 4 + 2 + 20 + 7 + 21 + 2])
+    np.testing.assert_allclose(
+        c[0], [4 + 2 + 10 + 5 + 11 + 2, 4 + 2 + 12 + 6 + 13 + 2, 4 + 2 + 20 + 7 + 21 + 2]
+    )
     assert (c[0] > _costs([7], [0], [11.0])[0]).sum() == 2  # the correlation discount is real
 
 
@@ -49,7 +64,9 @@ def test_balanced_auction_hand_instance():
     # robot 1 wins. Stage 4: no move lowers the makespan 4.
     first = np.array([[1.0, 5.0, 9.0], [6.0, 2.0, 9.0]])
     follow = np.array([[np.inf, 10.0, 4.0], [10.0, np.inf, 2.0], [10.0, 10.0, np.inf]])
-    seqs = balanced_auction(np.zeros(2), first, follow, shelf=[0, 1, 2], station=[0, 0, 1], pick=[1.0, 1.0, 1.0])
+    seqs = balanced_auction(
+        np.zeros(2), first, follow, shelf=[0, 1, 2], station=[0, 0, 1], pick=[1.0, 1.0, 1.0]
+    )
     assert seqs == [[0], [1, 2]]
     np.testing.assert_allclose(sequence_costs(np.zeros(2), first, follow, seqs), [1.0, 4.0])
 
@@ -59,11 +76,27 @@ def test_station_balance_auctions_the_least_loaded_station_first():
     # and takes the only robot's first slot.
     first = np.array([[5.0, 6.0]])
     follow = np.array([[np.inf, 6.0], [5.0, np.inf]])
-    seqs = balanced_auction(np.zeros(1), first, follow, shelf=[0, 1], station=[0, 1], pick=[1.0, 1.0],
-                            station_load=np.array([100.0, 0.0]), initial=False)
+    seqs = balanced_auction(
+        np.zeros(1),
+        first,
+        follow,
+        shelf=[0, 1],
+        station=[0, 1],
+        pick=[1.0, 1.0],
+        station_load=np.array([100.0, 0.0]),
+        initial=False,
+    )
     assert seqs == [[1, 0]]
-    seqs = balanced_auction(np.zeros(1), first, follow, shelf=[0, 1], station=[0, 1], pick=[1.0, 1.0],
-                            station_load=np.array([0.0, 100.0]), initial=False)
+    seqs = balanced_auction(
+        np.zeros(1),
+        first,
+        follow,
+        shelf=[0, 1],
+        station=[0, 1],
+        pick=[1.0, 1.0],
+        station_load=np.array([0.0, 100.0]),
+        initial=False,
+    )
     assert seqs == [[0, 1]]
 
 
@@ -71,8 +104,9 @@ def test_initial_stage_appends_correlated_tasks():
     # Task 1 is on the shelf of robot 0's nearest task 0: stage 2 chains it right behind.
     first = np.array([[1.0, 8.0, 8.0], [9.0, 9.0, 2.0]])
     follow = np.array([[np.inf, 1.0, 9.0], [9.0, np.inf, 9.0], [9.0, 9.0, np.inf]])
-    seqs = balanced_auction(np.zeros(2), first, follow, shelf=[3, 3, 4], station=[0, 0, 1], pick=[1.0] * 3,
-                            balance_moves=0)
+    seqs = balanced_auction(
+        np.zeros(2), first, follow, shelf=[3, 3, 4], station=[0, 0, 1], pick=[1.0] * 3, balance_moves=0
+    )
     assert seqs == [[0, 1], [2]]
 
 

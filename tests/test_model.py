@@ -1,4 +1,6 @@
-"""The model end to end: a hand-computed optimum, one task's message flow, determinism, inspection, batch_run."""
+"""The model end to end: a hand-computed optimum, one task's message flow, determinism, inspection,
+batch_run.
+"""
 
 from __future__ import annotations
 
@@ -12,18 +14,29 @@ from rmfs_agents.decision import Decision
 from rmfs_agents.model import RMFSModel
 
 # Two robots, two shelves, one order of two lines for station 0 (y grows upwards; first line is the top row).
-HAND_MAP = "\n".join([
-    ".P....P.",
-    "........",
-    "........",
-    ".S....S.",
-    "R..C...R",
-])
+HAND_MAP = "\n".join(
+    [
+        ".P....P.",
+        "........",
+        "........",
+        ".S....S.",
+        "R..C...R",
+    ]
+)
 HAND = {
-    "ascii_map": HAND_MAP, "n_robots": 2, "n_stations": 2, "n_chargers": 1, "n_tasks": 2,
-    "orders.lines_per_order_min": 2, "orders.lines_per_order_max": 2, "orders.skus_per_shelf": 1,
-    "orders.items_per_line_min": 1, "orders.items_per_line_max": 1,
-    "energy.initial_min_pct": 100.0, "energy.initial_max_pct": 100.0, "seed": 3,
+    "ascii_map": HAND_MAP,
+    "n_robots": 2,
+    "n_stations": 2,
+    "n_chargers": 1,
+    "n_tasks": 2,
+    "orders.lines_per_order_min": 2,
+    "orders.lines_per_order_max": 2,
+    "orders.skus_per_shelf": 1,
+    "orders.items_per_line_min": 1,
+    "orders.items_per_line_max": 1,
+    "energy.initial_min_pct": 100.0,
+    "energy.initial_max_pct": 100.0,
+    "seed": 3,
 }
 
 
@@ -60,8 +73,15 @@ def test_one_tasks_message_flow_end_to_end() -> None:
     robot = next(r for r in model.robots if r.unique_id == task.robot)
     flow = [m.topic for m in model.bus.history(task=task.id)]
     expected = [
-        Topic.TASK_CREATED, Topic.TASK_ACCEPTED, Topic.TASK_ASSIGNED, Topic.SHELF_PICKED_UP,
-        Topic.ARRIVED_AT_STATION, Topic.PICK_STARTED, Topic.PICK_DONE, Topic.SHELF_RETURNED, Topic.TASK_COMPLETED,
+        Topic.TASK_CREATED,
+        Topic.TASK_ACCEPTED,
+        Topic.TASK_ASSIGNED,
+        Topic.SHELF_PICKED_UP,
+        Topic.ARRIVED_AT_STATION,
+        Topic.PICK_STARTED,
+        Topic.PICK_DONE,
+        Topic.SHELF_RETURNED,
+        Topic.TASK_COMPLETED,
     ]
     assert flow == expected
     assert model.bus.history(topic=Topic.ORDER_ARRIVED)
@@ -121,14 +141,34 @@ def test_policy_enforcement_counts_conflicts(small: dict) -> None:
 
 
 def test_batch_run_on_override_names() -> None:
-    params = {"policy": ["greedy", "hungarian"], "n_tasks": [12], "seed": [1, 2], "n_robots": 3,
-              "block_rows": 2, "block_cols": 3, "n_stations": 2}
-    rows = batch_run(RMFSModel, parameters=params, iterations=1, max_steps=10_000, number_processes=1,
-                     display_progress=False)
+    params = {
+        "policy": ["greedy", "hungarian"],
+        "n_tasks": [12],
+        "seed": [1, 2],
+        "n_robots": 3,
+        "block_rows": 2,
+        "block_cols": 3,
+        "n_stations": 2,
+    }
+    rows = batch_run(
+        RMFSModel,
+        parameters=params,
+        iterations=1,
+        max_steps=10_000,
+        number_processes=1,
+        display_progress=False,
+    )
     assert len(rows) == 4
     for row in rows:
-        direct = RMFSModel(policy=row["policy"], seed=row["seed"], n_tasks=12, n_robots=3, block_rows=2,
-                           block_cols=3, n_stations=2).run()
+        direct = RMFSModel(
+            policy=row["policy"],
+            seed=row["seed"],
+            n_tasks=12,
+            n_robots=3,
+            block_rows=2,
+            block_cols=3,
+            n_stations=2,
+        ).run()
         assert row["complete"] and row["makespan_s"] == direct["makespan_s"]
         assert row["completed_tasks"] == direct["completed_tasks"]
 
@@ -159,3 +199,14 @@ def test_shelf_affinity_merges_lines_into_fewer_trips() -> None:
     s = m.run()
     assert s["complete"] and s["n_tasks"] < s["n_order_lines"]
     assert any(len(t.lines) > 1 for t in m.tasks.values())
+
+
+def test_every_policy_gets_the_same_orders_for_a_seed() -> None:
+    # Paired comparisons: the orders come from their own stream of the seed, whatever a policy draws.
+    def orders(policy: str) -> list[tuple[int, int, int]]:
+        m = RMFSModel(policy=policy, seed=7, n_tasks=40)
+        m.run()
+        assert m.summary()["n_tasks"] == 40
+        return [(t.shelf, t.station, t.items) for t in m.tasks.values()]
+
+    assert orders("random") == orders("greedy") == orders("market")

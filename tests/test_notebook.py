@@ -24,7 +24,10 @@ def _ensure_kernel() -> None:
     try:
         spec = KernelSpecManager().get_kernel_spec(KERNEL)
         argv0 = spec.argv[0]
-        if argv0 in ("python", "python3", sys.executable) or Path(argv0).resolve() == Path(sys.executable).resolve():
+        if (
+            argv0 in ("python", "python3", sys.executable)
+            or Path(argv0).resolve() == Path(sys.executable).resolve()
+        ):
             return
     except NoSuchKernel:
         pass

@@ -48,7 +48,9 @@ POLICIES = registered_policies()
 MAX_DENSITY = 0.3  # robots per free cell
 MAX_INVALID_SHARE = 0.1  # of generated scenarios whose layout cannot be built
 
-_PHASES = tuple(Phase) if os.environ.get("RMFS_TRAFFIC_SHRINK") else (Phase.explicit, Phase.reuse, Phase.generate)
+_PHASES = (
+    tuple(Phase) if os.environ.get("RMFS_TRAFFIC_SHRINK") else (Phase.explicit, Phase.reuse, Phase.generate)
+)
 PROPERTY_SETTINGS = settings(
     max_examples=30,
     deadline=None,
@@ -89,7 +91,9 @@ def _check_tick(model: RMFSModel, tick: int, prev: list[int] | None, cur: list[i
                 continue
             (ax, ay), (bx, by) = xy(a), xy(b)
             if abs(ax - bx) + abs(ay - by) > 1:
-                problems.append(f"robot {robots[i].unique_id} jumped from {_where(model, a)} to {_where(model, b)}")
+                problems.append(
+                    f"robot {robots[i].unique_id} jumped from {_where(model, a)} to {_where(model, b)}"
+                )
             j = was_at.get(b)
             if j is not None and j > i and cur[j] == a:
                 problems.append(
@@ -98,7 +102,9 @@ def _check_tick(model: RMFSModel, tick: int, prev: list[int] | None, cur: list[i
                 )
     for r in robots:
         if not 0.0 <= float(r.battery) <= 100.0:
-            problems.append(f"robot {r.unique_id} battery {r.battery!r} % outside [0, 100] at {_where(model, int(r.c))}")
+            problems.append(
+                f"robot {r.unique_id} battery {r.battery!r} % outside [0, 100] at {_where(model, int(r.c))}"
+            )
     if problems:
         shown = "; ".join(problems[:10]) + (f"; ... ({len(problems)} in all)" if len(problems) > 10 else "")
         raise AssertionError(f"tick {tick}: {shown}")
@@ -107,7 +113,8 @@ def _check_tick(model: RMFSModel, tick: int, prev: list[int] | None, cur: list[i
 def run_observed(
     model: RMFSModel, max_ticks: int | None = None, trace: list[tuple[int, ...]] | None = None
 ) -> dict[str, Any]:
-    """Step ``model`` while it runs (at most ``max_ticks``), checking the physics from outside after every tick.
+    """Step ``model`` while it runs (at most ``max_ticks``), checking the physics from outside after every
+    tick.
 
     Args:
         model: A fresh model.
@@ -137,8 +144,20 @@ def run_observed(
 
 def assert_complete(summary: dict[str, Any], params: dict[str, Any]) -> None:
     """The run finished its cycle cleanly: complete, no violation, no livelock, every order line done."""
-    brief = {k: summary.get(k) for k in ("complete", "ticks", "open_tasks", "open_orders", "invariant_violations",
-                                         "livelocks", "deadlocks", "makespan_s", "lower_bound_s")}
+    brief = {
+        k: summary.get(k)
+        for k in (
+            "complete",
+            "ticks",
+            "open_tasks",
+            "open_orders",
+            "invariant_violations",
+            "livelocks",
+            "deadlocks",
+            "makespan_s",
+            "lower_bound_s",
+        )
+    }
     where = f"scenario {params}: {brief}"
     assert summary["complete"] is True, f"cycle not complete, {where}"
     assert summary["invariant_violations"] == 0, f"invariant violations, {where}"
@@ -266,14 +285,21 @@ def test_random_scenarios_complete_under_observation(policy: str, faults: bool) 
     check()
     total = counts["valid"] + counts["invalid"]
     assert counts["valid"] > 0
-    assert counts["invalid"] <= MAX_INVALID_SHARE * total, f"{counts['invalid']} of {total} layouts could not be built"
+    assert counts["invalid"] <= MAX_INVALID_SHARE * total, (
+        f"{counts['invalid']} of {total} layouts could not be built"
+    )
 
 
 # ----------------------------------------------------------------------------- the traffic issue
 REGRESSIONS = {
     "hungarian_40_robots_300_tasks": {"policy": "hungarian", "seed": 1, "n_robots": 40, "n_tasks": 300},
     "6x6_blocks_3_stations_40_robots": {
-        "seed": 21, "n_robots": 40, "n_tasks": 200, "block_rows": 6, "block_cols": 6, "n_stations": 3,
+        "seed": 21,
+        "n_robots": 40,
+        "n_tasks": 200,
+        "block_rows": 6,
+        "block_cols": 6,
+        "n_stations": 3,
     },
     "one_station": {"seed": 4, "n_stations": 1},
     "market_livelock_16152s": {"policy": "market", "seed": 101, "n_tasks": 60},  # ~700 s is normal
@@ -296,8 +322,13 @@ def test_traffic_issue_scenarios(params: dict[str, Any]) -> None:
 def test_robot_faults_arrive_at_a_constant_rate() -> None:
     rate, n_robots, repair_s, hours = 20.0, 30, 5.0, 3
     model = RMFSModel(
-        seed=3, n_robots=n_robots, n_tasks=3000, arrival="poisson", arrival_rate_per_h=300.0,
-        max_ticks=hours * 3600 + 10, **{"faults.robot_rate_per_h": rate, "faults.robot_repair_s": repair_s},
+        seed=3,
+        n_robots=n_robots,
+        n_tasks=3000,
+        arrival="poisson",
+        arrival_rate_per_h=300.0,
+        max_ticks=hours * 3600 + 10,
+        **{"faults.robot_rate_per_h": rate, "faults.robot_repair_s": repair_s},
     )
     per_hour: Counter[int] = Counter()
     tick_s = model.config.tick_s
@@ -328,8 +359,15 @@ def test_robot_faults_arrive_at_a_constant_rate() -> None:
 # ----------------------------------------------------------------------------------- determinism
 def test_same_seed_same_position_trace() -> None:
     params = {
-        "policy": "random", "seed": 11, "n_robots": 30, "n_tasks": 30, "block_rows": 2, "block_cols": 3,
-        "n_stations": 2, "faults.robot_rate_per_h": 2.0, "faults.robot_repair_s": 60.0,
+        "policy": "random",
+        "seed": 11,
+        "n_robots": 30,
+        "n_tasks": 30,
+        "block_rows": 2,
+        "block_cols": 3,
+        "n_stations": 2,
+        "faults.robot_rate_per_h": 2.0,
+        "faults.robot_repair_s": 60.0,
     }
     digests, summaries = [], []
     for _ in range(2):

@@ -1,4 +1,6 @@
-"""Tests for the training loop: CSV, plots, checkpoints, resume determinism, incompatibility, use in the model."""
+"""Tests for the training loop: CSV, plots, checkpoints, resume determinism, incompatibility, use in the
+model.
+"""
 
 from __future__ import annotations
 
@@ -108,7 +110,9 @@ def test_checkpoint_runs_as_policy_in_the_model(tmp_path):
     model.close()
 
 
-@pytest.mark.parametrize(("algo", "file"), [("improved_dqn", "improved_dqn_paper.pt"), ("dqn", "dqn_paper.pt")])
+@pytest.mark.parametrize(
+    ("algo", "file"), [("improved_dqn", "improved_dqn_paper.pt"), ("dqn", "dqn_paper.pt")]
+)
 def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
     assert (PRETRAINED_DIR / file).is_file(), f"the package must ship {file}"
     model = RMFSModel(policy=algo, seed=1, **TINY)

@@ -62,9 +62,16 @@ BUSY_STATES = frozenset(
     }
 )
 _MOVING = frozenset(
-    {RobotState.TO_SHELF, RobotState.CARRYING, RobotState.RETURNING, RobotState.TO_CHARGER, RobotState.PARKING}
+    {
+        RobotState.TO_SHELF,
+        RobotState.CARRYING,
+        RobotState.RETURNING,
+        RobotState.TO_CHARGER,
+        RobotState.PARKING,
+    }
 )
-#: States in which a robot may break down (driving or idle; not while it works at a shelf, station or charger).
+#: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
+#: charger).
 _BREAKABLE = _MOVING | {RobotState.IDLE}
 
 
@@ -153,7 +160,10 @@ class RobotAgent(CellAgent):
         self._set_state(RobotState.IDLE)
 
     def moved_to(self, cell: int) -> None:
-        """The environment agent moved this robot one cell (it pays the energy, and arrives if that is its goal)."""
+        """The environment agent moved this robot one cell.
+
+        It pays the energy, and arrives if that is its goal.
+        """
         self.c = cell
         self.cell = self.model.cells[cell]
         self.distance += 1
@@ -200,7 +210,9 @@ class RobotAgent(CellAgent):
             charger = model.chargers[self.charger]
             model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.idx)
         elif topic is Topic.CHARGER_DOWN and self.state in (
-            RobotState.TO_CHARGER, RobotState.CHARGE_QUEUE, RobotState.CHARGING
+            RobotState.TO_CHARGER,
+            RobotState.CHARGE_QUEUE,
+            RobotState.CHARGING,
         ):  # its charger went out of service: find another one
             self.charger = -1
             if self.battery >= model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
@@ -308,8 +320,11 @@ class RobotAgent(CellAgent):
         if st is RobotState.LIFTING:
             self.shelf = self.task.shelf
             model.bus.publish(
-                Topic.SHELF_PICKED_UP, self.unique_id, model.shelves[self.shelf].unique_id,
-                task=self.task.id, shelf=self.shelf,
+                Topic.SHELF_PICKED_UP,
+                self.unique_id,
+                model.shelves[self.shelf].unique_id,
+                task=self.task.id,
+                shelf=self.shelf,
             )
             self.task.mark(TaskState.CARRYING, model.time_s)
             self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
@@ -317,7 +332,11 @@ class RobotAgent(CellAgent):
             shelf = self.shelf
             self.shelf = -1
             model.bus.publish(
-                Topic.SHELF_RETURNED, self.unique_id, model.shelves[shelf].unique_id, task=self.task.id, shelf=shelf
+                Topic.SHELF_RETURNED,
+                self.unique_id,
+                model.shelves[shelf].unique_id,
+                task=self.task.id,
+                shelf=shelf,
             )
             self._publish_completed(handover=False)
             self.task = None
@@ -333,13 +352,21 @@ class RobotAgent(CellAgent):
                 self._go(self.goal, resume)
 
     def _fault(self) -> None:
-        """Break down where it stands; a task whose shelf it has not lifted yet goes back to be re-allocated."""
+        """Break down where it stands.
+
+        A task whose shelf it has not lifted yet goes back to be re-allocated.
+        """
         model = self.model
         self.faults += 1
         resume = self.state
         if self.state is RobotState.TO_SHELF:
-            model.bus.publish(Topic.TASK_RELEASED, self.unique_id, model.picking.unique_id, task=self.task.id,
-                              robot=self.idx)
+            model.bus.publish(
+                Topic.TASK_RELEASED,
+                self.unique_id,
+                model.picking.unique_id,
+                task=self.task.id,
+                robot=self.idx,
+            )
             self.task = None
             resume = None
         elif self.state is RobotState.PARKING or self.state is RobotState.IDLE:
@@ -412,7 +439,9 @@ class _Facility(FixedAgent):
         up = not any(a <= t < b for a, b in self._windows)
         if up != self.in_service:
             self.in_service = up
-            self.model.bus.publish(self._up_topic if up else self._down_topic, self.unique_id, index=self.index)
+            self.model.bus.publish(
+                self._up_topic if up else self._down_topic, self.unique_id, index=self.index
+            )
 
 
 class PickingStationAgent(_Facility):
@@ -427,7 +456,9 @@ class PickingStationAgent(_Facility):
     _up_topic = Topic.STATION_OPENED
 
     def __init__(self, model: RMFSModel, index: int, cell: int) -> None:
-        spans = [(w.start_s, w.duration_s) for w in model.config.faults.station_closures if w.station == index]
+        spans = [
+            (w.start_s, w.duration_s) for w in model.config.faults.station_closures if w.station == index
+        ]
         super().__init__(model, index, cell, spans)
         self.current: tuple[int, int, int] | None = None  # (robot unique id, ticks left, task id)
         self.queue: deque[tuple[int, int]] = deque()  # (robot unique id, task id) arrived, waiting
@@ -466,7 +497,10 @@ class PickingStationAgent(_Facility):
 
     @property
     def queue_length(self) -> int:
-        """Robots assigned to this station's tasks that have not been picked yet (the current one included)."""
+        """Robots assigned to this station's tasks that have not been picked yet.
+
+        The current one is included.
+        """
         return int(self.model.info.station_bound[self.index])
 
     def __repr__(self) -> str:
@@ -477,7 +511,10 @@ class PickingStationAgent(_Facility):
 
 
 class ChargingStationAgent(_Facility):
-    """A charger with one bay and a queue lane in front of it; out of service in ``faults.charger_outages``."""
+    """A charger with one bay and a queue lane in front of it.
+
+    It is out of service in ``faults.charger_outages``.
+    """
 
     _down_topic = Topic.CHARGER_DOWN
     _up_topic = Topic.CHARGER_UP
@@ -516,5 +553,7 @@ class ChargingStationAgent(_Facility):
             self.busy_ticks += 1
 
     def __repr__(self) -> str:
-        return (f"ChargingStation({self.index}, charging={self.charging}, queue={list(self.queue)}, "
-                f"in_service={self.in_service})")
+        return (
+            f"ChargingStation({self.index}, charging={self.charging}, queue={list(self.queue)}, "
+            f"in_service={self.in_service})"
+        )

@@ -47,7 +47,9 @@ class OrderProcessingAgent(Agent):
     def __init__(self, model: RMFSModel) -> None:
         super().__init__(model)
         cfg = model.config
-        rng = model.rng
+        # Orders have their own random stream, drawn from the model's seed here, before any policy draws:
+        # the same seed gives the same orders whatever the policy does with model.rng (paired comparisons).
+        self.order_rng = rng = np.random.default_rng(int(model.rng.integers(2**63)))
         n_shelves = model.layout.n_shelves
         if n_shelves == 0:
             raise ValueError("layout: the warehouse has no shelf")
@@ -71,20 +73,24 @@ class OrderProcessingAgent(Agent):
         model.bus.subscribe(Topic.TASK_REROUTED, self._on_rerouted)
 
     def _interarrival(self) -> float:
-        return float(self.model.rng.exponential(3600.0 / self.model.config.orders.arrival_rate_per_h))
+        return float(self.order_rng.exponential(3600.0 / self.model.config.orders.arrival_rate_per_h))
 
     def _n_lines(self) -> int:
         oc = self.model.config.orders
-        return int(self.model.rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1))
+        return int(self.order_rng.integers(oc.lines_per_order_min, oc.lines_per_order_max + 1))
 
     def _order(self, oid: int, n_lines: int, arrival_s: float) -> Order:
         """One order of ``n_lines`` random SKUs arriving at ``arrival_s``."""
         oc = self.model.config.orders
-        rng = self.model.rng
+        rng = self.order_rng
         skus = rng.choice(self._n_skus, size=n_lines, replace=n_lines > self._n_skus, p=self._sku_p)
         lines = [
-            OrderLine(oid, int(s), int(rng.integers(oc.items_per_line_min, oc.items_per_line_max + 1)),
-                      int(self.sku_shelf[s]))
+            OrderLine(
+                oid,
+                int(s),
+                int(rng.integers(oc.items_per_line_min, oc.items_per_line_max + 1)),
+                int(self.sku_shelf[s]),
+            )
             for s in skus
         ]
         return Order(oid, lines, arrival_s)
@@ -112,7 +118,10 @@ class OrderProcessingAgent(Agent):
                 left -= n
 
     def _release(self, order: Order, task_limit: int | None) -> None:
-        """An order arrives: batch it to a station, keep the lines that fit ``task_limit``, make their tasks."""
+        """An order arrives: batch it to a station and make its tasks.
+
+        Only the lines that fit ``task_limit`` are kept.
+        """
         model = self.model
         order.station = self._batch(order)
         merge = model.config.orders.merge_lines
@@ -121,7 +130,9 @@ class OrderProcessingAgent(Agent):
             key = (line.shelf, order.station)
             task = self._open_key.get(key)
             can_merge = merge and (task_limit is None or merged < task_limit)  # at most n_tasks merged lines
-            joins = can_merge and (key in new_keys or (task is not None and task.id in model.picking.open_tasks))
+            joins = can_merge and (
+                key in new_keys or (task is not None and task.id in model.picking.open_tasks)
+            )
             if joins:
                 merged += 1
             else:
@@ -180,20 +191,41 @@ class OrderProcessingAgent(Agent):
         self._tasks_made += 1
         self.station_load_s[station] += cfg.stations.pick_setup_s
         tid = len(model.info.tasks)
-        revenue = float(model.rng.uniform(cfg.orders.revenue_min, cfg.orders.revenue_max))
+        revenue = float(self.order_rng.uniform(cfg.orders.revenue_min, cfg.orders.revenue_max))
         shelf_cell = int(model.layout.shelf_cells[line.shelf])
         layout = model.layout
         station_cell = layout.station_cells[station]
         carry = layout.distance(shelf_cell, station_cell, True)
         back = layout.distance(station_cell, shelf_cell, True)
-        reserve = cfg.energy.move_pct * min(layout.distance(shelf_cell, c, False) for c in layout.charger_cells)
-        task = Task(tid, line.shelf, station, [line], revenue, model.time_s, carry_cells=carry, return_cells=back,
-                    reserve=reserve)
+        reserve = cfg.energy.move_pct * min(
+            layout.distance(shelf_cell, c, False) for c in layout.charger_cells
+        )
+        task = Task(
+            tid,
+            line.shelf,
+            station,
+            [line],
+            revenue,
+            model.time_s,
+            carry_cells=carry,
+            return_cells=back,
+            reserve=reserve,
+        )
         task.mark(task.state, model.time_s)
         model.info.tasks[tid] = task
         self._open_key[key] = task
-        model.bus.publish(Topic.TASK_CREATED, self.unique_id, model.picking.unique_id, task=tid, order=order.id,
-                          shelf=line.shelf, station=station)
+        model.bus.publish(
+            Topic.TASK_CREATED,
+            self.unique_id,
+            model.picking.unique_id,
+            task=tid,
+            order=order.id,
+            shelf=line.shelf,
+            station=station,
+        )
 
     def __repr__(self) -> str:
-        return f"OrderProcessing(orders={len(self.orders)}, tasks={self._tasks_made}/{self.model.config.orders.n_tasks})"
+        return (
+            f"OrderProcessing(orders={len(self.orders)}, "
+            f"tasks={self._tasks_made}/{self.model.config.orders.n_tasks})"
+        )

@@ -86,11 +86,16 @@ class InformationManagementAgent(Agent):
         return np.flatnonzero(mask)
 
     def choose_charger(self, robot: RobotAgent) -> int:
-        """The charger with the least (drive + queue) time for ``robot``; -1 if every charger is out of service."""
+        """The charger with the least (drive + queue) time for ``robot``.
+
+        Returns -1 if every charger is out of service.
+        """
         model = self.model
         best, best_cost = -1, float("inf")
         expected = 100.0 / model.config.energy.charge_pct_per_s
-        bound = np.bincount([r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers))
+        bound = np.bincount(
+            [r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers)
+        )
         for j, ch in enumerate(model.chargers):
             if not ch.in_service:
                 continue
@@ -254,8 +259,11 @@ class EnvironmentAgent(Agent):
             self.livelocks += 1
             self.planner.priority[report.robot] += 1e9  # resolved: it becomes the robot everyone yields to
             model.bus.publish(
-                Topic.LIVELOCK, self.unique_id, robots=[robots[r].idx for r, _ in report.chain],
-                cells=[model.layout.xy(c) for _, c in report.chain], goal=model.layout.xy(report.goal),
+                Topic.LIVELOCK,
+                self.unique_id,
+                robots=[robots[r].idx for r, _ in report.chain],
+                cells=[model.layout.xy(c) for _, c in report.chain],
+                goal=model.layout.xy(report.goal),
                 since_step=report.since_tick,
             )
 
@@ -382,7 +390,13 @@ class PickingAgent(Agent):
             return  # nowhere to go: the tasks wait for a station to open
         picking_now = model.stations[closed].current
         layout = model.layout
-        before_pick = (TaskState.OPEN, TaskState.ASSIGNED, TaskState.TO_SHELF, TaskState.CARRYING, TaskState.AT_STATION)
+        before_pick = (
+            TaskState.OPEN,
+            TaskState.ASSIGNED,
+            TaskState.TO_SHELF,
+            TaskState.CARRYING,
+            TaskState.AT_STATION,
+        )
         for task in model.info.tasks.values():
             if task.station != closed or task.state not in before_pick:
                 continue
@@ -400,7 +414,9 @@ class PickingAgent(Agent):
             self._row(task)
             self.rerouted += 1
             robot = task.robot if task.robot >= 0 else None  # the robot's mailbox
-            model.bus.publish(Topic.TASK_REROUTED, self.unique_id, robot, task=task.id, station=new, closed=closed)
+            model.bus.publish(
+                Topic.TASK_REROUTED, self.unique_id, robot, task=task.id, station=new, closed=closed
+            )
 
     def has_open_task_on_shelf(self, shelf: int) -> bool:
         """Whether an unassigned task needs ``shelf`` (a robot holding it may chain that task)."""
@@ -447,7 +463,9 @@ class PickingAgent(Agent):
         pick_s = table["pick_s"][ids]
         # Travel of an unloaded robot to each task's shelf (Manhattan is exact without walls).
         if layout.has_walls:
-            to_shelf = np.stack([layout.field(int(c), False)[pos] for c in shelf_cell], axis=1).astype(np.float64)
+            to_shelf = np.stack([layout.field(int(c), False)[pos] for c in shelf_cell], axis=1).astype(
+                np.float64
+            )
         else:
             to_shelf = layout.manhattan(pos[:, None], shelf_cell[None, :]).astype(np.float64)
         carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
@@ -462,7 +480,11 @@ class PickingAgent(Agent):
                 carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
         feasible = np.where(holding[:, None] >= 0, same, ~busy[None, :])
         tick = cfg.tick_s
-        travel = (to_shelf + carry_m + back) * tick + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s) + pick_s
+        travel = (
+            (to_shelf + carry_m + back) * tick
+            + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s)
+            + pick_s
+        )
         e = cfg.energy
         energy = to_shelf * e.move_pct + (carry_m + back) * e.move_loaded_pct + lifts * e.lift_pct
         # Eq. 4: B_i >= G_k, with a margin for detours and the reserve to reach a charger afterwards
@@ -546,7 +568,12 @@ class PickingAgent(Agent):
         step = model.steps
         for i in range(ctx.n_robots):
             offered = np.flatnonzero(ctx.feasible[i])
-            bus.publish(Topic.TASK_OFFERED, self.unique_id, int(ctx.robot_ids[i]), tasks=ctx.task_ids[offered].tolist())
+            bus.publish(
+                Topic.TASK_OFFERED,
+                self.unique_id,
+                int(ctx.robot_ids[i]),
+                tasks=ctx.task_ids[offered].tolist(),
+            )
         for i, k in assigned:
             task = self.open_tasks.pop(int(ctx.task_ids[k]))
             self._open_by_shelf[task.shelf].discard(task.id)
@@ -559,7 +586,9 @@ class PickingAgent(Agent):
             task.energy = float(ctx.energy[i, k])
             task.mark(TaskState.ASSIGNED, model.time_s)
             bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
-            bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.info["rows"][i]))
+            bus.publish(
+                Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.info["rows"][i])
+            )
         accepted_rows = {i for i, _ in assigned}
         for i in range(ctx.n_robots):
             if i not in accepted_rows:
@@ -583,6 +612,7 @@ class PickingAgent(Agent):
 
     def __repr__(self) -> str:
         return (
-            f"PickingAgent(policy={getattr(self.policy, 'name', self.policy)!r}, open={len(self.open_tasks)}, "
+            f"PickingAgent(policy={getattr(self.policy, 'name', self.policy)!r}, "
+            f"open={len(self.open_tasks)}, "
             f"epochs={self.epochs}, completed={self.completed}, conflicts={self.conflicts})"
         )
