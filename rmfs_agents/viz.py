@@ -126,7 +126,10 @@ def viz_main(argv: Sequence[str] | None = None) -> int:
     env.setdefault("SOLARA_ASSETS_PROXY", "True")  # serve JS from the local CDN cache (offline)
     env.setdefault("SOLARA_TELEMETRY_MIXPANEL_ENABLE", "False")
     print(f"serving the RMFS app at http://{args.host}:{args.port}/ (Ctrl-C stops)", file=sys.stderr)
-    try:
+    sys.stderr.flush()
+    if hasattr(os, "execvpe"):  # become the server: stopping or killing `rmfs viz` stops it, nothing is left
+        os.execvpe(cmd[0], cmd, env)
+    try:  # pragma: no cover - platforms without exec
         return subprocess.call(cmd, env=env)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # pragma: no cover
         return 130

@@ -118,3 +118,39 @@ def test_messages_name_robots_by_row_even_when_ids_overlap_rows() -> None:
     assert {Topic.TASK_ASSIGNED, Topic.ARRIVED_AT_STATION, Topic.TASK_COMPLETED} <= checked
     html = bus_html(model, limit=50)
     assert not re.search(r"(?:: |-&gt; )\d", html), html[:1000]
+
+
+def test_stopping_rmfs_viz_stops_its_server() -> None:
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    with socket.socket() as s:  # a free port on the loopback
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+
+    def serving() -> bool:
+        with socket.socket() as s:
+            s.settimeout(1)
+            return s.connect_ex(("127.0.0.1", port)) == 0
+
+    rmfs = Path(sys.executable).with_name("rmfs")
+    proc = subprocess.Popen([str(rmfs), "viz", "--port", str(port)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while not serving():
+            assert proc.poll() is None and time.monotonic() < deadline, "rmfs viz did not start serving"
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while serving() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert not serving(), "the app server outlived rmfs viz"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
