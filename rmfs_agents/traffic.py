@@ -243,17 +243,23 @@ class TrafficPlanner:
         cands = self._candidates(i, c, pushed)
         v0 = cands[0]
         k = occ[v0]
+        follower = NOBODY
         if k != NOBODY and k != i and nxt[k] == NOBODY and v0 != c:
             if self._cornered(k, c):
                 # Its best cell holds a robot whose only way out is through this robot's cell (a dead end,
                 # e.g. a loaded robot under the shelf it just lifted): step aside first, never wait there.
                 cands = [v for v in cands[1:] if v != c] + [c]
             elif (
-                not self.parking[k] and pos[k] != self.goal[k] and self._candidates(k, pos[k], False)[0] == c
+                not pushed
+                and not self.parking[k]
+                and pos[k] != self.goal[k]
+                and self._candidates(k, pos[k], False)[0] == c
             ):
-                # Head to head: the robot in its best cell wants this one. Step aside if it can, so that
-                # the other follows into the freed cell in the same tick; else push it, else wait.
+                # Head to head: the robot in its best cell wants this one. Step aside if it can, and the
+                # other moves into the freed cell in the same tick (reserved for it at once, so that no
+                # third robot takes it); else push it, else wait.
                 cands = [v for v in cands[1:] if v != c] + [v0, c]
+                follower = k
         for v in cands:
             if res[v] != NOBODY:
                 continue
@@ -264,6 +270,9 @@ class TrafficPlanner:
             res[v] = i
             if k != NOBODY and k != i and nxt[k] == NOBODY and not self._pibt(k, True):
                 continue  # k could not make room: backtrack to the next choice
+            if follower != NOBODY and v != v0 and v != c and nxt[follower] == NOBODY and res[c] == NOBODY:
+                nxt[follower] = c
+                res[c] = follower
             return True
         nxt[i] = c
         res[c] = i
