@@ -5,9 +5,8 @@ The planner is PIBT, *priority inheritance with backtracking* (Okumura et al., "
 inheritance with backtracking for iterative multi-agent path finding", AIJ 2022), run once per
 tick as in its lifelong form:
 
-* each robot that is not at its goal gains one unit of priority per tick (not while the cell it must
-  enter at its goal is taken: it could not move on anyway, and robots leaving through the crowd must
-  not starve behind it) and drops back to its small, unique base value when it reaches the goal;
+* each robot that is not at its goal gains one unit of priority per tick and drops back to its
+  small, unique base value when it reaches the goal;
 * in order of priority, a robot takes the free neighbouring cell (or its own) that is closest to
   its goal; if another robot stands there and has not moved yet, that robot *inherits* the
   priority and must move away first (recursively); if it cannot, the first robot *backtracks* to
@@ -155,16 +154,15 @@ class TrafficPlanner:
         """
         self._tick += 1
         pos, goal, busy, parking = self.pos, self.goal, self.busy, self.parking
-        nxt, res, occ, entry = self._next, self._reserved, self.occupant, self._entry
+        nxt, res = self._next, self._reserved
         seeking = []
         for i in range(self.n):
             if busy[i]:
                 nxt[i] = pos[i]
                 res[pos[i]] = i
             elif pos[i] != goal[i]:
-                e = entry[i]
-                if not parking[i] and occ[e] in (NOBODY, i):
-                    self.priority[i] += 1.0  # (a robot whose way in is taken waits its turn: no gain)
+                if not parking[i]:
+                    self.priority[i] += 1.0
                 seeking.append(i)
         prio = self.priority
         urgent = self._urgent
@@ -174,6 +172,7 @@ class TrafficPlanner:
             if nxt[i] == NOBODY:
                 pibt(i, False)
         moved = []
+        occ = self.occupant
         for i in range(self.n):  # robots nobody pushed stay; then apply (vacate first, then occupy)
             v = nxt[i]
             c = pos[i]
