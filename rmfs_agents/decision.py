@@ -136,8 +136,9 @@ class DecisionRecord:
         return float(self.rewards.sum())
 
     def __repr__(self) -> str:
+        rows = self.context.info.get("rows")  # registry rows: robots are R0..R(N-1) in every face
         pairs = ", ".join(
-            f"robot {int(self.context.robot_ids[i])} <- task {int(self.context.task_ids[k])}"
+            f"R{int(rows[i]) if rows is not None else i} <- task {int(self.context.task_ids[k])}"
             for i, k in self.assigned
         )
         return (
