@@ -71,6 +71,10 @@ class _Strict(BaseModel):
         return schema
 
 
+#: The largest grid a scenario may build: about 200 x 200 blocks of 2 x 4 shelves (10 s, 0.6 GB here).
+MAX_CELLS = 1_000_000
+
+
 class LayoutConfig(_Strict):
     """Block layout (Fig. 4): shelf blocks separated by aisles, stations on the top edge."""
 
@@ -99,6 +103,30 @@ class LayoutConfig(_Strict):
         "'R' robot, '#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.layout); unset: the "
         "block generator.",
     )
+
+    def grid_size(self) -> tuple[int, int]:
+        """``(width, height)`` in cells of the generated block layout."""
+        cols, rows, aisle = self.block_cols, self.block_rows, self.aisle_width
+        width = self.margin_left + cols * self.block_width + (cols - 1) * aisle + self.margin_right
+        height = self.margin_bottom + rows * self.block_depth + (rows - 1) * aisle + self.margin_top
+        return width, height
+
+    @model_validator(mode="after")
+    def _bounded(self) -> LayoutConfig:
+        if self.ascii_map is not None:
+            lines = self.ascii_map.splitlines()
+            cells = len(lines) * max((len(ln) for ln in lines), default=0)
+            what = "layout.ascii_map"
+        else:
+            width, height = self.grid_size()
+            cells = width * height
+            what = f"layout.block_rows = {self.block_rows}, block_cols = {self.block_cols} ({width}x{height})"
+        if cells > MAX_CELLS:
+            raise ValueError(
+                f"{what}: a grid of {cells:,} cells; at most {MAX_CELLS:,} (building and routing a larger "
+                "one takes minutes and GBs; real sites have up to about 100,000 storage locations)"
+            )
+        return self
 
 
 class FleetConfig(_Strict):

@@ -523,18 +523,7 @@ class Layout:
 # --------------------------------------------------------------------------------- generator
 def _block_grid(cfg: ScenarioConfig) -> np.ndarray:
     lc = cfg.layout
-    width = (
-        lc.margin_left
-        + lc.block_cols * lc.block_width
-        + (lc.block_cols - 1) * lc.aisle_width
-        + lc.margin_right
-    )
-    height = (
-        lc.margin_bottom
-        + lc.block_rows * lc.block_depth
-        + (lc.block_rows - 1) * lc.aisle_width
-        + lc.margin_top
-    )
+    width, height = lc.grid_size()
     kinds = np.full((height, width), FLOOR, dtype=np.int8)
     for j in range(lc.block_rows):
         y0 = lc.margin_bottom + j * (lc.block_depth + lc.aisle_width)

@@ -321,3 +321,10 @@ def test_flat_keys_help_lists_every_flat_name() -> None:
     assert max(len(line) for line in text.splitlines()) <= 110
     every = flat_keys_help(every=True)
     assert "energy.move_pct = 0.01" in every and "training.per_eps = 0.001" in every
+
+
+def test_a_grid_too_large_to_build_in_reasonable_time_is_refused_before_any_work() -> None:
+    with pytest.raises(ConfigError, match=r"block_rows = 500, block_cols = 500 .*at most 1,000,000"):
+        build_config(block_rows=500, block_cols=500)
+    width, height = build_config(block_rows=200, block_cols=200).layout.grid_size()
+    assert width * height <= 1_000_000
