@@ -236,7 +236,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     def progress(m) -> None:
         if bar is not None:
             if m.order_processing.all_released:
-                bar.total = len(m.tasks)  # merged order lines make fewer tasks than lines
+                bar.total = len(m.tasks)  # order bursts (faults.order_bursts) add tasks
             bar.set_description(f"t={m.time_s:.0f}s tasks")
             bar.n = m.picking.completed
             bar.refresh()

@@ -556,7 +556,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--tasks",
         type=_int_list,
         default=[60, 120, 180, 240, 300],
-        help="comma-separated order sizes (default 60,120,180,240,300)",
+        help="comma-separated tasks per cycle (orders.n_tasks; default 60,120,180,240,300)",
     )
     p.add_argument(
         "--seeds", type=positive_int, default=5, help="number of seeds per combination (default 5)"
