@@ -76,28 +76,13 @@ def test_station_balance_auctions_the_least_loaded_station_first():
     # and takes the only robot's first slot.
     first = np.array([[5.0, 6.0]])
     follow = np.array([[np.inf, 6.0], [5.0, np.inf]])
-    seqs = balanced_auction(
-        np.zeros(1),
-        first,
-        follow,
-        shelf=[0, 1],
-        station=[0, 1],
-        pick=[1.0, 1.0],
-        station_load=np.array([100.0, 0.0]),
-        initial=False,
-    )
-    assert seqs == [[1, 0]]
-    seqs = balanced_auction(
-        np.zeros(1),
-        first,
-        follow,
-        shelf=[0, 1],
-        station=[0, 1],
-        pick=[1.0, 1.0],
-        station_load=np.array([0.0, 100.0]),
-        initial=False,
-    )
-    assert seqs == [[0, 1]]
+
+    def auction(load: list[float]) -> list[list[int]]:
+        return balanced_auction(np.zeros(1), first, follow, shelf=[0, 1], station=[0, 1], pick=[1.0, 1.0],
+                                station_load=np.array(load), initial=False)
+
+    assert auction([100.0, 0.0]) == [[1, 0]]
+    assert auction([0.0, 100.0]) == [[0, 1]]
 
 
 def test_initial_stage_appends_correlated_tasks():
