@@ -28,6 +28,7 @@ from policies.base import registered_policies
 from rmfs_agents.config import ConfigError, build_config
 from rmfs_agents.layout import LayoutError, build_layout
 from rmfs_agents.model import RMFSModel
+from rmfs_agents.observe import physics_breaches
 
 MAX_TICKS = 20_000
 SAFETY: dict[str, Any] = {"max_ticks": MAX_TICKS, "traffic.stall_s": 3000}
@@ -98,38 +99,12 @@ def draw_scenario(rng: np.random.Generator, policies: list[str]) -> tuple[dict[s
 
 def _observe(model: RMFSModel, prev: list[int] | None, cur: list[int], breaches: dict[str, Any]) -> None:
     xy = model.layout.xy
-
-    def note(kind: str, what: str) -> None:
+    batteries = [r.battery for r in model.robots]
+    for kind, rows, cells in physics_breaches(prev, cur, batteries, model.layout.width):
         breaches["counts"][kind] = breaches["counts"].get(kind, 0) + 1
-        breaches["first"] = breaches["first"] or f"tick {model.steps}: {what}"
-
-    if len(set(cur)) < len(cur):
-        seen: dict[int, int] = {}
-        for i, c in enumerate(cur):
-            if c in seen:
-                note(
-                    "shared_cell",
-                    f"robots {model.robots[seen[c]].unique_id}, {model.robots[i].unique_id} share {xy(c)}",
-                )
-            seen[c] = i
-    if prev is not None:
-        was_at = {c: i for i, c in enumerate(prev)}
-        for i, (a, b) in enumerate(zip(prev, cur, strict=True)):
-            if a == b:
-                continue
-            (ax, ay), (bx, by) = xy(a), xy(b)
-            if abs(ax - bx) + abs(ay - by) > 1:
-                note("jump", f"robot {model.robots[i].unique_id} jumped from {xy(a)} to {xy(b)}")
-            j = was_at.get(b)
-            if j is not None and j > i and cur[j] == a:
-                note(
-                    "swap",
-                    f"robots {model.robots[i].unique_id}, {model.robots[j].unique_id} swapped {xy(a)}, "
-                    f"{xy(b)}",
-                )
-    for r in model.robots:
-        if not 0.0 <= float(r.battery) <= 100.0:
-            note("battery", f"robot {r.unique_id} battery {r.battery!r} %")
+        who = ", ".join(str(model.robots[i].unique_id) for i in rows)
+        where = [xy(c) for c in cells]
+        breaches["first"] = breaches["first"] or f"tick {model.steps}: {kind}: robots {who} at {where}"
 
 
 def run_scenario(job: tuple[int, dict[str, Any], float]) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from rmfs_agents.bus import Message, Topic
 from rmfs_agents.config import ConfigError, build_config
 from rmfs_agents.layout import LayoutError, build_layout
 from rmfs_agents.model import RMFSModel
+from rmfs_agents.observe import physics_breaches
 
 #: Safety limits: a broken planner fails fast instead of hanging the suite.
 MAX_TICKS = 20_000
@@ -75,36 +76,19 @@ def _where(model: RMFSModel, c: int) -> str:
 def _check_tick(model: RMFSModel, tick: int, prev: list[int] | None, cur: list[int]) -> None:
     """Every breach of the tick, in one message naming the tick, the robots and the cells."""
     robots = model.robots
-    xy = model.layout.xy
     problems: list[str] = []
-    by_cell: dict[int, list[int]] = {}
-    for i, c in enumerate(cur):
-        by_cell.setdefault(c, []).append(i)
-    for c, members in by_cell.items():
-        if len(members) > 1:
-            names = ", ".join(str(robots[i].unique_id) for i in members)
-            problems.append(f"robots {names} share {_where(model, c)}")
-    if prev is not None:
-        was_at = {c: i for i, c in enumerate(prev)}
-        for i, (a, b) in enumerate(zip(prev, cur, strict=True)):
-            if a == b:
-                continue
-            (ax, ay), (bx, by) = xy(a), xy(b)
-            if abs(ax - bx) + abs(ay - by) > 1:
-                problems.append(
-                    f"robot {robots[i].unique_id} jumped from {_where(model, a)} to {_where(model, b)}"
-                )
-            j = was_at.get(b)
-            if j is not None and j > i and cur[j] == a:
-                problems.append(
-                    f"robots {robots[i].unique_id} and {robots[j].unique_id} swapped {_where(model, a)} and "
-                    f"{_where(model, b)}"
-                )
-    for r in robots:
-        if not 0.0 <= float(r.battery) <= 100.0:
-            problems.append(
-                f"robot {r.unique_id} battery {r.battery!r} % outside [0, 100] at {_where(model, int(r.c))}"
-            )
+    batteries = [r.battery for r in robots]
+    for kind, rows, cells in physics_breaches(prev, cur, batteries, model.layout.width):
+        ids = [robots[i].unique_id for i in rows]
+        where = [_where(model, c) for c in cells]
+        if kind == "shared_cell":
+            problems.append(f"robots {', '.join(map(str, ids))} share {where[0]}")
+        elif kind == "jump":
+            problems.append(f"robot {ids[0]} jumped from {where[0]} to {where[1]}")
+        elif kind == "swap":
+            problems.append(f"robots {ids[0]} and {ids[1]} swapped {where[0]} and {where[1]}")
+        else:
+            problems.append(f"robot {ids[0]} battery {batteries[rows[0]]!r} % outside [0, 100] at {where[0]}")
     if problems:
         shown = "; ".join(problems[:10]) + (f"; ... ({len(problems)} in all)" if len(problems) > 10 else "")
         raise AssertionError(f"tick {tick}: {shown}")
