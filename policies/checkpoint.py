@@ -21,6 +21,10 @@ The payload is read with ``torch.load(weights_only=True)``: no code in a checkpo
 Format version 1 (the plain ``torch.save`` file of earlier versions) had no checksum; it is read only for
 the files whose SHA-256 is pinned in :data:`LEGACY_SHA256` (the shipped pretrained checkpoints). Any other
 version-1 file is refused; :func:`upgrade_legacy` rewrites one you trust in the current format.
+
+Settings renamed since a checkpoint was written (``training.epsilon_*``, now ``training.greedy_prob_*``; see
+:data:`rmfs_agents.config.RENAMED_KEYS`) are migrated on load by :func:`_rename_legacy_keys`; the file
+itself is left as it is.
 """
 
 from __future__ import annotations
@@ -217,9 +221,42 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         data = path.read_bytes()
     except OSError as exc:
         raise CheckpointError(f"{source} cannot be read: {exc.strerror}") from None
-    state = _decode(data, source)
+    state = _rename_legacy_keys(_decode(data, source))
     check_checkpoint(state, source)
     return state
+
+
+def _rename_legacy_keys(state: Any) -> Any:
+    """A checkpoint with the renamed training settings under their new names (old values kept).
+
+    Checkpoints written before the rename store ``training.epsilon_start``, ``epsilon_end`` and
+    ``epsilon_increment`` (in ``training`` and in ``scenario.training``); they become ``greedy_prob_start``,
+    ``greedy_prob_end`` and ``greedy_prob_increment`` (:data:`rmfs_agents.config.RENAMED_KEYS`). Anything
+    else, including a checkpoint that is not a mapping, is returned as it is for :func:`check_checkpoint`.
+
+    Args:
+        state: A decoded checkpoint.
+
+    Returns:
+        A shallow copy of ``state`` whose ``training`` mappings use the current names (``state`` itself
+        when it is not a mapping).
+    """
+    from rmfs_agents.config import RENAMED_KEYS
+
+    def renamed(training: Any) -> Any:
+        if not isinstance(training, dict) or not RENAMED_KEYS.keys() & training.keys():
+            return training
+        return {RENAMED_KEYS.get(k, k): v for k, v in training.items()}
+
+    if not isinstance(state, dict):
+        return state
+    out = dict(state)
+    if "training" in state:
+        out["training"] = renamed(state["training"])
+    scenario = state.get("scenario")
+    if isinstance(scenario, dict) and "training" in scenario:
+        out["scenario"] = {**scenario, "training": renamed(scenario["training"])}
+    return out
 
 
 def upgrade_legacy(path: str | Path, out: str | Path | None = None) -> Path:
@@ -236,7 +273,7 @@ def upgrade_legacy(path: str | Path, out: str | Path | None = None) -> Path:
         CheckpointError: The file is unreadable or fails the schema check.
     """
     source = f"checkpoint {str(path)!r}"
-    state = _torch_load(Path(path).read_bytes(), source)
+    state = _rename_legacy_keys(_torch_load(Path(path).read_bytes(), source))
     if isinstance(state, dict) and state.get("format_version") == 1:
         state = {**state, "format_version": FORMAT_VERSION}
     check_checkpoint(state, source)

@@ -13,11 +13,11 @@ ablations           True / False   False / True  ``--set training.utilitarian=fa
 
 **Acting.** One forward pass of the shared :class:`~policies.networks.QNetwork` over every (robot, task)
 observation of the epoch (:func:`rmfs_agents.mdp.observation`) gives ``Q(refuse)`` and ``Q(accept)``; the
-advantage ``A = Q(accept) - Q(refuse)`` is what both selections work on. Exploration follows the paper's
-epsilon, which is the *greedy* probability (0.7 rising by 1e-5 per decision epoch to 0.9995): each robot
-explores with probability ``1 - epsilon``. An exploring DQN robot picks uniformly among "refuse" and its
-feasible tasks; an exploring improved-DQN robot has its row of ``A`` replaced by noise, and the assignment
-is still solved, so exploration never breaks Eq. 2-4.
+advantage ``A = Q(accept) - Q(refuse)`` is what both selections work on. Exploration follows the greedy
+probability ``p`` (the probability of the greedy action, 0.7 rising by 1e-5 per decision epoch to 0.9995;
+``training.greedy_prob_*``): each robot explores with probability ``1 - p``. An exploring DQN robot picks
+uniformly among "refuse" and its feasible tasks; an exploring improved-DQN robot has its row of ``A``
+replaced by noise, and the assignment is still solved, so exploration never breaks Eq. 2-4.
 
 **Transitions** (see ``docs/learning.md``). For robot ``i`` in epoch ``t``: ``s`` is the observation of the
 pair it chose (the pair it accepted, or, when it refused everything, its refused pair with the largest
@@ -205,7 +205,7 @@ class DQNLearner(BasePolicy):
         scenario: The scenario dict the learner is trained on, recorded in checkpoints.
 
     Attributes:
-        steps: Decision epochs seen in training mode (drives epsilon).
+        steps: Decision epochs seen in training mode (drives the greedy probability).
         updates: Gradient steps taken.
         episodes: Episodes ended in training mode.
         losses: Losses of the gradient steps since the last :meth:`pop_losses`.
@@ -293,9 +293,9 @@ class DQNLearner(BasePolicy):
     # ------------------------------------------------------------------------------ acting
     @property
     def greedy_prob(self) -> float:
-        """The paper's epsilon: probability of the greedy action, rising linearly per decision epoch."""
+        """Probability of the greedy action, rising linearly per decision epoch (``greedy_prob_*``)."""
         t = self.training
-        return min(t.epsilon_end, t.epsilon_start + t.epsilon_increment * self.steps)
+        return min(t.greedy_prob_end, t.greedy_prob_start + t.greedy_prob_increment * self.steps)
 
     def q_matrices(self, ctx: DecisionContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations ``(R, T, D)`` and ``Q(refuse)``, ``Q(accept)`` ``(R, T)`` in one forward pass."""
@@ -308,7 +308,8 @@ class DQNLearner(BasePolicy):
 
         Args:
             ctx: The decision epoch.
-            explore: Epsilon-greedy exploration (training); False is greedy inference.
+            explore: Explore with probability ``1 - greedy_prob`` per robot (training); False is greedy
+                inference.
 
         Returns:
             The decision; ``scores`` is the advantage matrix, ``info`` holds ``q_accept``, ``q_refuse``,

@@ -3,8 +3,8 @@
 ``rmfs train --algo improved_dqn|dqn [--episodes N] [--seed S] [--config FILE] [--set key=value ...]
 --out DIR [--resume]`` (entry point :func:`train_main`; Python: :func:`train`) writes into ``DIR``:
 
-* ``history.csv``: one row per episode (episode, total revenue, mean loss, epsilon, makespan, conflicts,
-  wall seconds, ...), appended and flushed as the run goes;
+* ``history.csv``: one row per episode (episode, total revenue, mean loss, greedy probability, makespan,
+  conflicts, wall seconds, ...), appended and flushed as the run goes;
 * ``checkpoint.pt``: the full training state, written atomically (tmp file + ``os.replace``) every
   ``--checkpoint-every`` episodes and at the end: scenario config, observation schema, format version,
   a SHA-256 checksum, networks, optimizer, replay buffer, RNG states (numpy, torch, python) and the
@@ -66,7 +66,7 @@ CSV_FIELDS = (
     "episode",
     "total_revenue",
     "mean_loss",
-    "epsilon",
+    "greedy_prob",
     "makespan_s",
     "conflicts",
     "wall_s",
@@ -74,6 +74,8 @@ CSV_FIELDS = (
     "decision_epochs",
     "updates",
 )
+#: Columns of ``history.csv`` renamed since earlier versions, old -> new: a resumed run renames them.
+_RENAMED_COLUMNS = {"epsilon": "greedy_prob"}
 #: The lock file a training holds in its output folder.
 LOCK_NAME = ".rmfs-train.lock"
 #: Files of a run that a new training (one without a checkpoint to resume) would overwrite.
@@ -155,14 +157,18 @@ def _set_rng_states(states: dict[str, Any]) -> None:
 
 
 def _read_rows(csv_path: Path, upto: int) -> list[dict[str, str]]:
-    """The rows of ``history.csv`` for the episodes before ``upto``, checked (header, episode numbers)."""
+    """The rows of ``history.csv`` for the episodes before ``upto``, checked (header, episode numbers).
+
+    A file of an earlier version, with a renamed column (``epsilon``, now ``greedy_prob``), is read with the
+    current names; :func:`_write_rows` then rewrites it with them.
+    """
     if not csv_path.is_file():
         return []
     with open(csv_path, newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames is None:
             return []
-        if tuple(reader.fieldnames) != CSV_FIELDS:
+        if tuple(_RENAMED_COLUMNS.get(f, f) for f in reader.fieldnames) != CSV_FIELDS:
             raise UsageError(
                 f"{str(csv_path)!r} has the columns {reader.fieldnames}, not those of this version "
                 f"({', '.join(CSV_FIELDS)}); it is left as it is: move it away or use a new --out"
@@ -176,7 +182,7 @@ def _read_rows(csv_path: Path, upto: int) -> list[dict[str, str]]:
                     f"the file is left as it is: repair it or use a new --out"
                 )
             if int(episode) < upto:
-                rows.append(row)
+                rows.append({_RENAMED_COLUMNS.get(k, k): v for k, v in row.items()})
     return rows
 
 
@@ -326,7 +332,7 @@ def train(
         episodes: Total episodes of the run (a whole number >= 1).
         out_dir: Output folder (CSV, checkpoints, plots); locked while the training writes it.
         resume: Continue from ``out_dir/checkpoint.pt`` if it exists.
-        progress: Show a progress bar (episode, revenue, loss, epsilon, ETA).
+        progress: Show a progress bar (episode, revenue, loss, greedy probability, ETA).
         checkpoint_every: Episodes between checkpoints (the final one is always written).
         option: How to name ``out_dir`` in messages (the CLI passes ``"--out"``).
 
@@ -412,7 +418,7 @@ def _run(
                 "episode": episode,
                 "total_revenue": round(summary["total_revenue"], 6),
                 "mean_loss": round(float(np.mean(losses)), 8) if losses else "",
-                "epsilon": round(learner.greedy_prob, 6),
+                "greedy_prob": round(learner.greedy_prob, 6),
                 "makespan_s": summary["makespan_s"],
                 "conflicts": summary["conflicts"],
                 "wall_s": round(time.perf_counter() - t0, 4),
@@ -429,7 +435,7 @@ def _run(
                 bar.set_postfix(
                     revenue=f"{last['total_revenue']:.1f}",
                     loss=last["mean_loss"] or "-",
-                    eps=f"{last['epsilon']:.4f}",
+                    greedy_prob=f"{last['greedy_prob']:.4f}",
                     refresh=False,
                 )
                 bar.update(1)

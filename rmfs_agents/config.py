@@ -378,15 +378,16 @@ class TrainingConfig(_Strict):
 
     learning_rate: float = Field(1e-3, gt=0, le=1, description="Adam learning rate (per gradient step).")
     replay_size: int = Field(10_000, gt=0, le=10_000_000, description="Experience pool size D (transitions).")
-    epsilon_start: float = Field(
+    greedy_prob_start: float = Field(
         0.7,
         ge=0,
         le=1,
-        description="Initial greedy probability, the paper's 'exploration value' 0.7 (probability).",
+        description="Initial greedy probability: the probability of taking the greedy action (a robot "
+        "explores otherwise); the paper calls it epsilon, 'exploration value' 0.7 in Table 1 (probability).",
     )
-    epsilon_end: float = Field(0.9995, ge=0, le=1, description="Final greedy probability (probability).")
-    epsilon_increment: float = Field(
-        1e-5, ge=0, le=1, description="Greedy probability added per step (probability per step)."
+    greedy_prob_end: float = Field(0.9995, ge=0, le=1, description="Final greedy probability (probability).")
+    greedy_prob_increment: float = Field(
+        1e-5, ge=0, le=1, description="Greedy probability added per decision epoch (probability per step)."
     )
     gamma: float = Field(0.9, ge=0, le=1, description="Discount (attenuation) coefficient (dimensionless).")
     batch_size: int = Field(
@@ -671,6 +672,13 @@ def setting_paths(model: type[BaseModel] = ScenarioConfig, prefix: str = "") -> 
 
 
 _PATHS = setting_paths()
+#: Settings renamed since earlier versions, old name -> new name: a config or checkpoint with an old name is
+#: refused (configs, naming the new one) or migrated (checkpoints, :mod:`policies.checkpoint`).
+RENAMED_KEYS: dict[str, str] = {
+    "epsilon_start": "greedy_prob_start",
+    "epsilon_end": "greedy_prob_end",
+    "epsilon_increment": "greedy_prob_increment",
+}
 
 
 def did_you_mean(name: str, candidates: list[str] | tuple[str, ...] | set[str]) -> list[str]:
@@ -678,7 +686,8 @@ def did_you_mean(name: str, candidates: list[str] | tuple[str, ...] | set[str]) 
 
     A candidate whose last dotted part equals ``name``'s (``move_pct`` -> ``energy.move_pct``) comes first,
     then those similar to ``name`` both as a whole and in their last part (:class:`difflib.SequenceMatcher`
-    ratio >= 0.6, as :func:`difflib.get_close_matches`). A flat override name and its dotted path are one
+    ratio >= 0.6, as :func:`difflib.get_close_matches`). An old name of a renamed setting
+    (:data:`RENAMED_KEYS`) also puts its new name first. A flat override name and its dotted path are one
     setting: only the first of the two is kept.
 
     Args:
@@ -694,7 +703,8 @@ def did_you_mean(name: str, candidates: list[str] | tuple[str, ...] | set[str]) 
     def ratio(a: str, b: str) -> float:
         return difflib.SequenceMatcher(None, a, b).ratio()
 
-    same_leaf = [c for c in pool if c.rsplit(".", 1)[-1] == last]
+    renamed = RENAMED_KEYS.get(last)
+    same_leaf = [c for c in pool if c.rsplit(".", 1)[-1] in (last, renamed)]
     scored = [(ratio(name, c), c) for c in pool if ratio(last, c.rsplit(".", 1)[-1]) >= 0.6]
     close = [c for score, c in sorted(scored, key=lambda sc: -sc[0]) if score >= 0.6]
     found: list[str] = []

@@ -29,13 +29,8 @@ def test_defaults_are_the_papers_scenario() -> None:
     assert (cfg.orders.revenue_min, cfg.orders.revenue_max) == (1.0, 10.0)
     assert cfg.energy.threshold_pct == 15.0 and cfg.energy.n_chargers >= 2
     t = cfg.training
-    assert (t.learning_rate, t.replay_size, t.epsilon_start, t.epsilon_end, t.epsilon_increment) == (
-        1e-3,
-        10_000,
-        0.7,
-        0.9995,
-        1e-5,
-    )
+    assert (t.learning_rate, t.replay_size) == (1e-3, 10_000)
+    assert (t.greedy_prob_start, t.greedy_prob_end, t.greedy_prob_increment) == (0.7, 0.9995, 1e-5)
     assert (t.gamma, t.batch_size, t.learning_starts, t.target_update, t.episodes) == (
         0.9,
         128,
@@ -264,6 +259,19 @@ def test_unknown_keys_in_files_get_did_you_mean(tmp_path) -> None:
     bad = {"faults": {"charger_outages": [{"chargr": 0, "start_s": 1, "duration_s": 2}]}}
     with pytest.raises(ConfigError, match=r"did you mean 'faults\.charger_outages\.0\.charger'\?"):
         build_config(bad)
+
+
+@pytest.mark.parametrize("old", ["epsilon_start", "epsilon_end", "epsilon_increment"])
+def test_renamed_greedy_prob_keys_are_refused_naming_the_new_one(tmp_path, old: str) -> None:
+    new = "training." + old.replace("epsilon", "greedy_prob")
+    for key in (f"training.{old}", old):  # --set training.epsilon_end=... and the flat name
+        with pytest.raises(ConfigError, match=rf"unknown (key|setting).*did you mean '{re.escape(new)}'"):
+            build_config(**{key: 0.5})
+    path = tmp_path / "old.toml"
+    path.write_text(f"[training]\n{old} = 0.5\n")
+    hint = rf"training\.{old} = 0\.5: unknown key \(did you mean '{re.escape(new)}'"
+    with pytest.raises(ConfigError, match=hint):
+        ScenarioConfig.load(path)
 
 
 def test_commented_toml_round_trips_with_a_comment_above_every_key(tmp_path) -> None:

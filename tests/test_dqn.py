@@ -16,8 +16,8 @@ torch.set_num_threads(1)
 FAST = {
     "learning_starts": 64,
     "batch_size": 64,
-    "epsilon_start": 0.3,
-    "epsilon_increment": 2e-3,
+    "greedy_prob_start": 0.3,
+    "greedy_prob_increment": 2e-3,
     "target_update": 50,
     "replay_size": 2000,
     "hidden": [32, 32],

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from policies.dqn import PRETRAINED_DIR, load_checkpoint
+from policies.dqn import PRETRAINED_DIR, load_checkpoint, save_atomic
 from policies.training import CSV_FIELDS, train, train_main
 from rmfs_agents.config import build_config
 from rmfs_agents.model import RMFSModel
@@ -43,6 +43,9 @@ def test_train_writes_csv_plots_and_checkpoints(tmp_path):
     out = train(tiny_config(), "dqn", 4, tmp_path, progress=False, checkpoint_every=2)
     lines = (tmp_path / "history.csv").read_text().splitlines()
     assert lines[0].split(",") == list(CSV_FIELDS) and len(lines) == 5
+    assert "greedy_prob" in CSV_FIELDS
+    greedy = [float(row.split(",")[CSV_FIELDS.index("greedy_prob")]) for row in lines[1:]]
+    assert 0.7 < greedy[0] <= greedy[-1] <= 0.9995  # rises from training.greedy_prob_start
     assert {Path(p).name for p in out["plots"]} == {"loss.png", "revenue.png"}
     full, slim = load_checkpoint(tmp_path / "checkpoint.pt"), load_checkpoint(tmp_path / "policy.pt")
     assert full["episode"] == 4 and {"replay", "optimizer", "rng_states"} <= full.keys()
@@ -120,6 +123,48 @@ def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
     summary = model.run()
     assert summary["complete"] and summary["invariant_violations"] == 0
     model.close()
+
+
+@pytest.mark.parametrize("file", ["improved_dqn_paper.pt", "dqn_paper.pt"])
+def test_shipped_checkpoint_with_old_epsilon_keys_loads_under_the_new_names(file):
+    path = PRETRAINED_DIR / file
+    raw = torch.load(path, map_location="cpu", weights_only=True)  # the file as shipped, not migrated
+    old = {k: raw["training"][k] for k in ("epsilon_start", "epsilon_end", "epsilon_increment")}
+    state = load_checkpoint(path)
+    for training in (state["training"], state["scenario"]["training"]):
+        assert not {k for k in training if k.startswith("epsilon")}
+        new = {k: training[k] for k in ("greedy_prob_start", "greedy_prob_end", "greedy_prob_increment")}
+        assert list(new.values()) == list(old.values()) == [0.7, 0.9995, 1e-5]
+    policy = RMFSModel(policy=file.removesuffix("_paper.pt"), seed=1, **TINY).policy
+    assert policy.training.greedy_prob_start == 0.7 and policy.greedy_prob == 0.9995
+
+
+def test_resume_of_a_run_saved_with_the_old_epsilon_names(tmp_path):
+    train(tiny_config(), "dqn", 1, tmp_path, progress=False)
+    state = load_checkpoint(tmp_path / "checkpoint.pt")
+    renames = {"greedy_prob_start": "epsilon_start", "greedy_prob_end": "epsilon_end"}
+    renames["greedy_prob_increment"] = "epsilon_increment"
+
+    def old_names(training: dict) -> dict:
+        return {renames.get(k, k): v for k, v in training.items()}
+
+    state["training"] = old_names(state["training"])
+    state["scenario"]["training"] = old_names(state["scenario"]["training"])
+    save_atomic(state, tmp_path / "checkpoint.pt")  # as an earlier version wrote it
+    csv_path = tmp_path / "history.csv"
+    csv_path.write_text(csv_path.read_text().replace("greedy_prob", "epsilon", 1))
+    out = train(tiny_config(), "dqn", 2, tmp_path, resume=True, progress=False)
+    assert out["resumed_from"] == 1
+    lines = csv_path.read_text().splitlines()
+    assert lines[0].split(",") == list(CSV_FIELDS) and len(lines) == 3
+
+
+def test_cli_refuses_an_old_epsilon_key_naming_the_new_one(tmp_path, capsys):
+    args = ["--algo", "dqn", "--episodes", "1", "--set", "training.epsilon_end=0.9", "--out", str(tmp_path)]
+    assert train_main(args) == 2
+    err = capsys.readouterr().err
+    assert "training.epsilon_end = 0.9: unknown key (did you mean 'training.greedy_prob_end'?)" in err
+    assert not (tmp_path / "history.csv").exists()
 
 
 def test_cli_reports_bad_settings(tmp_path, capsys):
