@@ -26,7 +26,8 @@ import numpy as np
 
 from policies.base import registered_policies
 from rmfs_agents.config import ConfigError, build_config
-from rmfs_agents.layout import LayoutError, build_layout
+from rmfs_agents.layout import LayoutError
+from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.observe import physics_breaches
 

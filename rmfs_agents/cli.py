@@ -294,7 +294,9 @@ def cmd_config(args: argparse.Namespace) -> int:
 def cmd_layout(args: argparse.Namespace) -> int:
     """``rmfs layout``: print the scenario's ASCII map."""
     from rmfs_agents.config import ConfigError
-    from rmfs_agents.layout import LEGEND, LayoutError, build_layout
+    from rmfs_agents.layout import LayoutError
+    from rmfs_agents.layout_ascii import LEGEND
+    from rmfs_agents.layout_generator import build_layout
 
     if args.out:
         check_output_file(args.out, "--out")

@@ -410,7 +410,8 @@ def check_compare(
     """
     from policies.base import check_policy_kwargs, registered_policies
     from rmfs_agents.config import ConfigError, build_config
-    from rmfs_agents.layout import LayoutError, build_layout
+    from rmfs_agents.layout import LayoutError
+    from rmfs_agents.layout_generator import build_layout
 
     known = registered_policies()
     bad = [p for p in policies if not isinstance(p, str) or p not in known]

@@ -15,7 +15,7 @@ from rmfs_agents.config import (
     ScenarioConfig,
     build_config,
 )
-from rmfs_agents.layout import build_layout
+from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.model import RMFSModel
 
 

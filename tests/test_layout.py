@@ -1,14 +1,19 @@
-"""Layouts: generator, ASCII import/export, cached shortest-path fields, one-way aisles."""
+"""Layouts: the grid, the generator, ASCII import/export, cached shortest-path fields, one-way aisles."""
 
 from __future__ import annotations
 
+import ast
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rmfs_agents.config import ScenarioConfig, build_config
-from rmfs_agents.layout import INF, LEGEND, QUEUE, Layout, LayoutError, build_layout
+from rmfs_agents.distance_fields import DistanceFields
+from rmfs_agents.layout import FLOOR, INF, QUEUE, Layout, LayoutError
+from rmfs_agents.layout_ascii import LEGEND, format_ascii, parse_ascii
+from rmfs_agents.layout_generator import build_layout
 
 
 def _reference_distance(layout: Layout, start: int, goal: int, loaded: bool) -> int:
@@ -138,3 +143,86 @@ def test_hand_drawn_map_runs() -> None:
 
     s = RMFSModel(cfg, policy="hungarian").run()
     assert s["complete"] and s["invariant_violations"] == 0
+
+
+def test_distance_fields_alone_match_plain_bfs_on_a_hand_drawn_grid() -> None:
+    # walls and one-way aisles: no Manhattan shortcut; more goals than the LRU holds, so fields are evicted
+    text = "\n".join(
+        [
+            ".QP.....<<.",
+            ".#..SS.SS..",
+            ".#..SS.SS..",
+            "....#......",
+            ".SS.#..SS..",
+            ".....>>>>..",
+            "R.........C",
+        ]
+    )
+    layout = Layout.from_ascii(text)
+    assert not layout.fields.manhattan_exact
+    fields = DistanceFields(layout, lru_bytes=0)
+    goals = [*np.flatnonzero(layout.through_unloaded).tolist(), *layout.facility_cells]
+    assert 2 * len(goals) > 64  # the smallest LRU
+    for _ in range(2):  # the second round recomputes evicted fields
+        for goal in goals:
+            for loaded in (False, True):
+                f = fields.field(goal, loaded)
+                for start in np.flatnonzero(layout.through_loaded if loaded else layout.through_unloaded):
+                    assert f[start] == _reference_distance(layout, int(start), goal, loaded), (start, goal)
+    assert len(fields._lru) <= 64
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ascii_round_trip_of_random_generated_layouts(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cfg = build_config(
+        block_rows=int(rng.integers(1, 5)),
+        block_cols=int(rng.integers(2, 6)),
+        n_stations=int(rng.integers(1, 4)),
+        n_robots=int(rng.integers(1, 12)),
+        **{
+            "stations.queue_length": int(rng.integers(0, 3)),
+            "energy.charger_queue_length": int(rng.integers(0, 3)),
+        },
+    )
+    layout = build_layout(cfg)
+    text = layout.to_ascii()
+    m = parse_ascii(text)
+    assert format_ascii(m.kinds, m.lanes, m.robots) == text
+    again = Layout.from_ascii(text)
+    assert (again.kinds == layout.kinds).all() and (again.lanes == layout.lanes).all()
+    assert again.station_cells == layout.station_cells  # chargers: read top to bottom, generated bottom up
+    assert (
+        sorted(again.charger_cells) == sorted(layout.charger_cells)
+        and again.queue_cells == layout.queue_cells
+    )
+    on_floor = {c for c in layout.robot_cells if layout.kind(c) == FLOOR}  # under a shelf: not drawn
+    assert set(again.robot_cells) == on_floor
+
+
+def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_cycle() -> None:
+    package = Path(__file__).resolve().parents[1] / "rmfs_agents"
+    modules = ["layout_cells", "layout_ascii", "distance_fields", "layout", "layout_generator"]
+    graph: dict[str, set[str]] = {}
+    for name in modules:
+        deps = set()
+        for node in ast.walk(ast.parse((package / f"{name}.py").read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for mod in names:
+                top = mod.split(".")[0]
+                if top == "rmfs_agents":
+                    deps.add(mod.split(".", 1)[1])
+                else:
+                    assert top in {"numpy", "scipy", "collections", "typing", "json", "__future__"}, (
+                        name,
+                        mod,
+                    )
+        assert deps <= {*modules, "config"}, (name, deps)
+        graph[name] = deps - {"config"}
+    done: list[str] = []
+    while len(done) < len(graph):  # topological order exists <=> no cycle
+        ready = [n for n in graph if n not in done and graph[n] <= set(done)]
+        assert ready, f"import cycle among {set(graph) - set(done)}"
+        done.extend(ready)
