@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from policies.dqn import DQNPolicy, ImprovedDQNPolicy
-from policies.training import episode_seed, train
 from rmfs_agents.config import build_config, parse_value
+from rmfs_agents.training import episode_seed, train
 
 VARIANTS = {
     "dqn": ("dqn", {}),

@@ -1,6 +1,6 @@
 """The three layers of the paper's collaborative multi-agent framework (Section 2, Fig. 2).
 
-``RMFSModel.step()`` runs them in this order every tick: :class:`ProcessingLayer`,
+``Warehouse.step()`` runs them in this order every tick: :class:`ProcessingLayer`,
 :class:`SchedulingLayer`, :class:`ExecutionLayer`. Each layer owns (creates and activates) its agents.
 """
 

@@ -9,7 +9,7 @@ from mesa import Agent
 from mesa.agent import AgentSet
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
 class Layer:
@@ -24,7 +24,7 @@ class Layer:
 
     name = "layer"
 
-    def __init__(self, model: RMFSModel) -> None:
+    def __init__(self, model: Warehouse) -> None:
         self.model = model
         self.agents = AgentSet([], random=model.random)
         self.seconds = 0.0

@@ -12,11 +12,14 @@ from typing import TYPE_CHECKING
 from mesa.agent import AgentSet
 
 from layers.base import Layer
-from rmfs_agents.agents.execution import ChargingStationAgent, PickingStationAgent, RobotAgent, ShelfAgent
+from rmfs_agents.agents.charging_station import ChargingStationAgent
+from rmfs_agents.agents.picking_station import PickingStationAgent
+from rmfs_agents.agents.robot import RobotAgent
+from rmfs_agents.agents.shelf import ShelfAgent
 from rmfs_agents.bus import Topic
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
 class ExecutionLayer(Layer):
@@ -24,7 +27,7 @@ class ExecutionLayer(Layer):
 
     name = "execution"
 
-    def __init__(self, model: RMFSModel) -> None:
+    def __init__(self, model: Warehouse) -> None:
         super().__init__(model)
         layout = model.layout
         cfg = model.config

@@ -5,10 +5,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from layers.base import Layer
-from rmfs_agents.agents.processing import OrderProcessingAgent
+from rmfs_agents.agents.order_processing import OrderProcessingAgent
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
 class ProcessingLayer(Layer):
@@ -16,6 +16,6 @@ class ProcessingLayer(Layer):
 
     name = "processing"
 
-    def __init__(self, model: RMFSModel) -> None:
+    def __init__(self, model: Warehouse) -> None:
         super().__init__(model)
         self.order_processing = self.add(OrderProcessingAgent(model))

@@ -9,10 +9,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from layers.base import Layer
-from rmfs_agents.agents.scheduling import EnvironmentAgent, InformationManagementAgent, PickingAgent
+from rmfs_agents.agents.environment import EnvironmentAgent
+from rmfs_agents.agents.information_management import InformationManagementAgent
+from rmfs_agents.agents.picking import PickingAgent
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
 class SchedulingLayer(Layer):
@@ -20,7 +22,7 @@ class SchedulingLayer(Layer):
 
     name = "scheduling"
 
-    def __init__(self, model: RMFSModel, policy) -> None:
+    def __init__(self, model: Warehouse, policy) -> None:
         super().__init__(model)
         cfg = model.config
         self.info = self.add(

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
     from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
+    from rmfs_agents.fleet import ScenarioView
 
 
 @runtime_checkable
@@ -37,7 +38,8 @@ class BasePolicy:
     """Convenience base class with no-op hooks. Subclasses implement :meth:`decide`.
 
     Hooks, called by the model:
-        * :meth:`reset` when a model (episode) starts using the policy;
+        * :meth:`reset` when a model (episode) starts using the policy, with the scenario's
+          :class:`~rmfs_agents.fleet.ScenarioView` (a policy never sees the model itself);
         * :meth:`observe` after every decision epoch, with the record (context, answer, executed
           assignment, Eq. 7 rewards) - a learning policy builds its transitions here;
         * :meth:`end_episode` when the allocation cycle is complete.
@@ -47,8 +49,8 @@ class BasePolicy:
     #: Whether the policy learns from :meth:`observe` (training mode).
     learning: bool = False
 
-    def reset(self, model: Any) -> None:
-        """Called once when a model starts using this policy."""
+    def reset(self, scenario: ScenarioView) -> None:
+        """Called once when a model starts using this policy (layout, timing, the seeded generator)."""
 
     def decide(self, ctx: DecisionContext) -> Decision:  # pragma: no cover - abstract
         """Return the (robot, task) pairs this policy accepts in this epoch."""
@@ -57,8 +59,8 @@ class BasePolicy:
     def observe(self, record: DecisionRecord) -> None:
         """Called after the scheduling layer executed the decision of an epoch."""
 
-    def end_episode(self, model: Any) -> None:
-        """Called when the allocation cycle of ``model`` is complete (or the model stops)."""
+    def end_episode(self) -> None:
+        """Called when the allocation cycle is complete (or the model stops)."""
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
@@ -174,7 +176,13 @@ def _load_builtin() -> None:
     """Import the modules that register the built-in policies (lazy, to keep torch off the import path)."""
     import importlib
 
-    for mod in ("policies.heuristics", "policies.market", "policies.ssi", "policies.dqn"):
+    for mod in (
+        "policies.heuristics",
+        "policies.queue_aware",
+        "policies.market",
+        "policies.ssi",
+        "policies.dqn",
+    ):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:  # a module not written yet must not break the others

@@ -8,13 +8,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from policies.base import BasePolicy, register_policy
 from rmfs_agents.decision import Decision, DecisionContext
+
+if TYPE_CHECKING:
+    from rmfs_agents.fleet import ScenarioView
 
 
 @register_policy("random")
@@ -25,10 +28,10 @@ class RandomPolicy(BasePolicy):
         self._seed = seed
         self.rng = np.random.default_rng(seed)
 
-    def reset(self, model: Any) -> None:
+    def reset(self, scenario: ScenarioView) -> None:
         """Draw this run's stream from the model's seed (unless a seed was given)."""
         if self._seed is None:
-            self.rng = np.random.default_rng(int(model.rng.integers(2**63)))
+            self.rng = np.random.default_rng(int(scenario.rng.integers(2**63)))
 
     def decide(self, ctx: DecisionContext) -> Decision:
         """Each robot in random order takes a random feasible, untaken task."""

@@ -5,29 +5,22 @@
 robots change, and every free robot accepts the first task of its sequence if the decision context
 allows it. A plan is made over a
 :class:`PlanningInstance`: the plannable robots and the open tasks with their cost arrays (from
-:func:`policies.task_costs.follow_costs`), built from what :mod:`policies.model_snapshot` reads from the
-model. Subclasses implement :meth:`~SequencePlanner.plan` with an auction over those arrays.
+:func:`policies.task_costs.follow_costs`), built from the context's read-only fleet snapshot
+(:attr:`DecisionContext.fleet <rmfs_agents.decision.DecisionContext.fleet>`, :mod:`rmfs_agents.fleet`).
+Subclasses implement :meth:`~SequencePlanner.plan` with an auction over those arrays.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from policies.base import BasePolicy
-from policies.model_snapshot import (
-    PlannerSetup,
-    RobotStart,
-    TaskSnapshot,
-    fleet_snapshot,
-    planner_setup,
-    task_snapshot,
-)
 from policies.task_costs import follow_costs
-from rmfs_agents.bound import ticks, unloaded_distances
 from rmfs_agents.decision import Decision, DecisionContext
+from rmfs_agents.fleet import RobotStart, ScenarioView, TaskSnapshot
+from rmfs_agents.geometry import ticks, unloaded_distances
 
 _INF = np.inf
 
@@ -64,8 +57,9 @@ class PlanningInstance:
 class SequencePlanner(BasePolicy):
     """A policy that plans a task sequence for every robot and lets free robots take their next task.
 
-    Subclasses implement :meth:`plan`. The planner keeps a read-only reference to the model (set in
-    :meth:`reset`); it re-plans when a task appears that is in no sequence (new orders, or an accept
+    Subclasses implement :meth:`plan`. The planner reads the whole fleet from the decision context's
+    snapshot (``ctx.fleet``) and the scenario's timing from :meth:`reset`; it re-plans when a task appears
+    that is in no sequence (new orders, or an accept
     the scheduling layer refused), when a robot is lost (charging, fault) or becomes available again,
     and (``replan_on_idle``) when a free robot has run out of planned tasks while others still have some.
 
@@ -75,7 +69,7 @@ class SequencePlanner(BasePolicy):
         task_overhead_s: Extra seconds added to every task's cost (e.g. expected congestion).
 
     Attributes:
-        model: The model (read only, through :mod:`policies.model_snapshot`); None before :meth:`reset`.
+        scenario: The :class:`~rmfs_agents.fleet.ScenarioView` of the run; None before :meth:`reset`.
         plans: Registry row -> ids of the tasks still planned for that robot, in order.
         replans: How many times the planner re-planned this episode.
     """
@@ -91,24 +85,23 @@ class SequencePlanner(BasePolicy):
         self.replan_on_idle = bool(replan_on_idle)
         self.chain_overhead_s = chain_overhead_s
         self.task_overhead_s = float(task_overhead_s)
-        self.model: Any = None
+        self.scenario: ScenarioView | None = None
         self.plans: dict[int, list[int]] = {}
         self.replans = 0
 
     # ----------------------------------------------------------------------------- hooks
-    def reset(self, model: Any) -> None:
-        """Keep a read-only reference to the model; forget earlier plans.
+    def reset(self, scenario: ScenarioView) -> None:
+        """Keep the scenario's layout and timing; forget earlier plans.
 
         Args:
-            model: The model about to run.
+            scenario: The scenario about to run.
         """
-        self.model = model
+        self.scenario = scenario
         self.plans = {}
         self._planned: set[int] = set()
         self._robots: frozenset[int] = frozenset()
         self.replans = 0
-        self._setup: PlannerSetup = planner_setup(model)
-        tick = self._setup.tick_s
+        tick = scenario.tick_s
         self._chain = tick if self.chain_overhead_s is None else float(self.chain_overhead_s)
 
     def plan(self, inst: PlanningInstance) -> list[list[int]]:  # pragma: no cover - abstract
@@ -127,13 +120,13 @@ class SequencePlanner(BasePolicy):
         Raises:
             RuntimeError: :meth:`reset` was not called.
         """
-        if self.model is None:
-            raise RuntimeError(f"{self.name}: reset(model) was not called; the planner needs the model")
+        if self.scenario is None:
+            raise RuntimeError(f"{self.name}: reset(scenario) was not called; the planner needs the layout")
         open_ids = {int(t) for t in ctx.task_ids}
         for row in list(self.plans):
             self.plans[row] = [k for k in self.plans[row] if k in open_ids]
-        fleet = fleet_snapshot(self.model, self._setup)
-        rows = ctx.info.get("rows", np.arange(ctx.n_robots))
+        fleet = ctx.fleet.robots
+        rows = ctx.robot_rows
         stale = bool(open_ids - self._planned) or frozenset(fleet) != self._robots
         if not stale and self.replan_on_idle:
             stale = any(not self.plans.get(int(r)) for r in rows) and any(
@@ -158,25 +151,23 @@ class SequencePlanner(BasePolicy):
     def instance(
         self,
         fleet: dict[int, RobotStart],
+        tasks: TaskSnapshot,
         ctx: DecisionContext | None = None,
-        tasks: TaskSnapshot | None = None,
     ) -> PlanningInstance:
         """The planning instance for the plannable robots ``fleet`` and all open tasks (vectorised).
 
         Args:
-            fleet: The plannable robots (:func:`~policies.model_snapshot.fleet_snapshot`).
+            fleet: The plannable robots (``ctx.fleet.robots``).
+            tasks: The open tasks (``ctx.fleet.tasks``).
             ctx: The decision context; when given, a free robot may not start with a task the
                 scheduling layer forbids it now.
-            tasks: The open tasks (default: :func:`~policies.model_snapshot.task_snapshot` now).
 
         Returns:
             The robots, tasks and cost arrays to plan over.
         """
-        setup = self._setup
+        setup = self.scenario
         layout = setup.layout
         tick = setup.tick_s
-        if tasks is None:
-            tasks = task_snapshot(self.model)
         rows = np.fromiter(fleet, dtype=np.int64, count=len(fleet))
         vals = list(fleet.values())
         avail = np.array([v.avail_s for v in vals], dtype=np.float64)
@@ -213,7 +204,7 @@ class SequencePlanner(BasePolicy):
             col = {int(t): k for k, t in enumerate(ctx.task_ids)}
             tcol = np.array([col.get(int(t), -1) for t in tasks.ids], dtype=np.int64)
             known = tcol >= 0
-            for i, row in enumerate(ctx.info.get("rows", [])):
+            for i, row in enumerate(ctx.robot_rows):
                 j = row_pos.get(int(row))
                 if j is None:
                     continue
@@ -245,10 +236,10 @@ class SequencePlanner(BasePolicy):
         self._planned = set()
         if not fleet:
             return
-        tasks = task_snapshot(self.model)
+        tasks = ctx.fleet.tasks
         if not len(tasks.ids):
             return
-        inst = self.instance(fleet, ctx, tasks)
+        inst = self.instance(fleet, tasks, ctx)
         seqs = self.plan(inst)
         for row, seq in zip(inst.rows, seqs, strict=True):
             ids = [int(inst.task_ids[k]) for k in seq]

@@ -34,7 +34,7 @@ NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
 
 #: Commands with their own argument parser: name -> (module, entry point taking argv).
 DELEGATES: dict[str, tuple[str, str, str]] = {
-    "train": ("policies.training", "train_main", "train dqn / improved_dqn inside the simulation"),
+    "train": ("rmfs_agents.training", "train_main", "train dqn / improved_dqn inside the simulation"),
     "compare": (
         "rmfs_agents.compare",
         "compare_main",

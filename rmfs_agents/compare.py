@@ -121,8 +121,8 @@ def _kwargs_by_run(params: dict[str, list[Any]]) -> list[dict[str, Any]]:
 
 def _bounds(tasks: Iterable[int], seeds: Iterable[int], base: dict[str, Any]) -> dict[tuple[int, int], float]:
     """Lower bound of every (order size, seed) scenario (policy-independent with batch arrivals)."""
-    from rmfs_agents.bound import makespan_lower_bound
     from rmfs_agents.config import build_config
+    from rmfs_agents.model import makespan_lower_bound
 
     out = {}
     for n in tasks:
@@ -550,8 +550,8 @@ def make_parser() -> argparse.ArgumentParser:
     p = CommandParser(prog="rmfs compare", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--policies",
-        default="market,greedy,hungarian",
-        help="comma-separated policy names (default market,greedy,hungarian)",
+        default="market,greedy,hungarian,queue_aware",
+        help="comma-separated policy names (default market,greedy,hungarian,queue_aware)",
     )
     p.add_argument(
         "--tasks",

@@ -12,10 +12,14 @@ All arrays are indexed by position in ``robot_ids`` (rows, ``i``) and ``task_ids
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rmfs_agents.fleet import FleetSnapshot
 
 
 @dataclass
@@ -25,7 +29,8 @@ class DecisionContext:
     Attributes:
         step: Model step (tick) at which the decision is taken.
         time_s: Simulated time in seconds.
-        robot_ids: Unique ids of the free robots, shape (R,).
+        robot_ids: Unique (Mesa) ids of the free robots, shape (R,).
+        robot_rows: Registry rows of the free robots, shape (R,): robot ``R{row}`` in every face, 0..N-1.
         robot_pos: Grid cells (x, y) of the free robots, shape (R, 2).
         robot_battery: Battery level B_i in percent, shape (R,).
         robot_free: Working state f_i (1 free, 0 busy), shape (R,). Robots offered are free.
@@ -39,18 +44,27 @@ class DecisionContext:
         task_pick_s: Picking time at the station in seconds, shape (T,).
         task_age_s: Seconds since the task was created, shape (T,).
         station_queue: Robots queued or bound for each task's station, shape (T,).
+        station_free_s: Seconds from now until each station has picked every task already assigned to
+            it, shape (S,): a first-come first-served forecast (the pick in progress, the queue in order,
+            then the robots on their way in order of arrival, each after its remaining legs, traffic-free).
+        station_backlog_s: Picking seconds assigned to each station and not yet picked, shape (S,).
         to_shelf_s: Travel time robot -> shelf (0 if the robot holds it), shape (R, T).
+        to_station_s: Seconds until the robot would reach the task's station (to the shelf, lift, carry;
+            traffic-free), shape (R, T).
         travel_s: Estimated total time of the task for the robot (to shelf, lift, carry, pick, return,
             set down), shape (R, T).
         energy: Estimated energy G_k of the task for the robot, percent of battery, shape (R, T).
         reward: Eq. 7 reward of accepting each pair, shape (R, T).
         feasible: Pairs that may be accepted (Eq. 4 energy budget, shelf available), shape (R, T).
-        info: Free-form extras (e.g. the station loads) for policies that want more.
+        info: Free-form extras (normalisation scales) for policies that want more.
+        snapshot: Builds the read-only :class:`~rmfs_agents.fleet.FleetSnapshot` of the whole fleet;
+            read it as :attr:`fleet` (built once per epoch, only if a policy asks).
     """
 
     step: int
     time_s: float
     robot_ids: np.ndarray
+    robot_rows: np.ndarray
     robot_pos: np.ndarray
     robot_battery: np.ndarray
     robot_free: np.ndarray
@@ -63,12 +77,40 @@ class DecisionContext:
     task_pick_s: np.ndarray
     task_age_s: np.ndarray
     station_queue: np.ndarray
+    station_free_s: np.ndarray
+    station_backlog_s: np.ndarray
     to_shelf_s: np.ndarray
+    to_station_s: np.ndarray
     travel_s: np.ndarray
     energy: np.ndarray
     reward: np.ndarray
     feasible: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    snapshot: Callable[[], FleetSnapshot] | None = field(default=None, repr=False, compare=False)
+    _fleet: FleetSnapshot | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def fleet(self) -> FleetSnapshot:
+        """The whole fleet and the open tasks at this epoch (read only), for planning policies.
+
+        Raises:
+            RuntimeError: The context was built without a snapshot (a hand-made context in a test).
+        """
+        if self._fleet is None:
+            if self.snapshot is None:
+                raise RuntimeError("this DecisionContext carries no fleet snapshot (snapshot=None)")
+            self._fleet = self.snapshot()
+        return self._fleet
+
+    @property
+    def wait_s(self) -> np.ndarray:
+        """Predicted wait of robot i at task k's station, shape (R, T), in seconds.
+
+        The station's first-come first-served forecast (:attr:`station_free_s`) minus the robot's arrival
+        (:attr:`to_station_s`), at least zero: the robot joins the end of the station's queue.
+        """
+        free = self.station_free_s[self.task_station]
+        return np.maximum(0.0, free[None, :] - self.to_station_s)
 
     @property
     def n_robots(self) -> int:
@@ -136,10 +178,9 @@ class DecisionRecord:
         return float(self.rewards.sum())
 
     def __repr__(self) -> str:
-        rows = self.context.info.get("rows")  # registry rows: robots are R0..R(N-1) in every face
+        ctx = self.context  # registry rows: robots are R0..R(N-1) in every face
         pairs = ", ".join(
-            f"R{int(rows[i]) if rows is not None else i} <- task {int(self.context.task_ids[k])}"
-            for i, k in self.assigned
+            f"R{int(ctx.robot_rows[i])} <- task {int(ctx.task_ids[k])}" for i, k in self.assigned
         )
         return (
             f"DecisionRecord(step={self.context.step}, policy={self.policy!r}, offered="

@@ -7,7 +7,7 @@ tasks, the robots execute them, the information-management agent keeps their sta
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 
 
 class TaskState(StrEnum):
@@ -111,3 +111,39 @@ class Task:
         """Move to ``state`` and remember when."""
         self.state = state
         self.history.append((time_s, state.value))
+
+
+class RobotState(IntEnum):
+    """What a robot is doing (used for colours, KPIs and time-by-state)."""
+
+    IDLE = 0
+    TO_SHELF = 1
+    LIFTING = 2
+    CARRYING = 3
+    QUEUEING = 4
+    PICKING = 5
+    HOLDING = 6
+    RETURNING = 7
+    SETTING_DOWN = 8
+    TO_CHARGER = 9
+    CHARGE_QUEUE = 10
+    CHARGING = 11
+    PARKING = 12
+    FAULT = 13
+
+
+#: States in which a robot may be offered a task (f_i = 1).
+FREE_STATES = frozenset({RobotState.IDLE, RobotState.PARKING, RobotState.HOLDING})
+#: States counted as productive work for utilisation.
+BUSY_STATES = frozenset(
+    {
+        RobotState.TO_SHELF,
+        RobotState.LIFTING,
+        RobotState.CARRYING,
+        RobotState.QUEUEING,
+        RobotState.PICKING,
+        RobotState.HOLDING,
+        RobotState.RETURNING,
+        RobotState.SETTING_DOWN,
+    }
+)

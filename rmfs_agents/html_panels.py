@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rmfs_agents.inspect import agent_names, context_robot_rows, robot_label
+from rmfs_agents.inspect import agent_names, robot_label
 
 if TYPE_CHECKING:
     from rmfs_agents.decision import DecisionRecord
@@ -64,7 +64,7 @@ def decision_rows(record: DecisionRecord, limit: int = 30) -> list[dict[str, Any
         else np.zeros(shape)
     )
     order = np.lexsort((key.ravel(), rank.ravel()))[:limit]
-    robot_rows = context_robot_rows(ctx)
+    robot_rows = [int(r) for r in ctx.robot_rows]
     names = ("assigned", "accepted, dropped", "refused", "infeasible")
     rows = []
     for flat in order:

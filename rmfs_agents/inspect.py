@@ -22,8 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rmfs_agents.bus import Message
-    from rmfs_agents.decision import DecisionContext
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 #: Longest line of the short :func:`explain`.
 LINE_WIDTH = 110
@@ -50,7 +49,7 @@ class AgentNames:
         n_robots: Fleet size N.
     """
 
-    def __init__(self, model: RMFSModel) -> None:
+    def __init__(self, model: Warehouse) -> None:
         names: dict[int, str] = {}
         for attr, label in (
             ("order_processing", "orders"),
@@ -146,7 +145,7 @@ class AgentNames:
 _NAMES: weakref.WeakKeyDictionary[Any, AgentNames] = weakref.WeakKeyDictionary()
 
 
-def agent_names(model: RMFSModel) -> AgentNames:
+def agent_names(model: Warehouse) -> AgentNames:
     """The :class:`AgentNames` of ``model`` (built once per model and cached)."""
     try:
         names = _NAMES.get(model)
@@ -158,30 +157,13 @@ def agent_names(model: RMFSModel) -> AgentNames:
     return names
 
 
-def context_robot_rows(ctx: DecisionContext, names: AgentNames | None = None) -> list[int]:
-    """Registry rows (0..N-1) of the robots of a decision context, in context order.
-
-    Args:
-        ctx: The decision context (its ``robot_ids`` are Mesa ids).
-        names: The model's names; without them the context's ``info["rows"]`` is used, and a context
-            built by hand (no rows) keeps its ``robot_ids``.
-    """
-    ids = [int(r) for r in ctx.robot_ids]
-    if names is not None and all(r in names.robot_idx for r in ids):
-        return [names.robot_idx[r] for r in ids]
-    rows = (ctx.info or {}).get("rows")
-    if rows is not None and len(rows) == len(ids):
-        return [int(r) for r in rows]
-    return ids
-
-
 def _clip(line: str, width: int | None) -> str:
     if width is None or len(line) <= width:
         return line
     return line[: width - 3].rstrip() + "..."
 
 
-def explain(model: RMFSModel, verbose: bool = False, max_messages: int | None = None) -> str:
+def explain(model: Warehouse, verbose: bool = False, max_messages: int | None = None) -> str:
     """Text account of the last tick: each layer's messages and the allocation decision, if any.
 
     The short account (the default) fits a screen: at most :data:`MAX_LINES` lines of at most
@@ -228,7 +210,7 @@ def explain(model: RMFSModel, verbose: bool = False, max_messages: int | None = 
 def _decision_lines(rec: Any, names: AgentNames, verbose: bool, budget: int | None) -> list[str]:
     """The decision part of :func:`explain`; at most ``budget`` lines when given."""
     ctx = rec.context
-    rows = context_robot_rows(ctx, names)
+    rows = [int(r) for r in ctx.robot_rows]
     n_offers = int(ctx.n_robots * ctx.n_tasks)
     out = [
         f"  decision by {rec.policy!r}: {ctx.n_robots} free robots x {ctx.n_tasks} open tasks "

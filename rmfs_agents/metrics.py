@@ -25,14 +25,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from mesa import DataCollector
 
-from rmfs_agents.agents.execution import BUSY_STATES, RobotState
-from rmfs_agents.entities import TaskState
+from rmfs_agents.entities import BUSY_STATES, RobotState, TaskState
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
-def incomplete_reason(model: RMFSModel) -> str | None:
+def incomplete_reason(model: Warehouse) -> str | None:
     """Why the model's cycle is not complete, in a short sentence; ``None`` when it is complete.
 
     Args:
@@ -57,11 +56,11 @@ def incomplete_reason(model: RMFSModel) -> str | None:
     return f"still running at tick {model.steps}"
 
 
-def compute_summary(model: RMFSModel) -> dict[str, Any]:
+def compute_summary(model: Warehouse) -> dict[str, Any]:
     """The KPI dictionary of ``model`` (JSON-serialisable).
 
     Args:
-        model: The model, usually after :meth:`~rmfs_agents.model.RMFSModel.run`.
+        model: The model, usually after :meth:`~rmfs_agents.model.Warehouse.run`.
 
     Returns:
         The KPIs (see the module docstring). For an incomplete cycle ``complete`` is false,
@@ -135,7 +134,7 @@ def compute_summary(model: RMFSModel) -> dict[str, Any]:
     }
 
 
-def _bound_and_gap(model: RMFSModel, makespan: float | None) -> dict[str, float | None]:
+def _bound_and_gap(model: Warehouse, makespan: float | None) -> dict[str, float | None]:
     """The makespan lower bound (:mod:`rmfs_agents.bound`) and the optimality gap = makespan / bound - 1.
 
     The gap is ``None`` without a makespan (an incomplete cycle), NaN without a bound.
@@ -149,18 +148,18 @@ def _bound_and_gap(model: RMFSModel, makespan: float | None) -> dict[str, float 
     return {"lower_bound_s": bound, "gap": float(gap)}
 
 
-def _makespan(m: RMFSModel) -> float | None:
+def _makespan(m: Warehouse) -> float | None:
     """The makespan once the cycle is complete; ``None`` before (never the time of the last task done)."""
     return float(m.picking.last_completion_s) if m.cycle_complete else None
 
 
-def _throughput(m: RMFSModel) -> float:
+def _throughput(m: Warehouse) -> float:
     """Tasks per hour: over the makespan of a complete cycle, over the elapsed time before."""
     t = m.picking.last_completion_s if m.cycle_complete else m.time_s
     return float(m.picking.completed * 3600.0 / t) if t > 0 else 0.0
 
 
-def _utilisation_so_far(m: RMFSModel) -> float:
+def _utilisation_so_far(m: Warehouse) -> float:
     st = m.info.state_time
     total = st.sum()
     return float(st[:, _BUSY_COLS].sum() / total) if total else 0.0
@@ -198,7 +197,7 @@ MODEL_REPORTERS = {
 }
 
 
-def _lower_bound(m: RMFSModel) -> float:
+def _lower_bound(m: Warehouse) -> float:
     from rmfs_agents.bound import bound_reporter
 
     return bound_reporter(m)
@@ -236,7 +235,7 @@ class KPICollector(DataCollector):
         for name in self.model_vars:
             self.model_vars[name] = _StepSeries(self.steps)
 
-    def collect(self, model: RMFSModel) -> None:
+    def collect(self, model: Warehouse) -> None:
         """Collect now (the model calls this every ``every`` ticks and once at the end)."""
         if self.steps and self.steps[-1] == model.steps:
             return

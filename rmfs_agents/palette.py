@@ -2,7 +2,7 @@
 
 One palette for every picture of the model: the grid renderer (:mod:`rmfs_agents.render`), the GIF
 exporter's fixed palette (:mod:`rmfs_agents.animate`) and the legends. Robot states are shown by display
-category (:data:`STATE_CATEGORY`), not one colour per :class:`~rmfs_agents.agents.execution.RobotState`.
+category (:data:`STATE_CATEGORY`), not one colour per :class:`~rmfs_agents.entities.RobotState`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.colors import LinearSegmentedColormap, to_rgb
 
-from rmfs_agents.agents.execution import RobotState
+from rmfs_agents.entities import RobotState
 from rmfs_agents.layout import CHARGER, FLOOR, QUEUE, SHELF, STATION, WALL
 
 #: Colours of the cell kinds of the background image.

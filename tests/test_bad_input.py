@@ -43,8 +43,8 @@ COMPARE = ["compare", "--no-progress", "--tasks", "5", "--seeds", "1", *CMP_SET]
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory) -> Path:
     """One real 1-episode training (checkpoint.pt, policy.pt, history.csv, plots) to derive inputs from."""
-    from policies.training import train
     from rmfs_agents.config import build_config
+    from rmfs_agents.training import train
 
     base = tmp_path_factory.mktemp("assets")
     train(build_config(None, **TINY, **FAST), "dqn", 1, base / "run", progress=False)
@@ -519,10 +519,10 @@ def _api_cases() -> list[tuple[str, list[str], Callable[[Path], Any], list[str]]
     from policies.base import make_policy
     from policies.dqn import DQNLearner
     from policies.heuristics import GreedyPolicy
-    from policies.training import train
     from rmfs_agents.compare import run_compare
     from rmfs_agents.model import RMFSModel
     from rmfs_agents.overrides import parse_overrides
+    from rmfs_agents.training import train
 
     def model(**kw):
         return lambda d: RMFSModel(**{**TINY, **kw})
@@ -698,7 +698,7 @@ def test_shipped_legacy_files_load_and_upgrade_adds_a_checksum(assets, tmp_path)
 
 # ------------------------------------------------------------------------------------------ lock
 def test_stale_lock_of_a_dead_process_is_taken_over_and_released(assets, tmp_path) -> None:
-    from policies.training import LOCK_NAME, train_main
+    from rmfs_agents.training import LOCK_NAME, train_main
 
     run = tmp_path / "run"
     _make_run("ok", run, assets)
@@ -759,8 +759,8 @@ def test_finished_models_are_freed_without_close() -> None:
 def test_plots_leave_the_matplotlib_backend_alone(assets, tmp_path) -> None:
     import matplotlib
 
-    from policies.training import plot_history
     from rmfs_agents.compare import plot_figure8
+    from rmfs_agents.training import plot_history
 
     old = matplotlib.get_backend()
     matplotlib.use("svg")  # a notebook's backend stands in: any non-Agg one

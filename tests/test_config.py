@@ -102,7 +102,6 @@ def test_big_warehouse_is_one_override_away() -> None:
         ({"n_chargers": -1}, ["energy.n_chargers", "-1"]),
         ({"threshold_pct": 120}, ["energy.threshold_pct", "120"]),
         ({"threshold_pct": -1}, ["energy.threshold_pct", "-1"]),
-        ({"policy": "telepathy"}, ["policy", "telepathy"]),
         ({"colour": "red"}, ["colour", "red"]),
         ({"fleet.wheels": 3}, ["fleet.wheels", "3"]),
         ({"batching": "fifo"}, ["orders.batching", "fifo"]),
@@ -114,6 +113,18 @@ def test_bad_values_name_field_and_value(overrides: dict, names: list[str]) -> N
     assert isinstance(err.value, ValueError)
     for name in names:
         assert name in str(err.value)
+
+
+def test_an_unknown_policy_is_refused_by_the_model_naming_it() -> None:
+    """The config holds any name (it imports no policies); the model refuses an unknown one, with a hint."""
+    from rmfs_agents.model import RMFSModel
+
+    assert build_config(policy="telepathy").policy == "telepathy"
+    with pytest.raises(ConfigError, match=r"policy = 'telepathy'.*known policies") as err:
+        RMFSModel(policy="telepathy")
+    with pytest.raises(ConfigError, match=r"did you mean 'queue_aware'"):
+        RMFSModel(policy="queue_awar")
+    assert "greedy" in str(err.value)
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rmfs_agents.bus import Topic
-from rmfs_agents.inspect import LINE_WIDTH, MAX_LINES, AgentNames, context_robot_rows, explain
+from rmfs_agents.inspect import LINE_WIDTH, MAX_LINES, AgentNames, explain
 from rmfs_agents.metrics import MODEL_REPORTERS
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import KPI_PANELS, KpiPlotter, bus_html, decision_html, decision_rows
@@ -88,8 +88,8 @@ def test_decision_rows_and_html_use_rows() -> None:
     record = model.decisions[-1]
     ctx = record.context
     names = AgentNames(model)
-    rows = context_robot_rows(ctx, names)
-    assert rows == [names.robot_row(u) for u in ctx.robot_ids] == [int(r) for r in ctx.info["rows"]]
+    rows = [int(r) for r in ctx.robot_rows]
+    assert rows == [names.robot_row(u) for u in ctx.robot_ids]
     table = decision_rows(record, limit=1000)
     assert {r["robot"] for r in table} == set(rows) <= set(range(12))
     text = decision_html(record)
@@ -138,8 +138,9 @@ def test_stopping_rmfs_viz_stops_its_server() -> None:
             return s.connect_ex(("127.0.0.1", port)) == 0
 
     rmfs = Path(sys.executable).with_name("rmfs")
-    proc = subprocess.Popen([str(rmfs), "viz", "--port", str(port)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [str(rmfs), "viz", "--port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         deadline = time.monotonic() + 90
         while not serving():

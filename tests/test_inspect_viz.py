@@ -7,7 +7,7 @@ import pytest
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
-from rmfs_agents.agents.execution import RobotState
+from rmfs_agents.entities import RobotState
 from rmfs_agents.layout import SHELF, STATION
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import (

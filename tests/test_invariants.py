@@ -7,9 +7,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from rmfs_agents.agents.execution import RobotState
 from rmfs_agents.bus import Topic
-from rmfs_agents.entities import TaskState
+from rmfs_agents.entities import RobotState, TaskState
 from rmfs_agents.model import RMFSModel
 
 
@@ -60,7 +59,8 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
     assert model.violations == []
     assert s["complete"], f"cycle not complete: {s['open_tasks']} open tasks, params {params}"
     # Eq. 3: every task executed exactly once.
-    completed = Counter(m.payload["task"] for m in model.bus.history(topic=Topic.TASK_COMPLETED))
+    completed_msgs = model.bus.history(topic=Topic.TASK_COMPLETED)
+    completed = Counter(m.payload["task"] for m in completed_msgs)
     assert sorted(completed) == sorted(model.tasks)
     assert set(completed.values()) == {1}
     assert all(t.state is TaskState.DONE for t in model.tasks.values())
@@ -70,6 +70,12 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
     assert s["n_tasks"] == len(model.tasks) == params["n_tasks"]  # n_tasks means tasks, exactly
     assert all(o.done_s is not None for o in model.info.orders.values())
     assert s["open_orders"] == 0 and s["n_orders"] == len(model.info.orders)
+    # The stations' own counts agree: each task picked once, every item of it.
+    assert sum(st.picked_tasks for st in model.stations) == len(model.tasks)
+    assert sum(st.picked_items for st in model.stations) == sum(t.items for t in model.tasks.values())
+    # One lift per shelf trip; a chained task rides on the trip of the one before it.
+    chained = sum(1 for m in completed_msgs if m.payload["handover"])
+    assert sum(sh.trips for sh in model.shelves) == len(model.tasks) - chained
     # Shelves are home again, nobody carries one.
     assert all(sh.at_home for sh in model.shelves)
     assert all(r.shelf == -1 for r in model.robots)

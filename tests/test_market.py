@@ -78,8 +78,16 @@ def test_station_balance_auctions_the_least_loaded_station_first():
     follow = np.array([[np.inf, 6.0], [5.0, np.inf]])
 
     def auction(load: list[float]) -> list[list[int]]:
-        return balanced_auction(np.zeros(1), first, follow, shelf=[0, 1], station=[0, 1], pick=[1.0, 1.0],
-                                station_load=np.array(load), initial=False)
+        return balanced_auction(
+            np.zeros(1),
+            first,
+            follow,
+            shelf=[0, 1],
+            station=[0, 1],
+            pick=[1.0, 1.0],
+            station_load=np.array(load),
+            initial=False,
+        )
 
     assert auction([100.0, 0.0]) == [[1, 0]]
     assert auction([0.0, 100.0]) == [[0, 1]]

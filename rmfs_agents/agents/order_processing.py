@@ -25,7 +25,7 @@ from rmfs_agents.bus import Topic
 from rmfs_agents.entities import Order, OrderLine, Task
 
 if TYPE_CHECKING:
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.world import Warehouse
 
 
 class OrderProcessingAgent(Agent):
@@ -44,7 +44,7 @@ class OrderProcessingAgent(Agent):
     task too many is not drawn.
     """
 
-    def __init__(self, model: RMFSModel) -> None:
+    def __init__(self, model: Warehouse) -> None:
         super().__init__(model)
         cfg = model.config
         # Orders have their own random stream, drawn from the model's seed here, before any policy draws:

@@ -47,6 +47,7 @@ from policies.checkpoint import CheckpointError
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
 from rmfs_agents.cli import CLIError, CommandParser, paragraph, positive_int
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.model import RMFSModel
 from rmfs_agents.overrides import UsageError, check_output_dir, parse_overrides
 
 __all__ = [
@@ -405,7 +406,6 @@ def _run(
         bar = tqdm(total=episodes, initial=start, desc=f"train {algo}", unit="ep", dynamic_ncols=True)
     t_run = time.perf_counter()
     last: dict[str, Any] = {}
-    from rmfs_agents.model import RMFSModel  # late: the model imports the policy registry
 
     with open(csv_path, "a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)

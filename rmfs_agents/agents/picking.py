@@ -1,14 +1,8 @@
-"""Scheduling-layer agents (paper Section 2, layer 2): picking, information management, environment.
+"""The picking agent (paper Section 2, scheduling layer): allocation by the policy.
 
-* :class:`InformationManagementAgent` holds the system-wide view every other agent queries: the
-  fleet registry (position, state, battery of each robot, one numpy row each), the task and order
-  records, station queues. It learns task status from the bus.
-* :class:`EnvironmentAgent` owns roads and locations: the one-robot-per-cell occupancy, the motion of
-  the whole fleet (the PIBT planner of :mod:`rmfs_agents.traffic`), waits, congestion (published as
-  ``CONGESTION_UPDATE`` when the hot spots change) and the livelock watchdog.
-* :class:`PickingAgent` allocates: each tick with free robots and open tasks it builds a
-  :class:`~rmfs_agents.decision.DecisionContext`, calls ``policy.decide``, enforces Eq. 2-4 on the
-  answer, computes the Eq. 7 reward of the executed joint action and publishes the assignments.
+Each tick with free robots and open tasks it builds a :class:`~rmfs_agents.decision.DecisionContext`,
+calls ``policy.decide``, enforces Eq. 2-4 on the answer, computes the Eq. 7 reward of the executed joint
+action and publishes the assignments.
 """
 
 from __future__ import annotations
@@ -20,259 +14,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from mesa import Agent
 
-from rmfs_agents.agents.execution import FREE_STATES, RobotState
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
-from rmfs_agents.entities import Order, Task, TaskState
-from rmfs_agents.layout import FLOOR, SHELF
+from rmfs_agents.entities import Task, TaskState
 from rmfs_agents.mdp import eq7_reward
-from rmfs_agents.traffic import TrafficPlanner, Watchdog
 
 if TYPE_CHECKING:
-    from rmfs_agents.agents.execution import RobotAgent
-    from rmfs_agents.model import RMFSModel
-
-_FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
-_FREE_LUT[[int(s) for s in FREE_STATES]] = True
-
-
-class InformationManagementAgent(Agent):
-    """The registry of all agents' state (the paper's information-management agent).
-
-    Attributes:
-        pos: Flat cell of each robot, shape (I,).
-        battery: Battery of each robot in percent, shape (I,).
-        state: :class:`RobotState` code of each robot, shape (I,).
-        state_time: Seconds each robot spent in each state, shape (I, len(RobotState)).
-        tasks: Every task of the cycle by id.
-        orders: Every order of the cycle by id.
-        station_bound: Tasks per station assigned but not yet picked.
-    """
-
-    def __init__(self, model: RMFSModel, n_robots: int, n_stations: int) -> None:
-        super().__init__(model)
-        self.pos = np.zeros(n_robots, dtype=np.int64)
-        self.battery = np.zeros(n_robots, dtype=np.float64)
-        self.state = np.zeros(n_robots, dtype=np.int8)
-        self.state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
-        self.tasks: dict[int, Task] = {}
-        self.orders: dict[int, Order] = {}
-        self.station_bound = np.zeros(n_stations, dtype=np.int64)
-        self._rows = np.arange(n_robots)
-        bus = model.bus
-        bus.subscribe(Topic.TASK_ASSIGNED, self._on_assigned)
-        bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
-        bus.subscribe(Topic.TASK_RELEASED, self._on_pick_done)  # a broken robot gave its task back
-
-    def report_robot(self, robot: RobotAgent) -> None:
-        """A robot reports its own position, battery and state (its row of the registry)."""
-        i = robot.idx
-        self.pos[i] = robot.c
-        self.battery[i] = robot.battery
-        self.state[i] = robot.state
-
-    def _on_assigned(self, msg: Message) -> None:
-        task = self.tasks[msg.payload["task"]]
-        self.station_bound[task.station] += 1
-
-    def _on_pick_done(self, msg: Message) -> None:
-        task = self.tasks[msg.payload["task"]]
-        self.station_bound[task.station] -= 1
-
-    def free_robots(self) -> np.ndarray:
-        """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
-        thr = self.model.config.energy.threshold_pct
-        mask = _FREE_LUT[self.state] & (self.battery >= thr)
-        return np.flatnonzero(mask)
-
-    def choose_charger(self, robot: RobotAgent) -> int:
-        """The charger with the least (drive + queue) time for ``robot``.
-
-        Returns -1 if every charger is out of service.
-        """
-        model = self.model
-        best, best_cost = -1, float("inf")
-        expected = 100.0 / model.config.energy.charge_pct_per_s
-        bound = np.bincount(
-            [r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers)
-        )
-        for j, ch in enumerate(model.chargers):
-            if not ch.in_service:
-                continue
-            d = model.layout.distance(robot.c, ch.c, robot.loaded)
-            cost = d * model.config.tick_s + expected * bound[j]
-            if cost < best_cost:
-                best, best_cost = j, cost
-        return best
-
-    def step(self) -> None:
-        """Accumulate time by state (vectorised over the fleet)."""
-        self.state_time[self._rows, self.state] += self.model.config.tick_s
-
-    def __repr__(self) -> str:
-        counts = np.bincount(self.state, minlength=len(RobotState))
-        states = ", ".join(f"{RobotState(i).name.lower()}={n}" for i, n in enumerate(counts) if n)
-        open_tasks = sum(1 for t in self.tasks.values() if t.state is not TaskState.DONE)
-        return f"InformationManagement(tasks={len(self.tasks)}, open={open_tasks}, robots: {states})"
-
-
-class EnvironmentAgent(Agent):
-    """Roads, congestion and locations (the paper's environment agent).
-
-    It owns the one-robot-per-cell occupancy and moves the whole fleet once per tick with the PIBT
-    planner (:mod:`rmfs_agents.traffic`): robots tell it where they want to go (:meth:`go`), that they
-    work where they stand (:meth:`hold`) or that they are idle (:meth:`park`), and it moves them one
-    cell at a time, never two robots into one cell, never through each other. It publishes
-    congestion (``CONGESTION_UPDATE``) when the hot spots change and runs the livelock watchdog.
-
-    Attributes:
-        planner: The PIBT planner (positions, goals, priorities).
-        watchdog: The livelock watchdog.
-        waits: Robot-ticks spent wanting to move but standing still.
-        livelocks: Robots the watchdog found making no progress without a reason (must stay 0).
-        hot_spots: Cells with the most waits in the last congestion window.
-        wait_heat: Waits per cell over the whole run.
-    """
-
-    def __init__(self, model: RMFSModel, congestion_window: int = 60, hot_spots: int = 5) -> None:
-        super().__init__(model)
-        layout = model.layout
-        self.planner = TrafficPlanner(layout, list(layout.robot_cells))
-        self.watchdog = Watchdog(self.planner, model.ticks(model.config.traffic.watchdog_s))
-        self.waits = 0
-        self.livelocks = 0
-        self._window = congestion_window
-        self._n_hot = hot_spots
-        self._window_waits: dict[int, int] = {}
-        self.hot_spots: list[tuple[tuple[int, int], int]] = []
-        self.wait_heat = np.zeros(layout.n_cells, dtype=np.int64)
-        flat_lanes = layout.lanes.reshape(-1)
-        parkable = (layout.flat_kinds == SHELF) | ((layout.flat_kinds == FLOOR) & (flat_lanes == 0))
-        if not parkable.any():  # a map with no parking place off the aisles: any floor will do
-            parkable = layout.flat_kinds == FLOOR
-        self._parkable = parkable.tolist()
-        self._park_of: dict[int, int] = {}  # robot row -> claimed parking cell
-        self._parked_by: dict[int, int] = {}  # parking cell -> robot row
-
-    @property
-    def occupant(self) -> list[int]:
-        """Registry row of the robot on each flat cell, -1 if none."""
-        return self.planner.occupant
-
-    # ----------------------------------------------------------------------------- robots' wishes
-    def go(self, robot: RobotAgent, goal: int) -> None:
-        """``robot`` drives to ``goal`` (loaded or not, as it is now)."""
-        self._unpark(robot.idx)
-        self.planner.set_goal(robot.idx, goal, robot.loaded)
-
-    def hold(self, robot: RobotAgent) -> None:
-        """``robot`` works where it stands (lifting, picking, charging, broken down): it does not move."""
-        self.planner.hold(robot.idx)
-
-    def park(self, robot: RobotAgent, cell: int | None = None) -> int:
-        """``robot`` is idle: claim a parking cell for it and send it there. Returns the cell.
-
-        The cell is ``cell`` if given, else the robot's own cell if it is a parking place (under a shelf
-        or off the aisles), else the nearest free one. A robot standing on a cell another idle robot
-        had claimed takes it over, and the other one is given a new place.
-        """
-        i = robot.idx
-        c = robot.c if cell is None else int(cell)
-        if cell is None and not self._parkable[c]:
-            c = self._nearest_free_park(c, i)
-        other = self._parked_by.get(c)
-        if other is not None and other != i:
-            self._unpark(other)
-            self._claim(i, c)
-            o = self.model.robots[other]
-            self._claim(other, self._nearest_free_park(o.c, other))
-            self.planner.set_goal(other, self._park_of[other], False, parking=True)
-        else:
-            self._unpark(i)
-            self._claim(i, c)
-        self.planner.set_goal(i, c, robot.loaded, parking=True)
-        return c
-
-    def _claim(self, i: int, c: int) -> None:
-        self._park_of[i] = c
-        self._parked_by[c] = i
-
-    def _unpark(self, i: int) -> None:
-        c = self._park_of.pop(i, None)
-        if c is not None and self._parked_by.get(c) == i:
-            del self._parked_by[c]
-
-    def _nearest_free_park(self, start: int, i: int) -> int:
-        """Breadth-first from ``start`` over unloaded moves to the nearest parking place nobody claimed."""
-        moves = self.model.layout.moves_unloaded
-        parkable, claimed = self._parkable, self._parked_by
-        seen = {start}
-        frontier = [start]
-        while frontier:
-            nxt = []
-            for c in frontier:
-                if parkable[c] and claimed.get(c, i) == i:
-                    return c
-                for n in moves[c]:
-                    if n not in seen:
-                        seen.add(n)
-                        nxt.append(n)
-            frontier = nxt
-        return start  # pragma: no cover - every layout has a parking place
-
-    # ----------------------------------------------------------------------------- one tick
-    def step(self) -> None:
-        """Publish congestion when the hot spots change (the fleet moves later, in :meth:`move_fleet`)."""
-        model = self.model
-        if model.steps % self._window == 0 and self._window_waits:
-            for c, n in self._window_waits.items():
-                self.wait_heat[c] += n
-            top = sorted(self._window_waits.items(), key=lambda kv: (-kv[1], kv[0]))[: self._n_hot]
-            hot = [(model.layout.xy(c), n) for c, n in top]
-            if [h[0] for h in hot] != [h[0] for h in self.hot_spots]:
-                model.bus.publish(Topic.CONGESTION_UPDATE, self.unique_id, hot_spots=hot)
-            self.hot_spots = hot
-            self._window_waits = {}
-
-    def move_fleet(self) -> None:
-        """Move the fleet one tick (PIBT) and run the watchdog.
-
-        The execution layer calls this once per tick after every robot has said what it wants, so a
-        robot starts driving in the tick it is given a goal and arrives in the tick it reaches it.
-        """
-        model = self.model
-        robots = model.robots
-        planner = self.planner
-        for i, _c, v in planner.step():
-            if planner.parking[i] and v != planner.goal[i] and self._parkable[v] and v not in self._parked_by:
-                self._unpark(i)  # an idle robot pushed onto a free parking place stays there
-                self._claim(i, v)
-                planner.set_goal(i, v, False, parking=True)
-            robots[i].moved_to(v)
-        waited = self.planner.waited
-        if waited:
-            self.waits += len(waited)
-            ww = self._window_waits
-            for c in waited:
-                ww[c] = ww.get(c, 0) + 1
-        for report in self.watchdog.observe(model.steps, self._waits_for_work):
-            self.livelocks += 1
-            self.planner.priority[report.robot] += 1e9  # resolved: it becomes the robot everyone yields to
-            model.bus.publish(
-                Topic.LIVELOCK,
-                self.unique_id,
-                robots=[robots[r].idx for r, _ in report.chain],
-                cells=[model.layout.xy(c) for _, c in report.chain],
-                goal=model.layout.xy(report.goal),
-                since_step=report.since_tick,
-            )
-
-    def _waits_for_work(self, i: int) -> bool:
-        """Whether robot ``i`` stands still for a reason of its own: in a queue lane (waiting its turn)."""
-        return self.model.layout.queue_owner[self.planner.pos[i]] >= 0
-
-    def __repr__(self) -> str:
-        return f"Environment(waits={self.waits}, livelocks={self.livelocks}, hot={self.hot_spots})"
+    from rmfs_agents.world import Warehouse
 
 
 class PickingAgent(Agent):
@@ -288,7 +36,7 @@ class PickingAgent(Agent):
         total_reward: Sum of the Eq. 7 rewards of all executed assignments.
     """
 
-    def __init__(self, model: RMFSModel, policy, history: int = 2000) -> None:
+    def __init__(self, model: Warehouse, policy, history: int = 2000) -> None:
         super().__init__(model)
         self.policy = policy
         self.open_tasks: dict[int, Task] = {}
@@ -480,6 +228,7 @@ class PickingAgent(Agent):
                 carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
         feasible = np.where(holding[:, None] >= 0, same, ~busy[None, :])
         tick = cfg.tick_s
+        lift_s = model.ticks(cfg.fleet.lift_s) * tick
         travel = (
             (to_shelf + carry_m + back) * tick
             + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s)
@@ -499,11 +248,13 @@ class PickingAgent(Agent):
         if not feasible.any():
             return None
         revenue = table["revenue"][ids]
+        free_s, backlog_s = info.station_forecast()
         reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
         return DecisionContext(
             step=model.steps,
             time_s=model.time_s,
             robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
+            robot_rows=rows,
             robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
             robot_battery=battery.copy(),
             robot_free=np.ones(n_r, dtype=np.int8),
@@ -516,18 +267,21 @@ class PickingAgent(Agent):
             task_pick_s=pick_s,
             task_age_s=model.time_s - table["created"][ids],
             station_queue=info.station_bound[station].copy(),
+            station_free_s=free_s,
+            station_backlog_s=backlog_s,
             to_shelf_s=to_shelf * tick,
+            to_station_s=(to_shelf + carry_m) * tick + (lifts - 1) * lift_s,
             travel_s=travel,
             energy=energy,
             reward=reward,
             feasible=feasible,
             info={
-                "rows": rows,
                 "n_stations": len(model.stations),
                 "time_scale_s": model.time_scale_s,
                 "energy_scale": model.energy_scale,
                 "revenue_max": cfg.orders.revenue_max,
             },
+            snapshot=info.fleet_snapshot,
         )
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
@@ -586,9 +340,7 @@ class PickingAgent(Agent):
             task.energy = float(ctx.energy[i, k])
             task.mark(TaskState.ASSIGNED, model.time_s)
             bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
-            bus.publish(
-                Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.info["rows"][i])
-            )
+            bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.robot_rows[i]))
         accepted_rows = {i for i, _ in assigned}
         for i in range(ctx.n_robots):
             if i not in accepted_rows:

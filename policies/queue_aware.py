@@ -1,0 +1,53 @@
+"""``queue_aware``: a per-epoch matching that pays for the empty drive and the predicted station wait.
+
+The time a policy controls in an allocation is mostly the robot's empty drive to the shelf and the time
+the robot will stand in the station's queue. This baseline forecasts each station's queue first come
+first served (the pick in progress, the robots queueing, the robots on their way; see
+:attr:`DecisionContext.station_free_s <rmfs_agents.decision.DecisionContext.station_free_s>`) and, in every
+decision epoch, matches free robots to open tasks minimising::
+
+    cost(i, k) = to_shelf_s(i, k) + wait_weight * wait_s(i, k)
+
+with ``wait_s(i, k) = max(0, station_free_s[station_k] - to_station_s(i, k))`` (``ctx.wait_s``), by one
+linear assignment over the feasible pairs (Eq. 2-4 hold: one task per robot, one robot per task).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from policies.base import BasePolicy, register_policy
+from rmfs_agents.decision import Decision, DecisionContext
+
+
+@register_policy("queue_aware")
+class QueueAwarePolicy(BasePolicy):
+    """Match free robots to open tasks on empty drive plus predicted station wait (one assignment per epoch).
+
+    Args:
+        wait_weight: Weight of the predicted station wait against the empty drive (1: seconds are
+            seconds; 0: nearest-shelf matching).
+
+    Raises:
+        ValueError: ``wait_weight`` is negative or not a number.
+    """
+
+    def __init__(self, wait_weight: float = 1.0) -> None:
+        if isinstance(wait_weight, bool) or not isinstance(wait_weight, int | float) or not wait_weight >= 0:
+            raise ValueError(f"queue_aware: wait_weight must be a number >= 0, got {wait_weight!r}")
+        self.wait_weight = float(wait_weight)
+
+    def costs(self, ctx: DecisionContext) -> np.ndarray:
+        """The cost of each pair in seconds, shape (R, T); infinite where the pair is infeasible."""
+        cost = ctx.to_shelf_s + self.wait_weight * ctx.wait_s
+        return np.where(ctx.feasible, cost, np.inf)
+
+    def decide(self, ctx: DecisionContext) -> Decision:
+        """Solve the rectangular assignment on :meth:`costs`; every matched feasible pair is accepted."""
+        cost = self.costs(ctx)
+        finite = np.isfinite(cost)
+        big = float(cost[finite].max(initial=0.0)) * 10 + 1e6
+        rows, cols = linear_sum_assignment(np.where(finite, cost, big))
+        accepts = [(int(i), int(k)) for i, k in zip(rows, cols, strict=True) if finite[i, k]]
+        return Decision(accepts, scores=np.where(finite, -cost, -big))

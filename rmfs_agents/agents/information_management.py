@@ -1,0 +1,297 @@
+"""The information-management agent (paper Section 2, scheduling layer): the system-wide registry.
+
+It holds the view every other agent queries: the fleet registry (position, state, battery of each robot,
+one numpy row each), the task and order records, station queues. It learns task status from the bus.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from mesa import Agent
+
+from rmfs_agents.bus import Message, Topic
+from rmfs_agents.entities import FREE_STATES, Order, RobotState, Task, TaskState
+from rmfs_agents.fleet import FleetSnapshot, RobotStart, ScenarioView, TaskSnapshot
+from rmfs_agents.geometry import station_legs, ticks
+
+if TYPE_CHECKING:
+    from rmfs_agents.agents.robot import RobotAgent
+    from rmfs_agents.world import Warehouse
+
+#: Task states before the pick ends: a same-shelf task may still be chained.
+_BEFORE_PICK = frozenset(
+    {RobotState.TO_SHELF, RobotState.LIFTING, RobotState.CARRYING, RobotState.QUEUEING, RobotState.PICKING}
+)
+_FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
+_FREE_LUT[[int(s) for s in FREE_STATES]] = True
+
+
+class InformationManagementAgent(Agent):
+    """The registry of all agents' state (the paper's information-management agent).
+
+    Attributes:
+        pos: Flat cell of each robot, shape (I,).
+        battery: Battery of each robot in percent, shape (I,).
+        state: :class:`RobotState` code of each robot, shape (I,).
+        state_time: Seconds each robot spent in each state, shape (I, len(RobotState)).
+        tasks: Every task of the cycle by id.
+        orders: Every order of the cycle by id.
+        station_bound: Tasks per station assigned but not yet picked.
+    """
+
+    def __init__(self, model: Warehouse, n_robots: int, n_stations: int) -> None:
+        super().__init__(model)
+        self.pos = np.zeros(n_robots, dtype=np.int64)
+        self.battery = np.zeros(n_robots, dtype=np.float64)
+        self.state = np.zeros(n_robots, dtype=np.int8)
+        self.state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        self.tasks: dict[int, Task] = {}
+        self.orders: dict[int, Order] = {}
+        self.station_bound = np.zeros(n_stations, dtype=np.int64)
+        self._rows = np.arange(n_robots)
+        self._view: ScenarioView | None = None
+        bus = model.bus
+        bus.subscribe(Topic.TASK_ASSIGNED, self._on_assigned)
+        bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
+        bus.subscribe(Topic.TASK_RELEASED, self._on_pick_done)  # a broken robot gave its task back
+
+    def report_robot(self, robot: RobotAgent) -> None:
+        """A robot reports its own position, battery and state (its row of the registry)."""
+        i = robot.idx
+        self.pos[i] = robot.c
+        self.battery[i] = robot.battery
+        self.state[i] = robot.state
+
+    def _on_assigned(self, msg: Message) -> None:
+        task = self.tasks[msg.payload["task"]]
+        self.station_bound[task.station] += 1
+
+    def _on_pick_done(self, msg: Message) -> None:
+        task = self.tasks[msg.payload["task"]]
+        self.station_bound[task.station] -= 1
+
+    def free_robots(self) -> np.ndarray:
+        """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
+        thr = self.model.config.energy.threshold_pct
+        mask = _FREE_LUT[self.state] & (self.battery >= thr)
+        return np.flatnonzero(mask)
+
+    def choose_charger(self, robot: RobotAgent) -> int:
+        """The charger with the least (drive + queue) time for ``robot``.
+
+        Returns -1 if every charger is out of service.
+        """
+        model = self.model
+        best, best_cost = -1, float("inf")
+        expected = 100.0 / model.config.energy.charge_pct_per_s
+        bound = np.bincount(
+            [r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers)
+        )
+        for j, ch in enumerate(model.chargers):
+            if not ch.in_service:
+                continue
+            d = model.layout.distance(robot.c, ch.c, robot.loaded)
+            cost = d * model.config.tick_s + expected * bound[j]
+            if cost < best_cost:
+                best, best_cost = j, cost
+        return best
+
+    # ----------------------------------------------------------------------------- what policies read
+    def scenario_view(self) -> ScenarioView:
+        """The scenario as a policy sees it when the model starts (``policy.reset(view)``).
+
+        Lift and set-down are rounded up to whole ticks, as the robots do them.
+        """
+        model = self.model
+        cfg = model.config
+        tick = cfg.tick_s
+        return ScenarioView(
+            config=cfg,
+            layout=model.layout,
+            tick_s=tick,
+            lift_s=float(ticks(cfg.fleet.lift_s, tick)) * tick,
+            set_down_s=float(ticks(cfg.fleet.set_down_s, tick)) * tick,
+            station_s=station_legs(model.layout) * tick,
+            rng=model.rng,
+        )
+
+    def fleet_snapshot(self) -> FleetSnapshot:
+        """The plannable robots of the whole fleet and the open tasks, now (read only; built on demand).
+
+        :attr:`DecisionContext.fleet <rmfs_agents.decision.DecisionContext.fleet>` calls this the first
+        time a policy reads it in an epoch.
+        """
+        if self._view is None:
+            self._view = self.scenario_view()
+        return FleetSnapshot(robots=self._plannable_robots(self._view), tasks=self._open_tasks())
+
+    def station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
+        """When each station will have picked everything assigned to it, first come first served.
+
+        The pick in progress ends first; the robots queueing follow in queue order; the robots on their
+        way (to the shelf, lifting, carrying) arrive after their remaining legs (traffic-free) and are
+        served in order of arrival. Each pick takes whole ticks, as the station times it.
+
+        Returns:
+            ``(free_s, backlog_s)``, shape (S,) each: seconds from now until the station is free, and the
+            picking seconds assigned to it and not yet picked.
+        """
+        model = self.model
+        tick = model.config.tick_s
+        lift = model.ticks(model.config.fleet.lift_s) * tick
+        n_s = len(model.stations)
+        free = np.zeros(n_s)
+        backlog = np.zeros(n_s)
+        for s, station in enumerate(model.stations):
+            if station.current is not None:
+                free[s] = backlog[s] = station.current[1] * tick
+            for _, tid in station.queue:
+                pick = max(1, model.ticks(model.pick_seconds(model.tasks[tid]))) * tick
+                free[s] += pick
+                backlog[s] += pick
+        coming: list[tuple[float, int, float]] = []
+        for robot in model.robots:
+            st, task = robot.state, robot.task
+            if task is None:
+                continue
+            if st is RobotState.TO_SHELF:
+                eta = (robot.remaining_cells + task.carry_cells) * tick + lift
+            elif st is RobotState.LIFTING:
+                eta = robot.timer * tick + task.carry_cells * tick
+            elif st is RobotState.CARRYING:
+                eta = robot.remaining_cells * tick
+            else:
+                continue
+            coming.append((eta, task.station, max(1, model.ticks(model.pick_seconds(task))) * tick))
+        for eta, s, pick in sorted(coming):
+            free[s] = max(free[s], eta) + pick
+            backlog[s] += pick
+        return free, backlog
+
+    def _plannable_robots(self, view: ScenarioView) -> dict[int, RobotStart]:
+        """The plannable robots: registry row -> when and where each can start its next planned task.
+
+        Free robots are available now (a robot holding a shelf after a pick: once it is home, unless it
+        chains a task of that shelf); busy robots when their task's remaining legs are done; robots
+        charging, faulted or about to need a charge are not plannable.
+
+        Args:
+            view: The scenario's timing constants (:meth:`scenario_view`).
+
+        Returns:
+            One :class:`RobotStart` per plannable robot, in registry order.
+        """
+        model = self.model
+        cfg = model.config
+        thr = cfg.energy.threshold_pct
+        e = cfg.energy
+        tick, lift, down = view.tick_s, view.lift_s, view.set_down_s
+        layout = model.layout
+        out: dict[int, RobotStart] = {}
+        for robot in model.robots:
+            st = robot.state
+            task = robot.task
+            if st in FREE_STATES and st is not RobotState.HOLDING:
+                if robot.battery >= thr:
+                    out[robot.idx] = RobotStart(0.0, -1, -1, 0.0, int(robot.c))
+                continue
+            if task is None or st not in (
+                _BEFORE_PICK | {RobotState.HOLDING, RobotState.RETURNING, RobotState.SETTING_DOWN}
+            ):
+                continue
+            home = int(layout.shelf_cells[task.shelf])
+            back = task.return_cells * tick
+            pick = model.pick_seconds(task)
+            left = robot.remaining_cells
+            path = left * tick
+            wait = self.station_wait(robot)
+            left_s, loaded_cells, lifts = {
+                RobotState.TO_SHELF: (
+                    path + lift + task.carry_cells * tick + pick + back + down,
+                    task.carry_cells + task.return_cells,
+                    2,
+                ),
+                RobotState.LIFTING: (
+                    robot.timer * tick + task.carry_cells * tick + pick + back + down,
+                    task.carry_cells + task.return_cells,
+                    1,
+                ),
+                RobotState.CARRYING: (path + pick + back + down, left + task.return_cells, 1),
+                RobotState.QUEUEING: (wait + pick + back + down, task.return_cells, 1),
+                RobotState.PICKING: (wait + back + down, task.return_cells, 1),
+                RobotState.HOLDING: (back + down, task.return_cells, 1),
+                RobotState.RETURNING: (path + down, left, 1),
+                RobotState.SETTING_DOWN: (robot.timer * tick, 0, 0),
+            }[st]
+            unloaded = left if st is RobotState.TO_SHELF else 0
+            need = unloaded * e.move_pct + loaded_cells * e.move_loaded_pct + lifts * e.lift_pct
+            if robot.battery - need < thr:
+                continue  # it will go charging after this task
+            chainable = st in _BEFORE_PICK or st is RobotState.HOLDING
+            station = (
+                model.station_at.get(int(robot.c), task.station) if st is RobotState.HOLDING else task.station
+            )
+            out[robot.idx] = RobotStart(
+                float(left_s), task.shelf if chainable else -1, int(station), float(back), home
+            )
+        return out
+
+    def station_wait(self, robot: RobotAgent) -> float:
+        """Seconds until ``robot``'s pick ends at its station (the pick in progress and the queue ahead).
+
+        Args:
+            robot: A robot queueing or picking at its task's station.
+
+        Returns:
+            The wait in seconds (whole ticks).
+        """
+        model = self.model
+        tick = model.config.tick_s
+        station = model.stations[robot.task.station]
+        wait = 0.0
+        if station.current is not None:
+            wait += station.current[1] * tick
+            if station.current[0] == robot.unique_id:
+                return wait
+        for rid, tid in station.queue:
+            if rid == robot.unique_id:
+                break
+            wait += float(max(1.0, ticks(model.pick_seconds(model.tasks[tid]), tick))) * tick
+        return wait
+
+    def _open_tasks(self) -> TaskSnapshot:
+        """Read the open tasks, the busy shelves and the picking seconds bound to each station.
+
+        Returns:
+            The open tasks as arrays (empty arrays when none is open).
+        """
+        model = self.model
+        tasks = list(model.picking.open_tasks.values())
+        n_t = len(tasks)
+        load = np.zeros(len(model.layout.station_cells))
+        for t in self.tasks.values():
+            if t.robot >= 0 and t.picked_s is None:
+                load[t.station] += model.pick_seconds(t)
+        busy_shelves = model.picking.busy_shelves
+        return TaskSnapshot(
+            ids=np.fromiter((t.id for t in tasks), dtype=np.int64, count=n_t),
+            shelf=np.fromiter((t.shelf for t in tasks), dtype=np.int64, count=n_t),
+            station=np.fromiter((t.station for t in tasks), dtype=np.int64, count=n_t),
+            carry_cells=np.fromiter((t.carry_cells for t in tasks), dtype=np.float64, count=n_t),
+            return_cells=np.fromiter((t.return_cells for t in tasks), dtype=np.float64, count=n_t),
+            pick_s=np.fromiter((model.pick_seconds(t) for t in tasks), dtype=np.float64, count=n_t),
+            busy=np.fromiter((t.shelf in busy_shelves for t in tasks), dtype=bool, count=n_t),
+            station_load=load,
+        )
+
+    def step(self) -> None:
+        """Accumulate time by state (vectorised over the fleet)."""
+        self.state_time[self._rows, self.state] += self.model.config.tick_s
+
+    def __repr__(self) -> str:
+        counts = np.bincount(self.state, minlength=len(RobotState))
+        states = ", ".join(f"{RobotState(i).name.lower()}={n}" for i, n in enumerate(counts) if n)
+        open_tasks = sum(1 for t in self.tasks.values() if t.state is not TaskState.DONE)
+        return f"InformationManagement(tasks={len(self.tasks)}, open={open_tasks}, robots: {states})"

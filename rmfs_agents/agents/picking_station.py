@@ -1,0 +1,79 @@
+"""The picking-station agent (paper Section 2, execution layer): a station with its picker and queue lane."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import TYPE_CHECKING
+
+from rmfs_agents.agents.facility import Facility
+from rmfs_agents.bus import Topic
+
+if TYPE_CHECKING:
+    from rmfs_agents.world import Warehouse
+
+
+class PickingStationAgent(Facility):
+    """A picking station with its picker: robots queue in its lane, are picked one at a time, leave.
+
+    The robot being picked stands on the station cell; the next ones wait in the station's queue lane,
+    one per cell, in arrival order. The station times each pick. While the station is closed
+    (``faults.station_closures``) it starts no pick; the picking agent moves its tasks elsewhere.
+    """
+
+    _down_topic = Topic.STATION_CLOSED
+    _up_topic = Topic.STATION_OPENED
+
+    def __init__(self, model: Warehouse, index: int, cell: int) -> None:
+        spans = [
+            (w.start_s, w.duration_s) for w in model.config.faults.station_closures if w.station == index
+        ]
+        super().__init__(model, index, cell, spans)
+        self.current: tuple[int, int, int] | None = None  # (robot unique id, ticks left, task id)
+        self.queue: deque[tuple[int, int]] = deque()  # (robot unique id, task id) arrived, waiting
+        self.busy_ticks = 0
+        self.picked_items = 0
+        self.picked_tasks = 0
+
+    def step(self) -> None:
+        """Start the pick of an arrived robot, or count down the pick in progress."""
+        model = self.model
+        if self._windows:
+            self._update_service()
+        for msg in model.bus.receive(self.unique_id):
+            if msg.topic is Topic.ARRIVED_AT_STATION:
+                self.queue.append((msg.sender, msg.payload["task"]))
+        if self.current is None:
+            if not self.queue or not self.in_service:
+                return
+            robot, task_id = self.queue.popleft()
+            if model.tasks[task_id].station != self.index:  # rerouted while it waited here
+                return
+            ticks = model.ticks(model.pick_seconds(model.tasks[task_id]))
+            self.current = (robot, max(1, ticks), task_id)
+            model.bus.publish(Topic.PICK_STARTED, self.unique_id, robot, task=task_id)
+        robot, left, task_id = self.current
+        self.busy_ticks += 1
+        left -= 1
+        if left <= 0:
+            task = model.tasks[task_id]
+            self.picked_items += task.items
+            self.picked_tasks += 1
+            self.current = None
+            model.bus.publish(Topic.PICK_DONE, self.unique_id, robot, task=task_id, items=task.items)
+        else:
+            self.current = (robot, left, task_id)
+
+    @property
+    def queue_length(self) -> int:
+        """Robots assigned to this station's tasks that have not been picked yet.
+
+        The current one is included.
+        """
+        return int(self.model.info.station_bound[self.index])
+
+    def __repr__(self) -> str:
+        return (
+            f"PickingStation({self.index}, at={self.model.layout.xy(self.c)}, bound={self.queue_length}, "
+            f"waiting={[r for r, _ in self.queue]}, picking={self.current}, open={self.in_service}, "
+            f"picked={self.picked_tasks} tasks / {self.picked_items} items)"
+        )

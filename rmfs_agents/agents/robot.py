@@ -1,0 +1,409 @@
+"""The robot agent (paper Section 2, execution layer): a Kiva-style mobile robot and its state machine.
+
+A robot that is assigned a task drives to
+the shelf, lifts it (``SHELF_PICKED_UP`` to the shelf agent), carries it to the picking station
+(``ARRIVED_AT_STATION``), is picked (``PICK_DONE`` from the station), carries the shelf back and
+sets it down (``SHELF_RETURNED``, ``TASK_COMPLETED``). Below the battery threshold a robot takes no
+new task, asks a charging station for a bay (``CHARGE_REQUESTED``), queues, charges and returns to
+service (``CHARGING_DONE``).
+
+A robot writes only its own state; it reports that state to the information-management agent's
+registry (one row per robot) and tells the environment agent where it wants to go; the environment
+agent moves the whole fleet, one cell per robot and tick at most (:mod:`rmfs_agents.traffic`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mesa.discrete_space import CellAgent
+
+from rmfs_agents.bus import Message, Topic
+from rmfs_agents.entities import RobotState, Task, TaskState
+
+if TYPE_CHECKING:
+    from rmfs_agents.world import Warehouse
+
+_MOVING = frozenset(
+    {
+        RobotState.TO_SHELF,
+        RobotState.CARRYING,
+        RobotState.RETURNING,
+        RobotState.TO_CHARGER,
+        RobotState.PARKING,
+    }
+)
+#: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
+#: charger).
+_BREAKABLE = _MOVING | {RobotState.IDLE}
+
+#: Events that are not messages: the environment agent moved the robot onto its goal cell; the work in
+#: progress (lift, set-down, hold, charge, repair) is done; the battery fell below the threshold while
+#: idle; the robot breaks down.
+ARRIVED, WORK_DONE, LOW_BATTERY, BREAKDOWN = "arrived", "work_done", "low_battery", "breakdown"
+
+_S = RobotState
+#: The robot's whole state machine: (state, event) -> the method that takes the transition. What a
+#: robot does within a state each tick (drain, count down, charge) is in :meth:`RobotAgent.step`.
+TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
+    # the life of a task
+    (_S.IDLE, Topic.TASK_ASSIGNED): "_start_task",
+    (_S.PARKING, Topic.TASK_ASSIGNED): "_start_task",
+    (_S.HOLDING, Topic.TASK_ASSIGNED): "_chain_task",
+    (_S.TO_SHELF, ARRIVED): "_lift",
+    (_S.LIFTING, WORK_DONE): "_lifted",
+    (_S.CARRYING, ARRIVED): "_arrive_station",
+    (_S.CARRYING, Topic.TASK_REROUTED): "_carry_to_station",
+    (_S.QUEUEING, Topic.TASK_REROUTED): "_carry_to_station",
+    (_S.QUEUEING, Topic.PICK_STARTED): "_pick_started",
+    (_S.PICKING, Topic.PICK_DONE): "_picked",
+    (_S.HOLDING, WORK_DONE): "_return_shelf",
+    (_S.RETURNING, ARRIVED): "_set_down",
+    (_S.SETTING_DOWN, WORK_DONE): "_shelf_home",
+    # energy
+    (_S.IDLE, LOW_BATTERY): "_request_charge",
+    (_S.TO_CHARGER, ARRIVED): "_join_charger_queue",
+    (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_start_charging",
+    (_S.CHARGING, WORK_DONE): "_charged",
+    (_S.TO_CHARGER, Topic.CHARGER_DOWN): "_charger_down",
+    (_S.CHARGE_QUEUE, Topic.CHARGER_DOWN): "_charger_down",
+    (_S.CHARGING, Topic.CHARGER_DOWN): "_charger_down",
+    (_S.PARKING, ARRIVED): "_parked",
+    # faults (breakable states: driving or idle)
+    **{(s, BREAKDOWN): "_fault" for s in sorted(_BREAKABLE)},
+    (_S.FAULT, WORK_DONE): "_repaired",
+}
+#: Messages that every state that can receive them must handle (a missing transition is a bug).
+_MUST_HANDLE = frozenset({Topic.TASK_ASSIGNED, Topic.PICK_STARTED, Topic.PICK_DONE, Topic.CHARGE_GRANTED})
+
+
+class RobotAgent(CellAgent):
+    """A Kiva-style mobile robot.
+
+    It runs its own state machine (the life of a task, charging, breakdowns), written down whole in
+    :data:`TRANSITIONS` and taken by :meth:`on`, and tells the environment agent where it wants to go;
+    the environment agent moves it (:meth:`moved_to`).
+
+    Attributes:
+        idx: Row of this robot in the fleet registry (0..I-1).
+        c: Current flat cell.
+        home: Parking cell it returns to after charging.
+        battery: Remaining energy B_i in percent.
+        state: A :class:`RobotState`.
+        task: The one task it holds (Eq. 2), or ``None``.
+        shelf: Shelf id it carries, -1 if none.
+        goal: Cell it drives to (-1 while it has none).
+        charger: Charger index it is bound for, -1 if none.
+    """
+
+    def __init__(self, model: Warehouse, idx: int, cell: int, battery: float) -> None:
+        super().__init__(model)
+        self.idx = idx
+        self.c = cell
+        self.home = cell
+        self.battery = float(battery)
+        self.state = RobotState.IDLE
+        self.task: Task | None = None
+        self.shelf = -1
+        self.goal = -1
+        self.timer = 0
+        self.charger = -1
+        self.fault_resume: RobotState | None = None
+        self.next_fault_tick = model.fault_interval_ticks()
+        self.distance = 0
+        self.energy_used = 0.0
+        self.charging_events = 0
+        self.faults = 0
+        self.cell = model.cells[cell]
+        cfg = model.config
+        self._move_pct = cfg.energy.move_pct
+        self._move_loaded_pct = cfg.energy.move_loaded_pct
+        self._idle_pct = cfg.energy.idle_pct_per_s * cfg.tick_s
+
+    # ----------------------------------------------------------------------------- helpers
+    @property
+    def loaded(self) -> bool:
+        """Whether the robot carries a shelf (loaded robots use aisles only)."""
+        return self.shelf >= 0
+
+    @property
+    def remaining_cells(self) -> int:
+        """Cells left to its current goal (0 when it has none or is there)."""
+        if self.state not in _MOVING or self.goal < 0:
+            return 0
+        return int(self.model.env.planner.distance(self.idx))
+
+    def _set_state(self, state: RobotState) -> None:
+        self.state = state
+        self.model.info.report_robot(self)
+
+    def _drain(self, pct: float) -> None:
+        if pct <= 0:
+            return
+        if pct > self.battery:
+            self.model.invariant_violation(f"robot {self.idx} battery would go below zero")
+            pct = self.battery
+        self.battery -= pct
+        self.energy_used += pct
+
+    def _go(self, goal: int, state: RobotState) -> None:
+        """Start a driving leg to ``goal``."""
+        self.goal = int(goal)
+        self.model.env.go(self, self.goal)
+        self._set_state(state)
+
+    def _work(self, state: RobotState, ticks: int = 0) -> None:
+        """Stand still and work (lift, set down, wait at a station or charger, charge, be repaired)."""
+        self.timer = ticks
+        self.model.env.hold(self)
+        self._set_state(state)
+
+    def _idle(self) -> None:
+        self.goal = self.model.env.park(self)
+        self._set_state(RobotState.IDLE)
+
+    def moved_to(self, cell: int) -> None:
+        """The environment agent moved this robot one cell.
+
+        It pays the energy, and arrives if that is its goal.
+        """
+        self.c = cell
+        self.cell = self.model.cells[cell]
+        self.distance += 1
+        self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
+        self.model.info.pos[self.idx] = cell
+        if cell == self.goal and self.state in _MOVING:
+            self.on(ARRIVED)
+            self.model.info.report_robot(self)
+
+    # ----------------------------------------------------------------------------- step
+    def step(self) -> None:
+        """Handle mail, then do one tick of the current activity (the events it raises go to :meth:`on`)."""
+        model = self.model
+        if model.bus.pending(self.unique_id):
+            for msg in model.bus.receive(self.unique_id):
+                self.on(msg.topic, msg)
+        if model.steps >= self.next_fault_tick and self.state in _BREAKABLE:
+            self.on(BREAKDOWN)
+        st = self.state
+        if st is RobotState.IDLE:
+            self._drain(self._idle_pct)
+            if self.battery < model.config.energy.threshold_pct:
+                self.on(LOW_BATTERY)
+        elif st in _MOVING:
+            if self.c == self.goal:
+                self.on(ARRIVED)
+        elif st is RobotState.HOLDING:
+            self._drain(self._idle_pct)
+            self.timer -= 1
+            if self.timer < 0:
+                self.on(WORK_DONE)
+        elif st is RobotState.LIFTING or st is RobotState.SETTING_DOWN or st is RobotState.FAULT:
+            self.timer -= 1
+            if self.timer <= 0:
+                self.on(WORK_DONE)
+        elif st is RobotState.CHARGING:
+            e = model.config.energy
+            self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
+            if self.battery >= e.charge_target_pct:
+                self.on(WORK_DONE)
+        # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
+        model.info.report_robot(self)
+
+    # ----------------------------------------------------------------------------- the state machine
+    def on(self, event: Topic | str, msg: Message | None = None) -> None:
+        """Take the transition of :data:`TRANSITIONS` for the current state and ``event``.
+
+        Args:
+            event: A message topic from the mailbox, or one of :data:`ARRIVED`, :data:`WORK_DONE`,
+                :data:`LOW_BATTERY`, :data:`BREAKDOWN`.
+            msg: The message, for a topic.
+
+        A message the current state has no transition for is ignored, except the ones that must never be
+        lost (:data:`_MUST_HANDLE`): those are recorded as an invariant violation.
+        """
+        name = TRANSITIONS.get((self.state, event))
+        if name is None:
+            if event in _MUST_HANDLE:
+                self.model.invariant_violation(f"robot {self.idx} in state {self.state.name} got {event}")
+            return
+        getattr(self, name)(msg)
+
+    # task: assigned -> to shelf -> lift -> carry -> queue -> pick -> (hold ->) return -> set down
+    def _start_task(self, msg: Message) -> None:
+        model = self.model
+        self.task = task = model.tasks[msg.payload["task"]]
+        task.mark(TaskState.TO_SHELF, model.time_s)
+        self._go(int(model.layout.shelf_cells[task.shelf]), RobotState.TO_SHELF)
+
+    def _chain_task(self, msg: Message) -> None:
+        """Holding a shelf after a pick: take the next task on the same shelf straight to its station."""
+        model = self.model
+        self._publish_completed(handover=True)
+        self.task = task = model.tasks[msg.payload["task"]]
+        task.mark(TaskState.CARRYING, model.time_s)
+        self._carry_to_station()
+
+    def _lift(self, msg: None = None) -> None:
+        model = self.model
+        self._drain(model.config.energy.lift_pct)
+        self._work(RobotState.LIFTING, model.ticks(model.config.fleet.lift_s))
+        if self.timer <= 0:
+            self.on(WORK_DONE)
+
+    def _lifted(self, msg: None = None) -> None:
+        model = self.model
+        self.shelf = self.task.shelf
+        model.bus.publish(
+            Topic.SHELF_PICKED_UP,
+            self.unique_id,
+            model.shelves[self.shelf].unique_id,
+            task=self.task.id,
+            shelf=self.shelf,
+        )
+        self.task.mark(TaskState.CARRYING, model.time_s)
+        self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
+
+    def _carry_to_station(self, msg: Message | None = None) -> None:
+        """Carry the shelf to the task's station (already there: join its queue)."""
+        if self.task.station == self.model.station_at.get(self.c, -1):
+            self._arrive_station()
+        else:
+            self._go(self.model.layout.station_cells[self.task.station], RobotState.CARRYING)
+
+    def _arrive_station(self, msg: None = None) -> None:
+        self.task.mark(TaskState.AT_STATION, self.model.time_s)
+        self._work(RobotState.QUEUEING)
+        station = self.model.stations[self.task.station]
+        self.model.bus.publish(
+            Topic.ARRIVED_AT_STATION, self.unique_id, station.unique_id, task=self.task.id, robot=self.idx
+        )
+
+    def _pick_started(self, msg: Message) -> None:
+        self._set_state(RobotState.PICKING)
+
+    def _picked(self, msg: Message) -> None:
+        """Picked: hold the shelf one epoch if another task needs it, else take it home."""
+        self.task.mark(TaskState.PICKED, self.model.time_s)
+        if self.model.picking.has_open_task_on_shelf(self.shelf):
+            self._work(RobotState.HOLDING, 1)  # offered the same-shelf tasks in the next epoch
+        else:
+            self._return_shelf()
+
+    def _return_shelf(self, msg: None = None) -> None:
+        self.task.mark(TaskState.RETURNING, self.model.time_s)
+        self._go(int(self.model.layout.shelf_cells[self.shelf]), RobotState.RETURNING)
+
+    def _set_down(self, msg: None = None) -> None:
+        model = self.model
+        self._drain(model.config.energy.lift_pct)
+        self._work(RobotState.SETTING_DOWN, model.ticks(model.config.fleet.set_down_s))
+        if self.timer <= 0:
+            self.on(WORK_DONE)
+
+    def _shelf_home(self, msg: None = None) -> None:
+        model = self.model
+        shelf = self.shelf
+        self.shelf = -1
+        model.bus.publish(
+            Topic.SHELF_RETURNED,
+            self.unique_id,
+            model.shelves[shelf].unique_id,
+            task=self.task.id,
+            shelf=shelf,
+        )
+        self._publish_completed(handover=False)
+        self.task = None
+        self._idle()
+
+    def _publish_completed(self, handover: bool) -> None:
+        self.model.bus.publish(
+            Topic.TASK_COMPLETED, self.unique_id, task=self.task.id, robot=self.idx, handover=handover
+        )
+
+    # energy: low -> to charger -> charge queue -> charging -> parking -> idle
+    def _request_charge(self, msg: Message | None = None) -> None:
+        """Below the threshold: drive to the best charger in service (or wait where it is if none is)."""
+        model = self.model
+        if self.state is not RobotState.TO_CHARGER and self.state is not RobotState.CHARGE_QUEUE:
+            model.bus.publish(Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3))
+        self.charger = model.info.choose_charger(self)
+        if self.charger < 0:
+            self._idle()  # every charger is out of service: wait parked, try again next tick
+            return
+        self._go(model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
+
+    def _join_charger_queue(self, msg: None = None) -> None:
+        self.charging_events += 1
+        self._work(RobotState.CHARGE_QUEUE)
+        charger = self.model.chargers[self.charger]
+        self.model.bus.publish(Topic.CHARGE_REQUESTED, self.unique_id, charger.unique_id, robot=self.idx)
+
+    def _start_charging(self, msg: Message) -> None:
+        self._set_state(RobotState.CHARGING)
+        charger = self.model.chargers[self.charger]
+        self.model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.idx)
+
+    def _charged(self, msg: None = None) -> None:
+        model = self.model
+        charger = model.chargers[self.charger]
+        model.bus.publish(
+            Topic.CHARGING_DONE, self.unique_id, charger.unique_id, battery=round(self.battery, 3)
+        )
+        self.charger = -1
+        self._go(model.env.park(self, self.home), RobotState.PARKING)
+
+    def _charger_down(self, msg: Message) -> None:
+        """Its charger went out of service: find another one (or, charged enough, go back to work)."""
+        self.charger = -1
+        if self.battery >= self.model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
+            self._go(self.model.env.park(self, self.home), RobotState.PARKING)
+        else:
+            self._request_charge()
+
+    def _parked(self, msg: None = None) -> None:
+        self._idle()
+
+    # faults: breakdown -> fault -> repaired -> resume
+    def _fault(self, msg: None = None) -> None:
+        """Break down where it stands.
+
+        A task whose shelf it has not lifted yet goes back to be re-allocated.
+        """
+        model = self.model
+        self.faults += 1
+        resume: RobotState | None = self.state
+        if self.state is RobotState.TO_SHELF:
+            model.bus.publish(
+                Topic.TASK_RELEASED,
+                self.unique_id,
+                model.picking.unique_id,
+                task=self.task.id,
+                robot=self.idx,
+            )
+            self.task = None
+            resume = None
+        elif self.state is RobotState.PARKING or self.state is RobotState.IDLE:
+            resume = None
+        self.fault_resume = resume
+        model.bus.publish(Topic.ROBOT_FAULT, self.unique_id, robot=self.idx, state=self.state.name)
+        self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
+        self.next_fault_tick = float("inf")
+
+    def _repaired(self, msg: None = None) -> None:
+        model = self.model
+        model.bus.publish(Topic.ROBOT_REPAIRED, self.unique_id, robot=self.idx)
+        resume = self.fault_resume
+        self.fault_resume = None
+        self.next_fault_tick = model.steps + model.fault_interval_ticks()
+        if resume is None or resume is RobotState.IDLE:
+            self._idle()
+        else:
+            self._go(self.goal, resume)
+
+    def __repr__(self) -> str:
+        task = self.task.id if self.task else None
+        return (
+            f"Robot({self.idx}, at={self.model.layout.xy(self.c)}, {self.state.name}, "
+            f"battery={self.battery:.1f}%, task={task}, shelf={self.shelf})"
+        )
