@@ -363,8 +363,11 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
         )
     schema, mine = state.get("observation_schema"), observation_schema()
     if schema != mine:
+        old = schema.get("version") if isinstance(schema, dict) else schema
         raise CheckpointError(
-            f"{source}: observation schema mismatch: checkpoint has {schema}, this code has {mine}"
+            f"{source}: trained on observation schema version {old!r}, this code observes version "
+            f"{mine['version']} ({', '.join(mine['features'])}); a checkpoint cannot be used with other "
+            "features: train a new one (rmfs train --algo improved_dqn --out DIR)"
         )
     required = ("algo", "utilitarian", "prioritized", "training", "obs_dim", "online", "target", "counters")
     missing = [k for k in required if k not in state]

@@ -25,7 +25,14 @@ advantage), ``a`` its action, ``r`` the Eq. 7 reward the scheduler paid for that
 (``record.rewards``; an accept lost to a conflict earns 0), ``s'`` the ``max_next`` candidate pairs of the
 same robot at its next decision epoch with the largest online advantage, ``done`` at the end of the episode.
 
-**Learning.** ``y = r + gamma * max_{k in s'} max_a Q_target(s'_k, a)`` (the paper's line 18 with the sign
+**Objectives** (``reward.objective``, ``docs/learning.md``). ``"paper"``: ``r`` is the Eq. 7 reward and the
+discount ``gamma`` per decision, as in the paper. ``"time"`` (the default): a semi-MDP; an accept earns
+``-(empty drive + predicted station wait) / tau`` (:func:`rmfs_agents.mdp.time_cost_s`), a refusal
+``-dt / tau`` for the ``dt`` seconds until the robot's next decision, and the discount is
+``gamma ** (dt / tau)`` over those seconds (:func:`rmfs_agents.mdp.semi_mdp_discount`). Eq. 7 is still paid
+and reported for every decision (``record.rewards``).
+
+**Learning.** ``y = r + discount * max_{k in s'} max_a Q_target(s'_k, a)`` (the paper's line 18 with the sign
 fixed); for the improved DQN this max over the stored candidates stands in for the value of the
 utilitarian joint action ``a*(s')`` for that robot, which depends on the other robots present at that
 epoch and cannot be recomputed from a stored transition. The loss is the importance-weighted squared TD
@@ -72,7 +79,8 @@ from policies.replay import PrioritizedReplayBuffer, UniformReplayBuffer
 from policies.selection import independent_argmax, utilitarian_assignment
 from rmfs_agents.config import ConfigError, TrainingConfig
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
-from rmfs_agents.mdp import OBS_FEATURES, observation, observation_schema
+from rmfs_agents.fleet import ScenarioView
+from rmfs_agents.mdp import OBS_FEATURES, observation, observation_schema, semi_mdp_discount, time_cost_s
 
 __all__ = [
     "CHECKPOINT_KIND",
@@ -284,7 +292,9 @@ class DQNLearner(BasePolicy):
         self.updates = 0
         self.episodes = 0
         self.losses: list[float] = []
-        self._pending: dict[int, tuple[np.ndarray, int, float]] = {}  # robot id -> (s, a, r) awaiting s'
+        self._pending: dict[int, tuple[np.ndarray, int, float, float]] = {}  # robot id -> (s, a, r, t0)
+        self.objective = "paper"  # set from the scenario in reset()
+        self.tau_s = 100.0
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
         self._cache: tuple[DecisionContext, np.ndarray, np.ndarray] | None = None  # (ctx, obs, advantage)
         if state is not None:
@@ -395,7 +405,8 @@ class DQNLearner(BasePolicy):
         for i, k in record.decision.accepts:  # the robot's own choice (first accept of its row)
             chosen.setdefault(int(i), int(k))
         k_max = self.training.max_next
-        batch: list[tuple[np.ndarray, int, float, np.ndarray, bool]] = []
+        cost = time_cost_s(ctx) if self.objective == "time" else None
+        batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]] = []
         for i in range(ctx.n_robots):
             cand = np.flatnonzero(ctx.feasible[i])
             if len(cand) == 0:
@@ -404,29 +415,33 @@ class DQNLearner(BasePolicy):
             if rid in self._pending:
                 if len(cand) > k_max:  # s' = the max_next candidates with the largest advantage
                     cand = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
-                batch.append((*self._pending.pop(rid), obs[i, cand], False))
+                batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, cand], False))
             if i in chosen:
                 k, action = chosen[i], 1
             else:  # refused everything: the refused pair it valued most
                 k, action = int(cand[np.argmax(adv[i, cand])]), 0
-            self._pending[rid] = (obs[i, k].copy(), action, float(record.rewards[i, k]))
+            if self.objective == "time":  # an accept pays for the time it costs; a refusal at close
+                r = -float(cost[i, k]) / self.tau_s if action == 1 else 0.0
+            else:
+                r = float(record.rewards[i, k])  # Eq. 7
+            self._pending[rid] = (obs[i, k].copy(), action, r, ctx.time_s)
         self._store(batch)
         self.steps += 1
         t = self.training
         if len(self.buffer) >= max(1, t.learning_starts) and self.steps % t.train_every == 0:
             self.losses.append(self.update())
 
-    def end_episode(self, model: Any = None) -> None:
+    def end_episode(self) -> None:
         """Close every pending transition as terminal (``y = r``) and forget per-episode state."""
         empty = np.zeros((0, self.obs_dim), dtype=np.float32)
-        self._store([(*p, empty, True) for p in self._pending.values()])
+        self._store([self._close(p, p[3], empty, True) for p in self._pending.values()])
         self._pending.clear()
         self._idle.clear()
         self._cache = None
         if self.learning:
             self.episodes += 1
 
-    def reset(self, model: Any) -> None:
+    def reset(self, scenario: ScenarioView) -> None:
         """Refuse a scenario whose reward (the units of Q) differs from the checkpoint's; clear state."""
         if self.scenario is not None and not self.learning:
             mine = self.scenario.get("reward", {})
@@ -435,7 +450,7 @@ class DQNLearner(BasePolicy):
                     f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward = {mine!r}, expected "
                     "a mapping"
                 )
-            theirs = model.config.reward.model_dump()
+            theirs = scenario.config.reward.model_dump()
             for key in _REWARD_KEYS:
                 if key in mine and (isinstance(mine[key], bool) or not isinstance(mine[key], int | float)):
                     raise CheckpointError(
@@ -450,14 +465,34 @@ class DQNLearner(BasePolicy):
                     )
         self._pending.clear()
         self._idle.clear()
+        reward = scenario.config.reward
+        self.objective, self.tau_s = reward.objective, float(reward.tau_s)
 
-    def _store(self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool]]) -> None:
+    def _close(
+        self, pending: tuple[np.ndarray, int, float, float], now_s: float, next_obs: np.ndarray, done: bool
+    ) -> tuple[np.ndarray, int, float, np.ndarray, bool, float]:
+        """A pending ``(s, a, r, t0)`` closed at ``now_s``: the transition with its reward and discount.
+
+        Under the time objective a refusal pays ``-dt / tau`` for the ``dt`` seconds it waited and the
+        discount is ``gamma ** (dt / tau)``; under the paper's, the discount is ``gamma`` per decision.
+        An episode's end closes every transition with ``dt = 0`` (the target is then ``y = r``).
+        """
+        obs, action, reward, t0 = pending
+        gamma = self.training.gamma
+        if self.objective != "time":
+            return obs, action, reward, next_obs, done, gamma
+        dt = max(0.0, now_s - t0)
+        if action == 0:
+            reward = -dt / self.tau_s
+        return obs, action, reward, next_obs, done, float(semi_mdp_discount(gamma, dt, self.tau_s))
+
+    def _store(self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]) -> None:
         if not batch:
             return
         k_max, n = self.training.max_next, len(batch)
         next_obs = np.zeros((n, k_max, self.obs_dim), dtype=np.float32)
         next_mask = np.zeros((n, k_max), dtype=bool)
-        for j, (_, _, _, nxt, _) in enumerate(batch):
+        for j, (_, _, _, nxt, _, _) in enumerate(batch):
             next_obs[j, : len(nxt)] = nxt
             next_mask[j, : len(nxt)] = True
         self.buffer.add(
@@ -467,6 +502,7 @@ class DQNLearner(BasePolicy):
             next_obs,
             next_mask,
             np.array([b[4] for b in batch]),
+            np.array([b[5] for b in batch]),
         )
 
     def update(self) -> float:
@@ -482,7 +518,9 @@ class DQNLearner(BasePolicy):
         with torch.no_grad():
             q_next = self.target(next_obs).amax(dim=-1) + offset
             best = q_next.amax(dim=-1)  # max over s' candidates ~ a*(s'), see module docstring
-            y = torch.from_numpy(b.reward) + t.gamma * factor * best  # line 18, sign fixed
+            y = (
+                torch.from_numpy(b.reward) + torch.from_numpy(b.discount) * factor * best
+            )  # line 18, sign fixed
         q = self.online(obs).gather(1, torch.from_numpy(b.action)[:, None]).squeeze(1)
         td = y - q  # Eq. 13 delta
         loss = (torch.from_numpy(b.weights) * td.pow(2)).mean()

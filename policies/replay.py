@@ -5,13 +5,16 @@ A transition in this project is not a plain ``(s, a, r, s')``: the next state of
 
 * ``obs``        float32 ``[obs_dim]``     the observation of the (robot, task) pair that was decided,
 * ``action``     int64                     0 = refuse, 1 = accept (Eq. 5),
-* ``reward``     float32                   the Eq. 7 reward,
+* ``reward``     float32                   the reward of the configured objective (Eq. 7, or the time cost),
 * ``next_obs``   float32 ``[K, obs_dim]``  the next epoch's candidate observations, zero padded,
 * ``next_mask``  bool ``[K]``              which rows of ``next_obs`` are real candidates,
 * ``done``       bool                      whether the trajectory ended (then the target is ``y = r``),
+* ``discount``   float32                   the factor of the bootstrap term: ``gamma`` per decision (the
+                                           paper's MDP) or ``gamma ** (dt / tau)`` over the seconds ``dt``
+                                           to the next decision (the semi-MDP of ``objective = "time"``),
 
-with ``K = max_next``. The learner builds the target ``y = r + gamma * max Q_target(s', a)`` (the paper's
-pseudo-code line 18 has a sign typo) over the masked candidates.
+with ``K = max_next``. The learner builds the target ``y = r + discount * max Q_target(s', a)`` (the
+paper's pseudo-code line 18 has a sign typo) over the masked candidates.
 
 All arrays are preallocated numpy arrays written as a ring buffer; ``add`` and ``sample`` are batched and
 vectorised. All randomness comes from one :class:`numpy.random.Generator`, and ``state_dict`` /
@@ -235,6 +238,7 @@ class ReplaySample:
         next_obs: float32 ``[B, K, obs_dim]``, zero padded.
         next_mask: bool ``[B, K]``, True for real next candidates.
         done: bool ``[B]``.
+        discount: float32 ``[B]``, the bootstrap factor.
         weights: float32 ``[B]`` importance-sampling weights (all ones for uniform replay).
         indices: int64 ``[B]`` buffer slots, to pass back to ``update_priorities``.
     """
@@ -245,11 +249,12 @@ class ReplaySample:
     next_obs: np.ndarray
     next_mask: np.ndarray
     done: np.ndarray
+    discount: np.ndarray
     weights: np.ndarray
     indices: np.ndarray
 
 
-_FIELDS = ("obs", "action", "reward", "next_obs", "next_mask", "done")
+_FIELDS = ("obs", "action", "reward", "next_obs", "next_mask", "done", "discount")
 
 
 class UniformReplayBuffer:
@@ -282,6 +287,7 @@ class UniformReplayBuffer:
         self.next_obs = np.zeros((capacity, max_next, obs_dim), dtype=np.float32)
         self.next_mask = np.zeros((capacity, max_next), dtype=bool)
         self.done = np.zeros(capacity, dtype=bool)
+        self.discount = np.zeros(capacity, dtype=np.float32)
         self.pos = 0  # next slot to write
         self.size = 0  # number of stored transitions
 
@@ -296,6 +302,7 @@ class UniformReplayBuffer:
         next_obs: np.ndarray,
         next_mask: np.ndarray,
         done: np.ndarray,
+        discount: np.ndarray | float = 1.0,
     ) -> np.ndarray:
         """Store a batch of ``B`` transitions.
 
@@ -306,6 +313,7 @@ class UniformReplayBuffer:
             next_obs: ``[B, K', obs_dim]`` with ``K' <= max_next``; padded with zeros up to ``max_next``.
             next_mask: ``[B, K']`` bool; padded with False.
             done: ``[B]`` bool.
+            discount: ``[B]`` (or one number for all): the bootstrap factor of each transition.
 
         Returns:
             The int64 slots written. If ``B > capacity`` only the last ``capacity`` transitions are kept.
@@ -315,6 +323,7 @@ class UniformReplayBuffer:
         action = np.asarray(action, dtype=np.int64).reshape(batch)
         reward = np.asarray(reward, dtype=np.float32).reshape(batch)
         done = np.asarray(done, dtype=bool).reshape(batch)
+        discount = np.broadcast_to(np.asarray(discount, dtype=np.float32), (batch,))
         next_obs = np.asarray(next_obs, dtype=np.float32).reshape(batch, -1, self.obs_dim)
         next_mask = np.asarray(next_mask, dtype=bool).reshape(batch, -1)
         k = next_obs.shape[1]
@@ -329,6 +338,7 @@ class UniformReplayBuffer:
             drop = batch - self.capacity
             self.pos = (self.pos + drop) % self.capacity
             obs, action, reward, done = obs[drop:], action[drop:], reward[drop:], done[drop:]
+            discount = discount[drop:]
             next_obs, next_mask = next_obs[drop:], next_mask[drop:]
             batch = self.capacity
         slots = (self.pos + np.arange(batch, dtype=np.int64)) % self.capacity
@@ -336,6 +346,7 @@ class UniformReplayBuffer:
         self.action[slots] = action
         self.reward[slots] = reward
         self.done[slots] = done
+        self.discount[slots] = discount
         self.next_obs[slots] = 0.0
         self.next_obs[slots, :k] = next_obs
         self.next_mask[slots] = False
@@ -395,6 +406,7 @@ class UniformReplayBuffer:
             next_obs=self.next_obs[indices],
             next_mask=self.next_mask[indices],
             done=self.done[indices],
+            discount=self.discount[indices],
             weights=weights,
             indices=indices,
         )

@@ -362,7 +362,26 @@ class FaultConfig(_Strict):
 
 
 class RewardConfig(_Strict):
-    """Eq. 7: r = omega_k * alpha - (G_k / omega_k) * beta for an accepted, feasible task."""
+    """What a learning policy is paid: Eq. 7 (``objective = "paper"``) or the time it costs (``"time"``).
+
+    Eq. 7: r = omega_k * alpha - (G_k / omega_k) * beta for an accepted, feasible task; it is computed and
+    reported for every decision whatever the objective. ``docs/learning.md`` writes out both objectives.
+    """
+
+    objective: Literal["paper", "time"] = Field(
+        "time",
+        description=(
+            "What the learner is paid: 'paper' (Eq. 7, gamma per decision, for reproduction) or 'time' (a "
+            "semi-MDP: minus the seconds of empty drive, station wait and idling a decision causes, per "
+            "tau_s, discounted gamma ** (dt / tau_s) over the seconds between decisions)."
+        ),
+    )
+    tau_s: float = Field(
+        100.0,
+        gt=0,
+        le=1e6,
+        description="Time unit of the 'time' objective: rewards in units of tau_s, gamma per tau_s (s).",
+    )
 
     alpha: float = Field(1.0, ge=0, le=1e6, description="Normalised gain index alpha (dimensionless).")
     beta: float = Field(
@@ -450,7 +469,10 @@ class ScenarioConfig(_Strict):
         le=100_000_000,
         description="Safety stop: a run ends here even if tasks are open, reported, never silent (ticks).",
     )
-    policy: str = Field("greedy", description="Name of the allocation policy (see rmfs policies).")
+    policy: str = Field(
+        "greedy",
+        description="Name of the allocation policy (see rmfs policies); checked when the model is built.",
+    )
     policy_kwargs: dict[str, Any] = Field(
         default_factory=dict, description="Keyword arguments for the policy."
     )
@@ -480,16 +502,6 @@ class ScenarioConfig(_Strict):
         5000, ge=0, le=10_000_000, description="Messages the bus keeps for inspection (messages)."
     )
     collect_every: int = Field(10, gt=0, le=1_000_000, description="DataCollector period (ticks).")
-
-    @field_validator("policy")
-    @classmethod
-    def _known_policy(cls, v: str) -> str:
-        from policies.base import registered_policies
-
-        known = registered_policies()
-        if v not in known:
-            raise ValueError(f"unknown policy {v!r}; known policies: {', '.join(known)}")
-        return v
 
     @model_validator(mode="after")
     def _fault_targets(self) -> ScenarioConfig:

@@ -2,7 +2,9 @@
 
 * State of agent i: ``s_i = [f_i, B_i]`` (working state, remaining energy).
 * Action: ``a_i in {refuse, accept}`` for an offered task (Eq. 5); the joint action is Eq. 6.
-* Reward: Eq. 7, :func:`eq7_reward`.
+* Reward: Eq. 7, :func:`eq7_reward` (``reward.objective = "paper"``), or the time the decision costs,
+  :func:`time_cost_s` (``reward.objective = "time"``, a semi-MDP discounted per second,
+  :func:`semi_mdp_discount`; ``docs/learning.md`` writes out both).
 
 A Q-value over ``[f_i, B_i]`` alone cannot tell two tasks apart (every task offered to robot i would
 get the same Q), so a learning policy observes a *pair* ``(i, k)``: ``[f_i, B_i]`` extended with
@@ -28,8 +30,10 @@ OBS_FEATURES: tuple[str, ...] = (
     "age",  # task age / time scale
     "holds_shelf",  # 1 if the robot already holds this task's shelf
     "margin",  # (B_i - G_k) / 100: energy left after the task
+    "wait",  # predicted wait at the task's station (FCFS forecast) / time scale
+    "station_free",  # seconds until the task's station has picked what is assigned to it / time scale
 )
-OBS_VERSION = 1
+OBS_VERSION = 2
 
 
 def eq7_reward(
@@ -52,6 +56,22 @@ def eq7_reward(
     return np.where(feasible, r, 0.0)
 
 
+def time_cost_s(ctx: DecisionContext) -> np.ndarray:
+    """Seconds an accept of ``(i, k)`` costs that the allocation controls, shape (R, T).
+
+    The empty drive to the shelf plus the predicted wait in the station's queue
+    (``ctx.to_shelf_s + ctx.wait_s``). The loaded legs and the pick are the task's own and cost the same
+    whoever takes it. Under ``objective = "time"`` an accept earns ``-time_cost_s / tau_s`` and a
+    refusal ``-dt / tau_s`` for the ``dt`` seconds until the robot's next decision.
+    """
+    return ctx.to_shelf_s + ctx.wait_s
+
+
+def semi_mdp_discount(gamma: float, dt_s: np.ndarray | float, tau_s: float) -> np.ndarray:
+    """``gamma ** (dt / tau)``: the discount over ``dt`` seconds, ``gamma`` per ``tau`` seconds."""
+    return np.power(gamma, np.asarray(dt_s, dtype=np.float64) / tau_s)
+
+
 def observation(ctx: DecisionContext) -> np.ndarray:
     """Observations of every (robot, task) pair of an epoch, shape (R, T, len(OBS_FEATURES)), float32."""
     n_r, n_t = ctx.n_robots, ctx.n_tasks
@@ -69,6 +89,8 @@ def observation(ctx: DecisionContext) -> np.ndarray:
     obs[..., 7] = ctx.task_age_s[None, :] / scale
     obs[..., 8] = ctx.robot_shelf[:, None] == ctx.task_shelf[None, :]
     obs[..., 9] = (ctx.robot_battery[:, None] - ctx.energy) / 100.0
+    obs[..., 10] = ctx.wait_s / scale
+    obs[..., 11] = ctx.station_free_s[ctx.task_station][None, :] / scale
     return obs
 
 

@@ -9,7 +9,7 @@ from scipy.optimize import linear_sum_assignment
 
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
 from rmfs_agents.decision import DecisionContext, DecisionRecord
-from rmfs_agents.mdp import eq7_reward
+from rmfs_agents.mdp import OBS_FEATURES, eq7_reward
 
 torch.set_num_threads(1)
 
@@ -35,6 +35,7 @@ def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> Deci
         step=0,
         time_s=0.0,
         robot_ids=np.arange(n_r),
+        robot_rows=np.arange(n_r),
         robot_pos=np.zeros((n_r, 2), dtype=np.int64),
         robot_battery=rng.uniform(20, 100, n_r),
         robot_free=np.ones(n_r, dtype=np.int8),
@@ -47,7 +48,10 @@ def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> Deci
         task_pick_s=np.full(n_t, 12.0),
         task_age_s=np.zeros(n_t),
         station_queue=np.zeros(n_t, dtype=np.int64),
+        station_free_s=np.zeros(1),
+        station_backlog_s=np.zeros(1),
         to_shelf_s=travel / 2,
+        to_station_s=travel * 0.75,
         travel_s=travel,
         energy=energy,
         reward=reward,
@@ -186,8 +190,12 @@ def test_incompatible_checkpoint_is_refused(tmp_path):
     state = agent.state_dict(include_replay=False)
     bad = dict(state, observation_schema={"version": 0, "features": ["f_i", "B_i"]})
     save_atomic(bad, tmp_path / "schema.pt")
-    with pytest.raises(ValueError, match="observation schema mismatch"):
+    with pytest.raises(ValueError, match="observation schema version 0, this code observes version 2"):
         load_checkpoint(tmp_path / "schema.pt")
+    v1 = {"version": 1, "features": list(OBS_FEATURES[:10])}  # a checkpoint of the first feature set
+    save_atomic(dict(state, observation_schema=v1), tmp_path / "v1.pt")
+    with pytest.raises(ValueError, match=r"version 1, this code observes version 2.*train a new one"):
+        ImprovedDQNPolicy(tmp_path / "v1.pt")
     save_atomic(dict(state, format_version=99), tmp_path / "v.pt")
     with pytest.raises(ValueError, match="format version 99"):
         ImprovedDQNPolicy(tmp_path / "v.pt")
