@@ -39,6 +39,10 @@ epoch and cannot be recomputed from a stored transition. The loss is the importa
 error (uniform weights without PER), the TD errors become the new priorities (Eq. 13), the target network
 is copied every ``target_update`` gradient steps.
 
+**Warm start** (beyond the paper, off by default): for the first ``training.warm_start_episodes`` training
+episodes the learner acts like ``queue_aware`` (:mod:`policies.queue_aware`) and learns from those
+demonstrations off-policy, as from its own actions (``Decision.info["demonstrated"]``).
+
 **Idle guard.** Eq. 7 pays nothing for finishing the cycle, so a converged greedy policy refuses a task
 with negative reward forever and the cycle never completes. A robot that refused all its feasible tasks for
 ``idle_patience`` consecutive epochs therefore accepts its best untaken task (recorded in
@@ -75,6 +79,7 @@ from policies.checkpoint import (
     unpack,
 )
 from policies.networks import QNetwork, hard_update
+from policies.queue_aware import QueueAwarePolicy
 from policies.replay import PrioritizedReplayBuffer, UniformReplayBuffer
 from policies.selection import independent_argmax, utilitarian_assignment
 from rmfs_agents.config import ConfigError, TrainingConfig
@@ -103,6 +108,9 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: The warm start's demonstrator (``training.warm_start_episodes``): the ``queue_aware`` matching.
+_DEMONSTRATOR = QueueAwarePolicy()
 
 #: Where the shipped pretrained checkpoints live.
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "rmfs_agents" / "data"
@@ -331,7 +339,10 @@ class DQNLearner(BasePolicy):
         explored = np.zeros(ctx.n_robots, dtype=bool)
         if explore:
             explored = self.rng.random(ctx.n_robots) >= self.greedy_prob
-        if self.utilitarian:
+        if explore and self.episodes < self.training.warm_start_episodes:  # demonstrations: queue_aware
+            accepts = _DEMONSTRATOR.decide(ctx).accepts
+            explored[:] = False
+        elif self.utilitarian:
             noisy = adv
             if explored.any():  # exploration stays feasible: perturb A, still solve Eq. 12
                 scale = float(np.abs(adv[feas]).max(initial=0.0)) + 1e-6
@@ -359,6 +370,7 @@ class DQNLearner(BasePolicy):
                 "explored": np.flatnonzero(explored).tolist(),
                 "forced": forced,
                 "greedy_prob": self.greedy_prob if explore else 1.0,
+                "demonstrated": bool(explore and self.episodes < self.training.warm_start_episodes),
             },
         )
 

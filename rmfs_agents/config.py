@@ -448,6 +448,13 @@ class TrainingConfig(_Strict):
     torch_threads: int = Field(
         1, gt=0, le=256, description="torch.set_num_threads during training (threads)."
     )
+    warm_start_episodes: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="Beyond the paper: the first episodes act like queue_aware (demonstrations the learner "
+        "learns from, off-policy); 0 is the paper's protocol (episodes).",
+    )
 
     @field_validator("hidden")
     @classmethod
@@ -628,6 +635,8 @@ FLAT_OVERRIDES: dict[str, str] = {
     "threshold_pct": "energy.threshold_pct",
     "alpha": "reward.alpha",
     "beta": "reward.beta",
+    "objective": "reward.objective",
+    "tau_s": "reward.tau_s",
     "pick_s_per_item": "stations.pick_s_per_item",
     "fault_rate_per_h": "faults.robot_rate_per_h",
     "queue_length": "stations.queue_length",
