@@ -44,7 +44,7 @@ from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import GridRenderer, KpiPlotter, bus_html, decision_html
 
 #: Initial parameter values (the paper's scenario).
-DEFAULTS: dict[str, Any] = {"policy": "greedy", "n_robots": 10, "n_tasks": 180, "seed": 0}
+DEFAULTS: dict[str, Any] = {"policy": "improved_dqn", "n_robots": 10, "n_tasks": 180, "seed": 0}
 
 #: Milliseconds between steps while playing (Mesa's default is 100). It must stay above the time a render
 #: pass takes: Mesa's play thread changes state after every step, and a click that re-renders while that

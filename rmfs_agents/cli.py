@@ -30,6 +30,10 @@ EXIT_INCOMPLETE = 3
 #: Settings that do not change the scenario (the warehouse, fleet and orders): ``--set`` on these,
 #: like ``--seed`` and ``--policy``, still runs the "paper scenario" in the run header.
 NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
+#: The policy ``rmfs run`` (and ``scripts/run.sh``) uses when neither ``--policy``, ``--set policy=`` nor
+#: the config file names one: the picking agent's scheduling layer calls the improved DQN (the design
+#: card). ``RMFSModel()`` itself keeps the config default, ``greedy``.
+RUN_DEFAULT_POLICY = "improved_dqn"
 
 
 #: Commands with their own argument parser: name -> (module, entry point taking argv).
@@ -123,7 +127,10 @@ def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
     )
     if policy:
         p.add_argument(
-            "--policy", metavar="NAME", help="allocation policy (see 'rmfs policies'); default: greedy"
+            "--policy",
+            metavar="NAME",
+            help=f"allocation policy (see 'rmfs policies'); default: {RUN_DEFAULT_POLICY} for run, else the "
+            "config's (greedy)",
         )
     p.add_argument("--seed", type=int, metavar="N", help="the one seed all randomness flows from")
     p.add_argument(
@@ -224,6 +231,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.animate:
         check_output_file(args.animate, "--animate")
     cfg = build_scenario(args)
+    if "policy" not in cfg.model_fields_set:  # neither --policy, --set nor the config file chose one
+        cfg = cfg.model_copy(update={"policy": RUN_DEFAULT_POLICY})
     model = RMFSModel(cfg, checkpoint=args.checkpoint)
     if not args.quiet:
         print(f"rmfs run: {scenario_label(args)}, {cfg.policy} policy, seed {cfg.seed}", flush=True)

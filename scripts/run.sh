@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up (if needed) and run the main job: one allocation cycle of the paper's scenario with the
-# default policy, KPIs printed and written to out/summary.json. Extra arguments go to 'rmfs run'.
+# default policy of rmfs run (the shipped improved_dqn), KPIs printed and written to out/summary.json.
+# Extra arguments go to 'rmfs run'.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"

@@ -119,7 +119,7 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
 
         # panels: the last decision (step 1 assigns every robot a task) and the bus messages
         page.locator(".rmfs-decision").get_by_text("assigned").first.wait_for(timeout=15_000)
-        assert "policy greedy" in page.locator(".rmfs-decision").inner_text()
+        assert f"policy {DEFAULTS['policy']}" in page.locator(".rmfs-decision").inner_text()
         assert "task_assigned" in page.locator(".rmfs-bus").inner_text()
         _assert_robots_by_row(page, DEFAULTS["n_robots"])
 

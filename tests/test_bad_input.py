@@ -289,7 +289,7 @@ CLI_CASES: list[tuple[str, list[str], list[str], list[str]]] = [
         "run-policy-kwargs-unknown",
         [],
         [*RUN, "--set", 'policy_kwargs={"foo": 1}'],
-        ["policy_kwargs.foo", "greedy"],
+        ["policy_kwargs.foo", "improved_dqn"],  # rmfs run's default policy
     ),
     ("run-policy-kwargs-list", [], [*RUN, "--set", "policy_kwargs=[1,2]"], ["policy_kwargs", "[1, 2]"]),
     (
@@ -684,10 +684,12 @@ def test_every_flipped_bit_is_refused(assets, tmp_path) -> None:
                 load_checkpoint(tmp_path / "f.pt")
 
 
-def test_shipped_legacy_files_load_and_upgrade_adds_a_checksum(assets, tmp_path) -> None:
+def test_legacy_files_are_refused_until_upgraded_and_shipped_files_carry_a_checksum(assets, tmp_path) -> None:
     from policies.dqn import PRETRAINED_DIR
 
-    assert load_checkpoint(PRETRAINED_DIR / "dqn_paper.pt")["format_version"] == 1  # pinned by SHA-256
+    for name in ("dqn_paper.pt", "improved_dqn_paper.pt"):
+        assert (PRETRAINED_DIR / name).read_bytes().startswith(MAGIC)
+        assert load_checkpoint(PRETRAINED_DIR / name)["format_version"] == 2
     _make_checkpoint("legacy", tmp_path / "old.pt", assets)
     with pytest.raises(CheckpointError, match="no checksum"):
         load_checkpoint(tmp_path / "old.pt")

@@ -125,18 +125,23 @@ def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
     model.close()
 
 
-@pytest.mark.parametrize("file", ["improved_dqn_paper.pt", "dqn_paper.pt"])
-def test_shipped_checkpoint_with_old_epsilon_keys_loads_under_the_new_names(file):
-    path = PRETRAINED_DIR / file
-    raw = torch.load(path, map_location="cpu", weights_only=True)  # the file as shipped, not migrated
-    old = {k: raw["training"][k] for k in ("epsilon_start", "epsilon_end", "epsilon_increment")}
-    state = load_checkpoint(path)
-    for training in (state["training"], state["scenario"]["training"]):
+def test_checkpoint_with_old_epsilon_keys_loads_under_the_new_names(tmp_path):
+    """Checkpoints written before the rename (``epsilon_*``) load under the new names, values kept."""
+    train(tiny_config(), "dqn", 1, tmp_path, progress=False)
+    state = load_checkpoint(tmp_path / "policy.pt")
+    renames = {f"greedy_prob_{s}": f"epsilon_{s}" for s in ("start", "end", "increment")}
+    values = [state["training"][k] for k in renames]
+    for part in (state["training"], state["scenario"]["training"]):
+        for new, old in renames.items():
+            part[old] = part.pop(new)
+    save_atomic(state, tmp_path / "old.pt")
+    assert b"epsilon_start" in (tmp_path / "old.pt").read_bytes()  # the file as written, not migrated
+    migrated = load_checkpoint(tmp_path / "old.pt")
+    for training in (migrated["training"], migrated["scenario"]["training"]):
         assert not {k for k in training if k.startswith("epsilon")}
-        new = {k: training[k] for k in ("greedy_prob_start", "greedy_prob_end", "greedy_prob_increment")}
-        assert list(new.values()) == list(old.values()) == [0.7, 0.9995, 1e-5]
-    policy = RMFSModel(policy=file.removesuffix("_paper.pt"), seed=1, **TINY).policy
-    assert policy.training.greedy_prob_start == 0.7 and policy.greedy_prob == 0.9995
+        assert [training[k] for k in renames] == values == [0.7, 0.9995, 1e-5]
+    policy = RMFSModel(policy="dqn", checkpoint=tmp_path / "old.pt", seed=1, **TINY).policy
+    assert policy.training.greedy_prob_start == 0.7
 
 
 def test_resume_of_a_run_saved_with_the_old_epsilon_names(tmp_path):
