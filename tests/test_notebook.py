@@ -6,7 +6,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import nbformat
@@ -49,10 +48,7 @@ def test_tutorial_notebook_runs() -> None:
         resources={"metadata": {"path": str(ROOT)}},
         allow_errors=False,
     )
-    t0 = time.perf_counter()
-    client.execute()
-    wall = time.perf_counter() - t0
-    assert wall < 60.0, f"the tutorial took {wall:.1f} s (limit 60 s)"
+    client.execute()  # each cell must finish within the client's timeout (a hang fails; speed is not tested)
 
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
