@@ -99,6 +99,16 @@ def _factory(name: str) -> Callable[..., Policy]:
         ) from None
 
 
+def policy_summary(name: str) -> str:
+    """The first line of the docstring of the policy registered as ``name`` ("" if it has none).
+
+    Raises:
+        ValueError: ``name`` is not registered.
+    """
+    doc = (_factory(name).__doc__ or "").strip()
+    return doc.splitlines()[0].strip() if doc else ""
+
+
 def policy_parameters(name: str) -> frozenset[str] | None:
     """The keyword arguments the policy registered as ``name`` accepts (``None``: any, it cannot be told).
 

@@ -271,10 +271,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_policies(args: argparse.Namespace) -> int:
-    """``rmfs policies``: list the registered policies."""
-    from policies.base import registered_policies
+    """``rmfs policies``: one line per registered policy, its name and the first line of its docstring."""
+    from policies.base import policy_summary, registered_policies
 
-    print("\n".join(registered_policies()))
+    names = registered_policies()
+    width = max(map(len, names))
+    print("\n".join(f"{name:<{width}}  {policy_summary(name)}" for name in names))
     return 0
 
 

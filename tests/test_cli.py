@@ -92,3 +92,30 @@ def test_console_script_help_and_exit_codes(tmp_path) -> None:
         == 0
     )
     assert json.loads((tmp_path / "o.json").read_text())["n_robots"] == 7
+
+
+def test_policies_lists_every_policy_with_one_line_of_description(capsys) -> None:
+    from policies.base import registered_policies
+
+    assert main(["policies"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == registered_policies()
+    assert all(len(line.split(None, 1)) == 2 for line in lines)  # every name has a description
+    assert any(line.startswith("queue_aware") and "station wait" in line for line in lines)
+
+
+def test_main_public_names_import_from_the_package() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, rmfs_agents; assert 'rmfs_agents.model' not in sys.modules; "
+        "from rmfs_agents import RMFSModel, ScenarioConfig, makespan_lower_bound, register_policy; "
+        "from rmfs_agents.model import RMFSModel as M; assert RMFSModel is M; "
+        "assert 'RMFSModel' in dir(rmfs_agents)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    import rmfs_agents
+
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        rmfs_agents.nope  # noqa: B018
