@@ -245,9 +245,13 @@ class RobotAgent(CellAgent):
         self._carry_to_station()
 
     def _lift(self, msg: None = None) -> None:
+        self._shelf_work(RobotState.LIFTING, self.model.config.fleet.lift_s)
+
+    def _shelf_work(self, state: RobotState, seconds: float) -> None:
+        """Lift or set down a shelf: the lift energy, then ``seconds`` of work (done at once if zero)."""
         model = self.model
         self._drain(model.config.energy.lift_pct)
-        self._work(RobotState.LIFTING, model.ticks(model.config.fleet.lift_s))
+        self._work(state, model.ticks(seconds))
         if self.timer <= 0:
             self.on(WORK_DONE)
 
@@ -295,11 +299,7 @@ class RobotAgent(CellAgent):
         self._go(int(self.model.layout.shelf_cells[self.shelf]), RobotState.RETURNING)
 
     def _set_down(self, msg: None = None) -> None:
-        model = self.model
-        self._drain(model.config.energy.lift_pct)
-        self._work(RobotState.SETTING_DOWN, model.ticks(model.config.fleet.set_down_s))
-        if self.timer <= 0:
-            self.on(WORK_DONE)
+        self._shelf_work(RobotState.SETTING_DOWN, self.model.config.fleet.set_down_s)
 
     def _shelf_home(self, msg: None = None) -> None:
         model = self.model
