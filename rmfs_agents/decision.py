@@ -44,10 +44,6 @@ class DecisionContext:
         task_pick_s: Picking time at the station in seconds, shape (T,).
         task_age_s: Seconds since the task was created, shape (T,).
         station_queue: Robots queued or bound for each task's station, shape (T,).
-        station_free_s: Seconds from now until each station has picked every task already assigned to
-            it, shape (S,): a first-come first-served forecast (the pick in progress, the queue in order,
-            then the robots on their way in order of arrival, each after its remaining legs, traffic-free).
-        station_backlog_s: Picking seconds assigned to each station and not yet picked, shape (S,).
         to_shelf_s: Travel time robot -> shelf (0 if the robot holds it), shape (R, T).
         to_station_s: Seconds until the robot would reach the task's station (to the shelf, lift, carry;
             traffic-free), shape (R, T).
@@ -59,6 +55,8 @@ class DecisionContext:
         info: Free-form extras (normalisation scales) for policies that want more.
         snapshot: Builds the read-only :class:`~rmfs_agents.fleet.FleetSnapshot` of the whole fleet;
             read it as :attr:`fleet` (built once per epoch, only if a policy asks).
+        forecast: Builds the stations' ``(free_s, backlog_s)`` forecast; read it as
+            :attr:`station_free_s` and :attr:`station_backlog_s` (built once per epoch, only if asked).
     """
 
     step: int
@@ -77,8 +75,6 @@ class DecisionContext:
     task_pick_s: np.ndarray
     task_age_s: np.ndarray
     station_queue: np.ndarray
-    station_free_s: np.ndarray
-    station_backlog_s: np.ndarray
     to_shelf_s: np.ndarray
     to_station_s: np.ndarray
     travel_s: np.ndarray
@@ -88,6 +84,33 @@ class DecisionContext:
     info: dict[str, Any] = field(default_factory=dict)
     snapshot: Callable[[], FleetSnapshot] | None = field(default=None, repr=False, compare=False)
     _fleet: FleetSnapshot | None = field(default=None, init=False, repr=False, compare=False)
+    forecast: Callable[[], tuple[np.ndarray, np.ndarray]] | None = field(
+        default=None, repr=False, compare=False
+    )
+    _forecast: tuple[np.ndarray, np.ndarray] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
+
+    def _station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._forecast is None:
+            if self.forecast is None:
+                raise RuntimeError("this DecisionContext carries no station forecast (forecast=None)")
+            self._forecast = self.forecast()
+        return self._forecast
+
+    @property
+    def station_free_s(self) -> np.ndarray:
+        """Seconds from now until each station has picked every task already assigned to it, shape (S,).
+
+        A first-come first-served forecast: the pick in progress, the queue in order, then the robots on
+        their way in order of arrival, each after its remaining legs (traffic-free).
+        """
+        return self._station_forecast()[0]
+
+    @property
+    def station_backlog_s(self) -> np.ndarray:
+        """Picking seconds assigned to each station and not yet picked, shape (S,)."""
+        return self._station_forecast()[1]
 
     @property
     def fleet(self) -> FleetSnapshot:

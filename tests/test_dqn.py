@@ -48,8 +48,6 @@ def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> Deci
         task_pick_s=np.full(n_t, 12.0),
         task_age_s=np.zeros(n_t),
         station_queue=np.zeros(n_t, dtype=np.int64),
-        station_free_s=np.zeros(1),
-        station_backlog_s=np.zeros(1),
         to_shelf_s=travel / 2,
         to_station_s=travel * 0.75,
         travel_s=travel,
@@ -57,6 +55,7 @@ def bandit_context(rng: np.random.Generator, n_r: int = 3, n_t: int = 5) -> Deci
         reward=reward,
         feasible=feasible,
         info={"time_scale_s": 100.0, "revenue_max": 10.0},
+        forecast=lambda: (np.zeros(1), np.zeros(1)),
     )
 
 

@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 _BEFORE_PICK = frozenset(
     {RobotState.TO_SHELF, RobotState.LIFTING, RobotState.CARRYING, RobotState.QUEUEING, RobotState.PICKING}
 )
+_COMING_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> on its way to a station
+_COMING_LUT[[int(RobotState.TO_SHELF), int(RobotState.LIFTING), int(RobotState.CARRYING)]] = True
 _FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
 _FREE_LUT[[int(s) for s in FREE_STATES]] = True
 
@@ -152,7 +154,8 @@ class InformationManagementAgent(Agent):
                 free[s] += pick
                 backlog[s] += pick
         coming: list[tuple[float, int, float]] = []
-        for robot in model.robots:
+        for row in np.flatnonzero(_COMING_LUT[self.state]):  # registry: only robots on their way
+            robot = model.robots[row]
             st, task = robot.state, robot.task
             if task is None:
                 continue

@@ -248,7 +248,6 @@ class PickingAgent(Agent):
         if not feasible.any():
             return None
         revenue = table["revenue"][ids]
-        free_s, backlog_s = info.station_forecast()
         reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
         return DecisionContext(
             step=model.steps,
@@ -267,8 +266,6 @@ class PickingAgent(Agent):
             task_pick_s=pick_s,
             task_age_s=model.time_s - table["created"][ids],
             station_queue=info.station_bound[station].copy(),
-            station_free_s=free_s,
-            station_backlog_s=backlog_s,
             to_shelf_s=to_shelf * tick,
             to_station_s=(to_shelf + carry_m) * tick + (lifts - 1) * lift_s,
             travel_s=travel,
@@ -282,6 +279,7 @@ class PickingAgent(Agent):
                 "revenue_max": cfg.orders.revenue_max,
             },
             snapshot=info.fleet_snapshot,
+            forecast=info.station_forecast,
         )
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
