@@ -57,6 +57,9 @@ class DecisionContext:
             read it as :attr:`fleet` (built once per epoch, only if a policy asks).
         forecast: Builds the stations' ``(free_s, backlog_s)`` forecast; read it as
             :attr:`station_free_s` and :attr:`station_backlog_s` (built once per epoch, only if asked).
+        task_pos: Grid cell (x, y) of each task's shelf, shape (T, 2) (``None`` in a hand-made context).
+        battery_threshold_pct: The charging threshold: below it a robot takes no task (% of battery).
+        fleet_size: Robots in the fleet, free or not (0 in a hand-made context).
     """
 
     step: int
@@ -90,6 +93,9 @@ class DecisionContext:
     _forecast: tuple[np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False, compare=False
     )
+    task_pos: np.ndarray | None = None
+    battery_threshold_pct: float = 0.0
+    fleet_size: int = 0
 
     def _station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
         if self._forecast is None:
@@ -134,6 +140,42 @@ class DecisionContext:
         """
         free = self.station_free_s[self.task_station]
         return np.maximum(0.0, free[None, :] - self.to_station_s)
+
+    def open_tasks_near(self, radius_cells: int = 5) -> np.ndarray:
+        """Open tasks whose shelf lies within ``radius_cells`` (Manhattan) of each task's shelf, shape (T,).
+
+        The task itself and the other tasks on its shelf count: a robot that takes task k finds that many
+        tasks nearby when it is done (a cluster worth staying in). Computed on demand, O(T^2).
+
+        Raises:
+            RuntimeError: The context carries no shelf positions (``task_pos=None``).
+        """
+        if self.task_pos is None:
+            raise RuntimeError("this DecisionContext carries no shelf positions (task_pos=None)")
+        d = np.abs(self.task_pos[:, None, :] - self.task_pos[None, :, :]).sum(axis=2)
+        return (d <= radius_cells).sum(axis=1)
+
+    @property
+    def tasks_on_battery(self) -> np.ndarray:
+        """Battery against remaining work: how many of its feasible tasks robot i could still do, shape (R,).
+
+        (B_i - threshold) divided by the median energy of the tasks offered to robot i (all offered tasks
+        if none is feasible); compare it with :attr:`open_tasks_per_robot`: a robot whose battery holds
+        fewer tasks than its share of the remaining work will have to charge before the cycle ends.
+        """
+        spare = np.maximum(0.0, self.robot_battery - self.battery_threshold_pct)
+        if self.n_tasks == 0:
+            return np.full(self.n_robots, np.inf)
+        energy = np.where(self.feasible, self.energy, np.nan)
+        none = ~self.feasible.any(axis=1)
+        energy[none] = self.energy[none]
+        per_task = np.maximum(np.nanmedian(energy, axis=1), 1e-9)
+        return spare / per_task
+
+    @property
+    def open_tasks_per_robot(self) -> float:
+        """The remaining work per robot: open tasks over the fleet size (the free robots if it is unknown)."""
+        return self.n_tasks / max(1, self.fleet_size or self.n_robots)
 
     @property
     def n_robots(self) -> int:

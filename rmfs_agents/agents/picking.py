@@ -280,6 +280,9 @@ class PickingAgent(Agent):
             },
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,
+            task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
+            battery_threshold_pct=e.threshold_pct,
+            fleet_size=len(model.robots),
         )
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
