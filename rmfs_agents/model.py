@@ -29,10 +29,11 @@ import numpy as np
 from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
-from policies.base import Policy, make_policy, policy_parameters, registered_policies
+from policies.base import Policy, is_policy_spec, make_policy, policy_parameters, registered_policies
 from rmfs_agents.bound import bound_from_tasks, task_arrays
 from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.layout import LayoutError
 from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.metrics import KPICollector, compute_summary
@@ -139,7 +140,7 @@ class RMFSModel(mesa.Model):
         else:
             cfg = build_config(config, **overrides)
         known = registered_policies()
-        if cfg.policy not in known:
+        if cfg.policy not in known and not is_policy_spec(cfg.policy):  # package.module:Class: at make_policy
             close = difflib.get_close_matches(cfg.policy, known, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(
@@ -261,12 +262,47 @@ class RMFSModel(mesa.Model):
 
     # ----------------------------------------------------------------------------- stepping
     def step(self) -> None:
-        """One tick: processing layer, scheduling layer, execution layer, invariants, data."""
+        """One tick: processing layer, scheduling layer, execution layer, invariants, data.
+
+        With an external policy (``policy.external = True``, see :mod:`rmfs_agents.envs`) a tick with a
+        decision epoch pauses after the scheduling layer: ``picking.pending`` holds the context and
+        :meth:`resume` finishes the tick with the answer.
+        """
+        if self.picking.pending is not None:
+            raise RuntimeError(
+                f"step {self.steps}: the decision epoch is waiting for its answer; call resume(decision)"
+            )
         t0 = time.perf_counter()
         self.bus.step = self.steps
         self.time_s = self.steps * self.config.tick_s
-        for layer in self.layers:
-            layer.step()
+        processing, scheduling, _ = self.layers
+        processing.step()
+        scheduling.step()
+        self._wall_s += time.perf_counter() - t0
+        if self.picking.pending is None:
+            self._end_tick()
+
+    def resume(self, decision: Decision) -> DecisionRecord:
+        """Finish a paused tick: execute ``decision`` for ``picking.pending``, then the execution layer.
+
+        Raises:
+            RuntimeError: No decision epoch is waiting.
+        """
+        ctx = self.picking.pending
+        if ctx is None:
+            raise RuntimeError(f"step {self.steps}: no decision epoch is waiting for an answer")
+        t0 = time.perf_counter()
+        record = self.picking.answer(ctx, decision, 0.0)
+        first = self.scheduling.last_events[0]
+        self.scheduling.last_events = (first, self.bus.sent)  # the epoch's messages belong to the layer
+        self._wall_s += time.perf_counter() - t0
+        self._end_tick()
+        return record
+
+    def _end_tick(self) -> None:
+        """The rest of a tick after the scheduling layer: execution layer, invariants, data, the end."""
+        t0 = time.perf_counter()
+        self.layers[2].step()
         self.check_invariants()
         if self.steps % self.config.collect_every == 0:
             self.datacollector.collect(self)

@@ -17,7 +17,7 @@ from mesa import Agent
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Task, TaskState
-from rmfs_agents.mdp import eq7_reward
+from rmfs_agents.mdp import eq7_reward, priority_eq7_reward
 
 if TYPE_CHECKING:
     from rmfs_agents.world import Warehouse
@@ -65,6 +65,7 @@ class PickingAgent(Agent):
 
     # ----------------------------------------------------------------------------- bus handlers
     _COLUMNS = ("shelf", "station", "carry", "back", "reserve", "pick_s", "revenue", "created", "items")
+    _COLUMNS += ("priority", "due")  # order priority: weight w_k, due time (inf: none)
 
     def _on_created(self, msg: Message) -> None:
         task = self.model.info.tasks[msg.payload["task"]]
@@ -94,6 +95,8 @@ class PickingAgent(Agent):
         t["revenue"][i] = task.revenue
         t["created"][i] = task.created_s
         t["items"][i] = task.items
+        t["priority"][i] = task.priority
+        t["due"][i] = np.inf if task.due_s is None else task.due_s
 
     def _on_pick_done(self, msg: Message) -> None:
         model = self.model
@@ -171,8 +174,15 @@ class PickingAgent(Agent):
         return bool(self._open_by_shelf.get(shelf))
 
     # ----------------------------------------------------------------------------- allocation
+    #: The epoch waiting for an outside answer (a policy with ``external = True``, e.g. an RL env).
+    pending: DecisionContext | None = None
+
     def step(self) -> None:
-        """One allocation epoch if there are free robots and open tasks."""
+        """One allocation epoch if there are free robots and open tasks (with a feasible pair).
+
+        A policy with ``external = True`` is not called: the context is left in :attr:`pending` and the
+        tick pauses until :meth:`answer` is given the decision (``RMFSModel.resume`` does that).
+        """
         if not self.open_tasks:
             return
         rows = self.model.info.free_robots()
@@ -181,13 +191,21 @@ class PickingAgent(Agent):
         ctx = self.build_context(rows)
         if ctx is None:
             return
+        if getattr(self.policy, "external", False):
+            self.pending = ctx
+            return
         t0 = time.perf_counter()
         decision = self.policy.decide(ctx)
-        seconds = time.perf_counter() - t0
+        self.answer(ctx, decision, time.perf_counter() - t0)
+
+    def answer(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
+        """Execute a decision of the epoch ``ctx`` (Eq. 2-4 enforced) and let a learning policy observe it."""
+        self.pending = None
         self.decision_seconds += seconds
         record = self.execute(ctx, decision, seconds)
         if getattr(self.policy, "learning", False):
             self.policy.observe(record)
+        return record
 
     def build_context(self, rows: np.ndarray) -> DecisionContext | None:
         """The decision epoch for the free robots ``rows`` and all open tasks (vectorised)."""
@@ -249,6 +267,12 @@ class PickingAgent(Agent):
             return None
         revenue = table["revenue"][ids]
         reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
+        priority = table["priority"][ids]
+        if cfg.reward.priority_weight and cfg.reward.objective == "paper":  # Eq. 7 weighted by priority
+            rw = cfg.reward
+            reward = priority_eq7_reward(
+                revenue[None, :], energy, feasible, rw.alpha, rw.beta, priority[None, :], rw.priority_weight
+            )
         return DecisionContext(
             step=model.steps,
             time_s=model.time_s,
@@ -272,11 +296,14 @@ class PickingAgent(Agent):
             energy=energy,
             reward=reward,
             feasible=feasible,
+            task_priority=priority,
+            task_due_s=table["due"][ids],
             info={
                 "n_stations": len(model.stations),
                 "time_scale_s": model.time_scale_s,
                 "energy_scale": model.energy_scale,
                 "revenue_max": cfg.orders.revenue_max,
+                "priority_weight": cfg.reward.priority_weight,
             },
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,
