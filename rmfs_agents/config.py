@@ -226,6 +226,28 @@ class EnergyConfig(_Strict):
         return self
 
 
+class PriorityClass(_Strict):
+    """One priority class of orders: its share of the orders, its weight and its due-time slack."""
+
+    name: str = Field(min_length=1, max_length=40, description="Name of the class, unique (text).")
+    share: float = Field(
+        gt=0, le=1, description="Share of the orders drawn into this class; the shares sum to 1 (fraction)."
+    )
+    weight: float = Field(
+        1.0,
+        gt=0,
+        le=1e6,
+        description="Priority weight w of the class's order lines and tasks (dimensionless).",
+    )
+    due_s: float | None = Field(
+        None,
+        ge=0,
+        le=1e8,
+        description="Due-time slack: a line of this class is due this long after its order arrives; unset: "
+        "orders.due_s (s).",
+    )
+
+
 class OrderConfig(_Strict):
     """Orders and tasks of one allocation cycle."""
 
@@ -278,6 +300,19 @@ class OrderConfig(_Strict):
         ):
             if getattr(self, lo) > getattr(self, hi):
                 raise ValueError(f"{lo} ({getattr(self, lo)}) must not exceed {hi} ({getattr(self, hi)})")
+        if self.priority_classes:
+            names = [c.name for c in self.priority_classes]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise ValueError(
+                    f"priority_classes: the name {twice[0]!r} is given twice; names must be unique"
+                )
+            total = sum(c.share for c in self.priority_classes)
+            if abs(total - 1.0) > 1e-6:
+                shares = ", ".join(f"{c.name!r} {c.share:g}" for c in self.priority_classes)
+                raise ValueError(
+                    f"priority_classes: the shares sum to {total:g} ({shares}); they must sum to 1"
+                )
         return self
 
 
@@ -304,6 +339,18 @@ class TrafficConfig(_Strict):
         le=1e8,
         description="A cycle in which no task finishes for this long (while tasks are open) is stalled: it "
         "ends with complete = false (s).",
+    )
+    priority_classes: list[PriorityClass] = Field(
+        default_factory=list,
+        description="Order priority classes [{name, share, weight, due_s}], each order drawn into one by its "
+        "share (a stream of its own: the other draws stay the same); empty: every line has weight 1 (off).",
+    )
+    due_s: float | None = Field(
+        None,
+        ge=0,
+        le=1e8,
+        description="Due-time slack of every order line whose class sets none: due = order arrival + due_s; "
+        "unset: no due times (off) (s).",
     )
 
 
@@ -389,6 +436,15 @@ class RewardConfig(_Strict):
         ge=0,
         le=1e6,
         description="Normalised loss index beta; G_k is in percent of battery (dimensionless).",
+    )
+    priority_weight: float = Field(
+        0.0,
+        ge=0,
+        le=100,
+        description="Order priority in the reward (orders.priority_classes, orders.due_s): 'paper' pays "
+        "omega_k * w_k ** priority_weight in Eq. 7's gain; 'time' adds priority_weight * w_k * the predicted "
+        "lateness of the pick to the time cost; 0: off, the rewards are exactly those without priority "
+        "(dimensionless).",
     )
 
 

@@ -52,6 +52,9 @@ class DecisionContext:
         energy: Estimated energy G_k of the task for the robot, percent of battery, shape (R, T).
         reward: Eq. 7 reward of accepting each pair, shape (R, T).
         feasible: Pairs that may be accepted (Eq. 4 energy budget, shelf available), shape (R, T).
+        task_priority: Priority weight w_k of each task (``orders.priority_classes``; 1 without), shape (T,).
+        task_due_s: Due time of each task, absolute simulated seconds (``inf``: no due time), shape (T,).
+            Both default to "no priority" (ones, ``inf``) in a hand-made context.
         info: Free-form extras (normalisation scales) for policies that want more.
         snapshot: Builds the read-only :class:`~rmfs_agents.fleet.FleetSnapshot` of the whole fleet;
             read it as :attr:`fleet` (built once per epoch, only if a policy asks).
@@ -84,6 +87,8 @@ class DecisionContext:
     energy: np.ndarray
     reward: np.ndarray
     feasible: np.ndarray
+    task_priority: np.ndarray | None = None
+    task_due_s: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     snapshot: Callable[[], FleetSnapshot] | None = field(default=None, repr=False, compare=False)
     _fleet: FleetSnapshot | None = field(default=None, init=False, repr=False, compare=False)
@@ -96,6 +101,12 @@ class DecisionContext:
     task_pos: np.ndarray | None = None
     battery_threshold_pct: float = 0.0
     fleet_size: int = 0
+
+    def __post_init__(self) -> None:
+        if self.task_priority is None:  # order priority off, or a hand-made context
+            self.task_priority = np.ones(len(self.task_ids))
+        if self.task_due_s is None:
+            self.task_due_s = np.full(len(self.task_ids), np.inf)
 
     def _station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
         if self._forecast is None:

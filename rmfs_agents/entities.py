@@ -32,12 +32,16 @@ class OrderLine:
         sku: Stock-keeping unit.
         qty: Items to pick.
         shelf: Shelf that stores the SKU.
+        priority: Priority weight w of its order's class (1 without ``orders.priority_classes``).
+        due_s: When it is due, absolute simulated seconds (order arrival + slack); ``None``: no due time.
     """
 
     order: int
     sku: int
     qty: int
     shelf: int
+    priority: float = 1.0
+    due_s: float | None = None
 
 
 @dataclass(slots=True)
@@ -51,6 +55,9 @@ class Order:
         station: Picking station it was batched to (-1 until batched).
         done_lines: Lines picked so far.
         done_s: When its last line was picked (``None`` while open).
+        priority_class: Name of its priority class (``""`` without ``orders.priority_classes``).
+        priority: Priority weight w of its class (1 without classes).
+        due_s: When its lines are due, absolute simulated seconds; ``None``: no due time.
     """
 
     id: int
@@ -59,6 +66,9 @@ class Order:
     station: int = -1
     done_lines: int = 0
     done_s: float | None = None
+    priority_class: str = ""
+    priority: float = 1.0
+    due_s: float | None = None
 
 
 @dataclass(slots=True)
@@ -82,6 +92,8 @@ class Task:
         done_s: Completion time (shelf returned or handed to the next task).
         reward: Eq. 7 reward earned at assignment.
         energy: G_k estimated at assignment.
+        priority: Priority weight w_k: the largest weight of its lines (1 without priority classes).
+        due_s: When it is due: the earliest due time of its lines, absolute seconds; ``None``: none.
     """
 
     id: int
@@ -100,6 +112,8 @@ class Task:
     done_s: float | None = None
     reward: float = 0.0
     energy: float = 0.0
+    priority: float = 1.0
+    due_s: float | None = None
     history: list[tuple[float, str]] = field(default_factory=list)
 
     @property

@@ -4,7 +4,8 @@
 * Action: ``a_i in {refuse, accept}`` for an offered task (Eq. 5); the joint action is Eq. 6.
 * Reward: Eq. 7, :func:`eq7_reward` (``reward.objective = "paper"``), or the time the decision costs,
   :func:`time_cost_s` (``reward.objective = "time"``, a semi-MDP discounted per second,
-  :func:`semi_mdp_discount`; ``docs/learning.md`` writes out both).
+  :func:`semi_mdp_discount`; ``docs/learning.md`` writes out both). With order priority
+  (``reward.priority_weight > 0``) :func:`priority_eq7_reward` and :func:`priority_time_cost_s` weight them.
 
 A Q-value over ``[f_i, B_i]`` alone cannot tell two tasks apart (every task offered to robot i would
 get the same Q), so a learning policy observes a *pair* ``(i, k)``: ``[f_i, B_i]`` extended with
@@ -97,3 +98,61 @@ def observation(ctx: DecisionContext) -> np.ndarray:
 def observation_schema() -> dict:
     """What a checkpoint records about the observation, to refuse an incompatible one."""
     return {"version": OBS_VERSION, "features": list(OBS_FEATURES)}
+
+
+def priority_eq7_reward(
+    revenue: np.ndarray,
+    energy: np.ndarray,
+    feasible: np.ndarray,
+    alpha: float,
+    beta: float,
+    priority: np.ndarray,
+    weight: float,
+) -> np.ndarray:
+    """Eq. 7 with order priority: ``r = omega_k * w_k ** lambda * alpha - (G_k / omega_k) * beta``.
+
+    ``w_k`` is the task's priority weight (``DecisionContext.task_priority``) and ``lambda`` is
+    ``reward.priority_weight``; the energy term keeps the plain ``omega_k``. ``lambda = 0`` is
+    :func:`eq7_reward` exactly (the same array, bit for bit). ``docs/learning.md`` writes it out.
+
+    Args:
+        revenue: omega_k, broadcastable to ``energy``.
+        energy: G_k of each pair.
+        feasible: Pairs where the robot is free and ``B_i >= G_k``.
+        alpha: Normalised gain index.
+        beta: Normalised loss index.
+        priority: w_k (> 0), broadcastable to ``energy``.
+        weight: lambda >= 0.
+    """
+    if not weight:
+        return eq7_reward(revenue, energy, feasible, alpha, beta)
+    omega = np.broadcast_to(revenue, energy.shape)
+    gain = omega * np.power(np.broadcast_to(priority, energy.shape), weight) * alpha
+    loss = np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
+    return np.where(feasible, gain - loss, 0.0)
+
+
+def predicted_lateness_s(ctx: DecisionContext) -> np.ndarray:
+    """Seconds by which task k's pick would end after its due time if robot i took it now, shape (R, T).
+
+    The pick would end at ``time_s + to_station_s + wait_s + task_pick_s`` (traffic-free); the lateness is
+    that minus ``task_due_s``, at least zero, and zero for a task without a due time (``inf``).
+    """
+    due = ctx.task_due_s
+    if not np.isfinite(due).any():
+        return np.zeros((ctx.n_robots, ctx.n_tasks))
+    end = ctx.time_s + ctx.to_station_s + ctx.wait_s + ctx.task_pick_s[None, :]
+    return np.maximum(0.0, end - due[None, :])  # due = inf: end - inf = -inf, so 0
+
+
+def priority_time_cost_s(ctx: DecisionContext, weight: float) -> np.ndarray:
+    """:func:`time_cost_s` plus a priority-weighted lateness penalty, shape (R, T), in seconds.
+
+    ``cost = to_shelf_s + wait_s + lambda * w_k * predicted_lateness_s`` with ``lambda`` the
+    ``reward.priority_weight`` and ``w_k`` the task's priority; ``lambda = 0`` is :func:`time_cost_s`
+    exactly. An accept under ``objective = "time"`` would earn ``-cost / tau_s`` (``docs/learning.md``).
+    """
+    cost = time_cost_s(ctx)
+    if not weight:
+        return cost
+    return cost + weight * ctx.task_priority[None, :] * predicted_lateness_s(ctx)

@@ -11,7 +11,10 @@
   charging events; station idle share;
 * total revenue (sum of Eq. 7 over executed assignments);
 * waits and livelocks; decision epochs, conflicts, wall time per decision;
-* invariant violations (must be zero).
+* invariant violations (must be zero);
+* order priority and due times (:func:`lateness_kpis`; ``orders.priority_classes``, ``orders.due_s``):
+  ``lines_with_due``, ``late_lines``, ``late_share``, ``lateness_mean_s``, ``tardiness_mean_s``, and per
+  priority class ``cycle_time_by_class_s`` and ``late_lines_by_class``.
 
 An incomplete cycle never reports a makespan or an optimality gap (the time of its last finished task
 is not the time to finish the cycle); its lower bound ``lower_bound_s`` is still reported.
@@ -131,6 +134,59 @@ def compute_summary(model: Warehouse) -> dict[str, Any]:
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
         **_bound_and_gap(model, makespan),
+        **lateness_kpis(model),
+    }
+
+
+def lateness_kpis(model: Warehouse) -> dict[str, Any]:
+    """Due-time and priority-class KPIs of the order lines (``orders.due_s``, ``orders.priority_classes``).
+
+    A line is picked when its task's pick ends (``Task.picked_s``). It is *late* if it has a due time and
+    was picked after it, or is still unpicked when the due time has passed (``model.time_s``).
+
+    Args:
+        model: The model, finished or not.
+
+    Returns:
+        ``lines_with_due``: lines with a due time; ``late_lines``: late lines; ``late_share``: late lines /
+        lines with a due time; ``lateness_mean_s``: mean of pick end minus due time over the picked lines
+        with a due time (negative: early); ``tardiness_mean_s``: the same with early lines counted as 0
+        (the last three ``None`` without a line to average); ``cycle_time_by_class_s``: per priority class,
+        the mean seconds from order arrival to pick of its picked lines; ``late_lines_by_class``: per
+        class, its late lines (both empty without priority classes).
+    """
+    orders = model.info.orders
+    now = float(model.time_s)
+    classes = [c.name for c in model.config.orders.priority_classes]
+    cycle: dict[str, list[float]] = {name: [] for name in classes}
+    late_by: dict[str, int] = dict.fromkeys(classes, 0)
+    with_due = late = 0
+    lateness: list[float] = []
+    for task in model.info.tasks.values():
+        picked = task.picked_s
+        for line in task.lines:
+            order = orders[line.order]
+            if picked is not None and order.priority_class in cycle:
+                cycle[order.priority_class].append(picked - order.arrival_s)
+            if line.due_s is None:
+                continue
+            with_due += 1
+            is_late = now > line.due_s if picked is None else picked > line.due_s
+            if picked is not None:
+                lateness.append(picked - line.due_s)
+            if is_late:
+                late += 1
+                if order.priority_class in late_by:
+                    late_by[order.priority_class] += 1
+    arr = np.asarray(lateness, dtype=np.float64)
+    return {
+        "lines_with_due": with_due,
+        "late_lines": late,
+        "late_share": late / with_due if with_due else None,
+        "lateness_mean_s": float(arr.mean()) if len(arr) else None,
+        "tardiness_mean_s": float(np.maximum(arr, 0.0).mean()) if len(arr) else None,
+        "cycle_time_by_class_s": {k: float(np.mean(v)) if v else None for k, v in cycle.items()},
+        "late_lines_by_class": late_by,
     }
 
 

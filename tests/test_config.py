@@ -200,7 +200,7 @@ def test_every_field_has_a_description_and_quantities_a_unit() -> None:
 
     unit_at_end = re.compile(r"\(([^()]+)\)\.?$")
     models = _config_models()
-    assert len(models) == 13
+    assert len(models) == 14
     for model in models:
         for name, field in model.model_fields.items():
             where = f"{model.__name__}.{name}"

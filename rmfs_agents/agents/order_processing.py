@@ -12,6 +12,12 @@ With ``merge_lines`` an order line whose shelf already has an open (unassigned) 
 station joins that task instead of creating a new shelf trip. Orders are drawn from the model's seed
 as they arrive, all at time 0 (``batch``, the paper's allocation cycle) or with exponential
 inter-arrival times (``poisson``), until the cycle has ``orders.n_tasks`` tasks.
+
+Order priority (off by default): with ``orders.priority_classes`` each order is drawn into one class by
+its share, from a stream of its own (a child of the order stream's seed, so turning priority on changes
+no other draw); its lines carry the class's weight and a due time ``arrival + slack`` (the class's
+``due_s``, else ``orders.due_s``; none if both are unset). A task carries the largest weight and the
+earliest due time of its lines.
 """
 
 from __future__ import annotations
@@ -49,7 +55,12 @@ class OrderProcessingAgent(Agent):
         cfg = model.config
         # Orders have their own random stream, drawn from the model's seed here, before any policy draws:
         # the same seed gives the same orders whatever the policy does with model.rng (paired comparisons).
-        self.order_rng = rng = np.random.default_rng(int(model.rng.integers(2**63)))
+        order_seed = int(model.rng.integers(2**63))
+        self.order_rng = rng = np.random.default_rng(order_seed)
+        # Priority classes draw from a child of that seed: no draw of the order stream is added or moved.
+        self.priority_rng = np.random.default_rng(np.random.SeedSequence(order_seed).spawn(1)[0])
+        shares = np.array([c.share for c in cfg.orders.priority_classes], dtype=np.float64)
+        self._class_cum = np.cumsum(shares) / shares.sum() if len(shares) else shares
         n_shelves = model.layout.n_shelves
         if n_shelves == 0:
             raise ValueError("layout: the warehouse has no shelf")
@@ -93,7 +104,25 @@ class OrderProcessingAgent(Agent):
             )
             for s in skus
         ]
-        return Order(oid, lines, arrival_s)
+        order = Order(oid, lines, arrival_s)
+        self._prioritise(order)
+        return order
+
+    def _prioritise(self, order: Order) -> None:
+        """Draw the class of ``order`` (``orders.priority_classes``); set its lines' weight and due time."""
+        oc = self.model.config.orders
+        slack = oc.due_s
+        if oc.priority_classes:
+            u = self.priority_rng.random()
+            c = oc.priority_classes[
+                min(int(np.searchsorted(self._class_cum, u, side="right")), len(oc.priority_classes) - 1)
+            ]
+            order.priority_class, order.priority = c.name, float(c.weight)
+            if c.due_s is not None:
+                slack = c.due_s
+        order.due_s = None if slack is None else order.arrival_s + float(slack)
+        for line in order.lines:
+            line.priority, line.due_s = order.priority, order.due_s
 
     @property
     def all_released(self) -> bool:
@@ -186,6 +215,9 @@ class OrderProcessingAgent(Agent):
         if merge:
             task = self._open_key[key]
             task.lines.append(line)
+            task.priority = max(task.priority, line.priority)
+            if line.due_s is not None and (task.due_s is None or line.due_s < task.due_s):
+                task.due_s = line.due_s
             model.picking.update_task(task)
             return
         self._tasks_made += 1
@@ -210,6 +242,8 @@ class OrderProcessingAgent(Agent):
             carry_cells=carry,
             return_cells=back,
             reserve=reserve,
+            priority=line.priority,
+            due_s=line.due_s,
         )
         task.mark(task.state, model.time_s)
         model.info.tasks[tid] = task
