@@ -11,10 +11,24 @@ the CLI and ``mesa.batch_run`` can choose one with a string::
             ...
 
 The same policy object serves simulation, training and evaluation.
+
+Three kinds of names choose a policy (``docs/plugins.md``):
+
+* a built-in name (``greedy``, ``queue_aware``, ``improved_dqn``, ...): the modules of this package that
+  register them are imported on first use;
+* the name of an entry point of the group ``rmfs_agents.policies`` of an installed package (value
+  ``module:Class``), found with :func:`importlib.metadata.entry_points`; a built-in name always wins;
+* ``package.module:ClassName``: that module is imported and the class is used as it is, not registered.
+
+The learning policies (``dqn``, ``improved_dqn``) need torch, an extra (``pip install -e '.[learn]'``).
+Without it they stay listed, and choosing one raises :class:`PolicyUnavailable` with the install command.
 """
 
 from __future__ import annotations
 
+import contextlib
+import difflib
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -67,6 +81,28 @@ class BasePolicy:
 
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}
+#: ``package.module:ClassName`` -> the class, once imported (not registered: not listed by name).
+_SPECS: dict[str, type] = {}
+
+#: The entry-point group through which an installed package adds policies (name = policy name,
+#: value = ``module:Class``).
+ENTRY_POINT_GROUP = "rmfs_agents.policies"
+#: The policies that need torch (an extra), and the module that registers them.
+LEARNING_POLICIES = ("dqn", "improved_dqn")
+_LEARNING_MODULE = "policies.dqn"
+#: How to install torch, the CPU build (a plain ``pip install torch`` on Linux pulls CUDA packages).
+TORCH_INSTALL = (
+    "pip install -e '.[learn]' --extra-index-url https://download.pytorch.org/whl/cpu "
+    "(from the repository root; or: pip install torch --index-url https://download.pytorch.org/whl/cpu)"
+)
+#: A built-in policy as good as the learners on the paper's scenario that needs no torch.
+NO_TORCH_POLICY = "queue_aware"
+
+_SPEC_RE = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
+
+
+class PolicyUnavailable(ValueError):
+    """A known policy that cannot be built here (a learning policy without torch): says how to fix it."""
 
 
 def register_policy(name: str) -> Callable[[Callable[..., Policy]], Callable[..., Policy]]:
@@ -83,20 +119,110 @@ def register_policy(name: str) -> Callable[[Callable[..., Policy]], Callable[...
     return deco
 
 
+def is_policy_spec(name: object) -> bool:
+    """Whether ``name`` has the ``package.module:ClassName`` form (checks the text only, imports nothing)."""
+    return isinstance(name, str) and _SPEC_RE.match(name) is not None
+
+
 def registered_policies() -> list[str]:
-    """Names of all registered policies, sorted."""
+    """Names of all policies: the built-in ones and those of installed plugins (entry points), sorted.
+
+    ``package.module:ClassName`` policies are not listed (they have no name until they are used).
+    """
     _load_builtin()
-    return sorted(_REGISTRY)
+    return sorted(set(_REGISTRY) | set(_entry_points()))
+
+
+def _entry_points() -> dict[str, Any]:
+    """The entry points of :data:`ENTRY_POINT_GROUP` by name, built-in names left out (they win)."""
+    from importlib.metadata import entry_points
+
+    out: dict[str, Any] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in _REGISTRY:
+            out.setdefault(ep.name, ep)
+    return out
+
+
+def _check_policy_class(obj: Any, what: str) -> type:
+    """``obj`` if it is a class with a ``decide`` method, else a ValueError naming ``what``."""
+    if not isinstance(obj, type) or not callable(getattr(obj, "decide", None)):
+        raise ValueError(
+            f"{what} is not a policy: expected a class with a decide(ctx) method (see policies.base.Policy), "
+            f"got {obj!r}"
+        )
+    return obj
+
+
+def _load_entry_point(ep: Any) -> Callable[..., Policy]:
+    """Import the class of a plugin's entry point and register it under the entry point's name."""
+    dist = getattr(ep, "dist", None)
+    source = f" of the package {dist.name} {dist.version}" if dist is not None else ""
+    what = f"policy {ep.name!r}: the entry point {ep.name} = {ep.value} (group {ENTRY_POINT_GROUP}){source}"
+    try:
+        obj = ep.load()
+    except Exception as exc:  # a broken plugin: say which one, whatever broke in it
+        raise ValueError(
+            f"{what} could not be loaded: {type(exc).__name__}: {exc}. Fix or uninstall that package; "
+            "the built-in policies still work"
+        ) from None
+    cls = _check_policy_class(obj, what)
+    return register_policy(ep.name)(cls)
+
+
+def _load_spec(spec: str) -> type:
+    """Import ``package.module:ClassName`` and return the class (ValueError naming the value otherwise)."""
+    import importlib
+
+    if spec in _SPECS:
+        return _SPECS[spec]
+    module_name, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and (module_name == exc.name or module_name.startswith(exc.name + ".")):
+            raise ValueError(
+                f"policy = {spec!r}: no module named {module_name!r} (install the package that holds it, or "
+                "put its folder on PYTHONPATH)"
+            ) from None
+        raise ValueError(
+            f"policy = {spec!r}: importing the module {module_name!r} failed: {type(exc).__name__}: {exc}"
+        ) from None
+    except Exception as exc:  # the plugin's own module raised while importing
+        raise ValueError(
+            f"policy = {spec!r}: importing the module {module_name!r} failed: {type(exc).__name__}: {exc}"
+        ) from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"policy = {spec!r}: the module {module_name!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    _SPECS[spec] = _check_policy_class(obj, f"policy = {spec!r}")
+    return _SPECS[spec]
 
 
 def _factory(name: str) -> Callable[..., Policy]:
+    """The class or factory that builds the policy ``name`` (a built-in, plugin or ``module:Class`` name).
+
+    Raises:
+        ValueError: ``name`` is unknown (the message lists the known names) or its plugin cannot be
+            loaded (the message names the entry point or the module).
+    """
     _load_builtin()
-    try:
-        return _REGISTRY[name]
-    except (KeyError, TypeError):
-        raise ValueError(
-            f"policy: unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}"
-        ) from None
+    if isinstance(name, str):
+        if name in _REGISTRY:
+            return _REGISTRY[name]
+        ep = _entry_points().get(name)
+        if ep is not None:
+            return _load_entry_point(ep)
+        if is_policy_spec(name):
+            return _load_spec(name)
+    known = registered_policies()
+    close = difflib.get_close_matches(name, known, n=1) if isinstance(name, str) else []
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ValueError(
+        f"policy: unknown policy {name!r}{hint}; known policies: {', '.join(known)}; or name a class of "
+        "your own as package.module:ClassName"
+    )
 
 
 def policy_summary(name: str) -> str:
@@ -168,22 +294,55 @@ def check_policy_kwargs(name: str, kwargs: dict[str, Any], field: str = "policy_
 
 
 def make_policy(name: str, **kwargs: Any) -> Policy:
-    """Build the policy registered as ``name``.
+    """Build the policy ``name``: a registered name, a plugin's entry-point name or ``package.module:Class``.
+
+    A policy whose class gives it no ``name`` of its own is named ``name`` (the KPI summary shows it).
 
     Raises:
-        ValueError: ``name`` is not registered (the message lists the known names), a keyword argument is
-            not one the policy takes, or the policy refuses its arguments' types.
+        ValueError: ``name`` is unknown (the message lists the known names), its plugin cannot be loaded or
+            is not a policy, a keyword argument is not one the policy takes, or the policy refuses its
+            arguments' types. :class:`PolicyUnavailable` (a ``ValueError``): a learning policy without
+            torch, with the install command.
     """
     factory = _factory(name)
     check_policy_kwargs(name, kwargs)
     try:
-        return factory(**kwargs)
+        policy = factory(**kwargs)
     except TypeError as exc:  # a wrongly typed argument: name the policy and the arguments
         raise ValueError(f"policy {name!r}: policy_kwargs {kwargs!r} are refused: {exc}") from None
+    if getattr(policy, "name", BasePolicy.name) == BasePolicy.name:  # a plugin class that names nothing
+        with contextlib.suppress(AttributeError):  # a read-only name: keep what the class says
+            policy.name = name
+    return policy
+
+
+def _needs_torch(name: str, summary: str) -> Callable[..., Policy]:
+    """A stand-in factory for the learning policy ``name`` when torch is not installed."""
+
+    def factory(**kwargs: Any) -> Policy:
+        raise PolicyUnavailable(
+            f"policy {name!r} needs torch, which is not installed. Install the CPU build: {TORCH_INSTALL}. "
+            f"Or choose a policy that needs no torch, e.g. --policy {NO_TORCH_POLICY} (see 'rmfs policies')"
+        )
+
+    factory.__doc__ = f"{summary} [needs torch: pip install -e '.[learn]']"
+    factory.__name__ = f"{name}_needs_torch"
+    return factory
+
+
+_LEARNING_SUMMARIES = {
+    "dqn": "Original DQN: each robot takes its own argmax (conflicts happen), uniform replay.",
+    "improved_dqn": (
+        "Improved DQN: shared utilitarian selection + prioritized replay (ablations via the training config)."
+    ),
+}
 
 
 def _load_builtin() -> None:
-    """Import the modules that register the built-in policies (lazy, to keep torch off the import path)."""
+    """Import the modules that register the built-in policies (lazy, to keep torch off the import path).
+
+    Without torch, :data:`LEARNING_POLICIES` get stand-ins that raise :class:`PolicyUnavailable`.
+    """
     import importlib
 
     for mod in (
@@ -191,10 +350,14 @@ def _load_builtin() -> None:
         "policies.queue_aware",
         "policies.market",
         "policies.ssi",
-        "policies.dqn",
+        _LEARNING_MODULE,
     ):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:  # a module not written yet must not break the others
-            if exc.name != mod:
+            missing = exc.name or ""
+            if mod == _LEARNING_MODULE and (missing == "torch" or missing.startswith("torch.")):
+                for name in LEARNING_POLICIES:
+                    _REGISTRY.setdefault(name, _needs_torch(name, _LEARNING_SUMMARIES[name]))
+            elif missing != mod:
                 raise

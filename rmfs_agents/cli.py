@@ -129,7 +129,8 @@ def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
         p.add_argument(
             "--policy",
             metavar="NAME",
-            help=f"allocation policy (see 'rmfs policies'); default: {RUN_DEFAULT_POLICY} for run, else the "
+            help="allocation policy: a name from 'rmfs policies' (built-in or an installed plugin) or a "
+            f"class of your own as package.module:ClassName; default: {RUN_DEFAULT_POLICY} for run, else the "
             "config's (greedy)",
         )
     p.add_argument("--seed", type=int, metavar="N", help="the one seed all randomness flows from")
@@ -230,10 +231,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_output_file(args.json, "--json")
     if args.animate:
         check_output_file(args.animate, "--animate")
+    from policies.base import PolicyUnavailable
+
     cfg = build_scenario(args)
-    if "policy" not in cfg.model_fields_set:  # neither --policy, --set nor the config file chose one
+    default = "policy" not in cfg.model_fields_set  # neither --policy, --set nor the config file chose one
+    if default:
         cfg = cfg.model_copy(update={"policy": RUN_DEFAULT_POLICY})
-    model = RMFSModel(cfg, checkpoint=args.checkpoint)
+    try:
+        model = RMFSModel(cfg, checkpoint=args.checkpoint)
+    except PolicyUnavailable as exc:  # e.g. the default learning policy without torch
+        if not default:
+            raise
+        raise CLIError(
+            f"rmfs run: no policy was named, so rmfs run uses its default, {RUN_DEFAULT_POLICY}. {exc}"
+        ) from None
     if not args.quiet:
         print(f"rmfs run: {scenario_label(args)}, {cfg.policy} policy, seed {cfg.seed}", flush=True)
     bar = None
@@ -271,12 +282,26 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_policies(args: argparse.Namespace) -> int:
-    """``rmfs policies``: one line per registered policy, its name and the first line of its docstring."""
+    """``rmfs policies``: one line per registered policy, its name and the first line of its docstring.
+
+    Built-in policies and installed plugins (entry points) are listed; a plugin that cannot be loaded gets
+    its error as its line (the others still work), and is named again on stderr.
+    """
     from policies.base import policy_summary, registered_policies
 
     names = registered_policies()
     width = max(map(len, names))
-    print("\n".join(f"{name:<{width}}  {policy_summary(name)}" for name in names))
+    lines, broken = [], []
+    for name in names:
+        try:
+            text = policy_summary(name)
+        except ValueError as exc:  # a broken plugin: its line says why
+            text = f"UNUSABLE: {paragraph(exc)}"
+            broken.append(name)
+        lines.append(f"{name:<{width}}  {text}")
+    print("\n".join(lines))
+    if broken:
+        print(f"rmfs policies: plugins that cannot be loaded: {', '.join(broken)}", file=sys.stderr)
     return 0
 
 
@@ -324,6 +349,10 @@ def cmd_layout(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Packages of an extra (``pip install -e '.[extra]'``) that a command may need: top module -> extra.
+EXTRA_OF_MODULE = {"torch": "learn", "solara": "viz", "ipyvuetify": "viz", "altair": "viz"}
+
+
 def _delegate(module: str, func: str, argv: list[str]) -> int:
     import importlib
 
@@ -332,6 +361,17 @@ def _delegate(module: str, func: str, argv: list[str]) -> int:
     except ModuleNotFoundError as exc:
         if exc.name == module:
             raise CLIError(f"this command needs {module}, which is not installed in this version") from None
+        top = (exc.name or "").partition(".")[0]
+        if top in EXTRA_OF_MODULE:
+            from policies.base import TORCH_INSTALL
+
+            extra = EXTRA_OF_MODULE[top]
+            how = TORCH_INSTALL if top == "torch" else f"pip install -e '.[{extra}]' (in the repository root)"
+            command = next((k for k, v in DELEGATES.items() if v[0] == module), module)
+            raise CLIError(
+                f"rmfs {command}: this command needs {top} (the '{extra}' extra), which is not installed. "
+                f"Install it: {how}"
+            ) from None
         raise
     return int(getattr(mod, func)(argv) or 0)
 

@@ -408,13 +408,13 @@ def check_compare(
             (for any order size or seed), ``policy_kwargs`` a policy does not take, or a reference that is
             not among the policies; the message names the field and the value.
     """
-    from policies.base import check_policy_kwargs, registered_policies
+    from policies.base import check_policy_kwargs, is_policy_spec, registered_policies
     from rmfs_agents.config import ConfigError, build_config
     from rmfs_agents.layout import LayoutError
     from rmfs_agents.layout_generator import build_layout
 
     known = registered_policies()
-    bad = [p for p in policies if not isinstance(p, str) or p not in known]
+    bad = [p for p in policies if not isinstance(p, str) or (p not in known and not is_policy_spec(p))]
     if bad:
         raise ValueError(f"compare: unknown policies {bad}; known policies: {', '.join(known)}")
     if not policies or not tasks or not seeds:
