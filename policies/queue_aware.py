@@ -10,6 +10,14 @@ decision epoch, matches free robots to open tasks minimising::
 
 with ``wait_s(i, k) = max(0, station_free_s[station_k] - to_station_s(i, k))`` (``ctx.wait_s``), by one
 linear assignment over the feasible pairs (Eq. 2-4 hold: one task per robot, one robot per task).
+
+With order due times (``orders.due_s``, ``orders.priority_classes``) the option ``due_weight`` (0, off, by
+default) adds an earliest-due-first pull weighted by priority::
+
+    cost(i, k) += due_weight * slack_k / w_k,   slack_k = min(max(0, due_k - t), H)
+
+``w_k`` is ``ctx.task_priority``, ``due_k`` is ``ctx.task_due_s`` and ``H`` the largest finite slack of the
+epoch (a task without a due time counts as ``H``, the least urgent; a late task as 0, the most urgent).
 """
 
 from __future__ import annotations
@@ -28,19 +36,29 @@ class QueueAwarePolicy(BasePolicy):
     Args:
         wait_weight: Weight of the predicted station wait against the empty drive (1: seconds are
             seconds; 0: nearest-shelf matching).
+        due_weight: Seconds of cost per second of a task's priority-weighted slack to its due time
+            (0: due times and priority ignored, the default).
 
     Raises:
-        ValueError: ``wait_weight`` is negative or not a number.
+        ValueError: ``wait_weight`` or ``due_weight`` is negative or not a number.
     """
 
-    def __init__(self, wait_weight: float = 1.0) -> None:
-        if isinstance(wait_weight, bool) or not isinstance(wait_weight, int | float) or not wait_weight >= 0:
-            raise ValueError(f"queue_aware: wait_weight must be a number >= 0, got {wait_weight!r}")
+    def __init__(self, wait_weight: float = 1.0, due_weight: float = 0.0) -> None:
+        for name, value in (("wait_weight", wait_weight), ("due_weight", due_weight)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+                raise ValueError(f"queue_aware: {name} must be a number >= 0, got {value!r}")
         self.wait_weight = float(wait_weight)
+        self.due_weight = float(due_weight)
 
     def costs(self, ctx: DecisionContext) -> np.ndarray:
         """The cost of each pair in seconds, shape (R, T); infinite where the pair is infeasible."""
         cost = ctx.to_shelf_s + self.wait_weight * ctx.wait_s
+        if self.due_weight:  # earliest due first, weighted by priority (module docstring)
+            slack = np.maximum(0.0, ctx.task_due_s - ctx.time_s)
+            finite = np.isfinite(slack)
+            horizon = float(slack[finite].max(initial=0.0))
+            slack = np.where(finite, np.minimum(slack, horizon), horizon)
+            cost = cost + self.due_weight * (slack / ctx.task_priority)[None, :]
         return np.where(ctx.feasible, cost, np.inf)
 
     def decide(self, ctx: DecisionContext) -> Decision:

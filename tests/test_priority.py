@@ -256,3 +256,45 @@ def test_priority_settings_round_trip_through_files(tmp_path) -> None:
         assert ScenarioConfig.load(tmp_path / name) == cfg
     cfg.save(tmp_path / "commented.toml", commented=True)
     assert ScenarioConfig.load(tmp_path / "commented.toml") == cfg
+
+
+def _contexts(model: RMFSModel, limit: int) -> list:
+    """The decision contexts of a run as the policy saw them (waits built during their epoch)."""
+    seen = []
+    decide = model.policy.decide
+
+    def spy(ctx):
+        ctx.wait_s  # noqa: B018  # the station forecast of this epoch, cached in the context
+        seen.append(ctx)
+        return decide(ctx)
+
+    model.policy.decide = spy
+    while model.running and model.steps < limit:
+        model.step()
+    return seen
+
+
+def test_queue_aware_due_weight_matches_its_equation_and_is_off_by_default() -> None:
+    from scipy.optimize import linear_sum_assignment
+
+    from policies.queue_aware import QueueAwarePolicy
+
+    model = RMFSModel(policy="queue_aware", seed=2, **SMALL, **PRIORITY)
+    contexts = _contexts(model, limit=300)
+    lam, changed = 0.5, 0
+    for ctx in contexts:
+        slack = np.maximum(0.0, ctx.task_due_s - ctx.time_s)
+        horizon = slack[np.isfinite(slack)].max(initial=0.0)
+        slack = np.minimum(slack, horizon)
+        cost = ctx.to_shelf_s + ctx.wait_s + lam * slack[None, :] / ctx.task_priority[None, :]
+        cost = np.where(ctx.feasible, cost, 1e12)
+        rows, cols = linear_sum_assignment(cost)
+        best = sum(cost[i, k] for i, k in zip(rows, cols, strict=True) if ctx.feasible[i, k])
+        got = QueueAwarePolicy(due_weight=lam).decide(ctx)
+        assert sum(cost[i, k] for i, k in got.accepts) == pytest.approx(best)
+        plain = QueueAwarePolicy().decide(ctx)
+        assert plain.accepts == QueueAwarePolicy(due_weight=0.0).decide(ctx).accepts
+        changed += sorted(plain.accepts) != sorted(got.accepts)
+    assert changed > 0  # the option does choose other tasks here
+    with pytest.raises(ValueError, match="due_weight"):
+        QueueAwarePolicy(due_weight=-1.0)
