@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One-stop set-up: creates .venv at the repository root (or reuses it) and installs rmfs-agents with
 # everything the main job and the tests need. Safe to run again; it only does what is missing.
-#   scripts/setup.sh          core + viz + dev dependencies
+#   scripts/setup.sh          core + the extras viz, dev, learn (torch), rl, distributed (ray)
+# torch is an extra (pyproject.toml): it is installed first, the pinned CPU wheel, so that no extra that
+# needs torch (learn, rl) makes pip pull a CUDA build.
 #   RMFS_SKIP_BROWSER=1 ...   do not install Debian chromium (browser test then fails, it never skips)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,9 +17,13 @@ fi
 if [ ! -f "$stamp" ]; then
   pipopts=(-q --disable-pip-version-check)
   [ -d /opt/wheels ] && pipopts+=(--find-links /opt/wheels)
-  # The CPU build of torch: pinned so that pip never pulls a multi-GB CUDA build.
-  .venv/bin/python -m pip install "${pipopts[@]}" "torch==2.13.0"
-  .venv/bin/python -m pip install "${pipopts[@]}" -e ".[viz,dev]"
+  # The CPU build of torch: pinned so that pip never pulls a multi-GB CUDA build. From /opt/wheels where
+  # it lies there, else from the CPU index (PyPI's Linux torch is the CUDA one).
+  torchopts=()
+  compgen -G "/opt/wheels/torch-2.13.0*.whl" >/dev/null \
+    || torchopts=(--extra-index-url https://download.pytorch.org/whl/cpu)
+  .venv/bin/python -m pip install "${pipopts[@]}" "${torchopts[@]}" "torch==2.13.0"
+  .venv/bin/python -m pip install "${pipopts[@]}" "torch==2.13.0" -e ".[viz,dev,learn,rl,distributed]"
   rm -f .venv/.rmfs-setup-*
   touch "$stamp"
 fi
