@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import warnings
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -225,3 +227,38 @@ def test_max_epochs_truncates() -> None:
     env.reset(seed=0)
     flags = [env.step(np.zeros(SMALL["n_robots"], dtype=np.int64))[2:4] for _ in range(3)]
     assert flags == [(False, False), (False, False), (False, True)]
+
+
+def _example():
+    path = Path(__file__).resolve().parents[1] / "examples" / "sb3_maskable_ppo.py"
+    spec = importlib.util.spec_from_file_location("sb3_maskable_ppo", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_maskable_ppo_trains_on_the_dispatch_env_and_is_compared() -> None:
+    example = _example()
+    policy = example.train(64, n_steps=32, overrides=SMALL)
+    assert policy.num_timesteps == 64
+    rows = example.evaluate(policy, [7], overrides=SMALL)
+    assert [r["seed"] for r in rows] == [7]
+    for name in ("maskable_ppo", *example.BASELINES):
+        assert rows[0][name] is not None and rows[0][name] > 0
+    assert rows[0]["queue_aware"] == RMFSModel(policy="queue_aware", seed=7, **SMALL).run()["makespan_s"]
+    assert example.means(rows)["maskable_ppo"] == rows[0]["maskable_ppo"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--seeds", "x"], "--seeds = 'x'"),
+        (["--timesteps", "0"], "--timesteps = 0"),
+        (["--k", "0"], "k = 0"),
+        (["--set", "n_robot=3"], "n_robot"),
+    ],
+)
+def test_example_bad_input_exits_2(argv: list[str], named: str, capsys) -> None:
+    assert _example().main(argv) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
