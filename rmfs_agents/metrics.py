@@ -262,6 +262,20 @@ def _lower_bound(m: Warehouse) -> float:
 MODEL_REPORTERS["lower_bound_s"] = _lower_bound
 
 
+def _when_finished(key: str):
+    """A reporter of one :func:`lateness_kpis` figure: ``None`` until the run has ended (no scan per tick)."""
+
+    def report(m: Warehouse) -> Any:
+        return lateness_kpis(m)[key] if getattr(m, "finished", False) else None
+
+    return report
+
+
+#: Late order lines of the run (``orders.due_s``), for ``mesa.batch_run`` rows; ``None`` until it ends.
+MODEL_REPORTERS["late_lines"] = _when_finished("late_lines")
+MODEL_REPORTERS["late_share"] = _when_finished("late_share")
+
+
 class _StepSeries(list):
     """Values collected every few ticks, readable by tick.
 

@@ -298,3 +298,31 @@ def test_queue_aware_due_weight_matches_its_equation_and_is_off_by_default() -> 
     assert changed > 0  # the option does choose other tasks here
     with pytest.raises(ValueError, match="due_weight"):
         QueueAwarePolicy(due_weight=-1.0)
+
+
+def test_batch_run_rows_report_late_lines_at_the_end_of_the_run() -> None:
+    from mesa import batch_run
+
+    params = {
+        "policy": "greedy",
+        "seed": 2,
+        **SMALL,
+        "orders.priority_classes": [CLASSES],
+        "orders.due_s": 900.0,
+    }
+    (row,) = batch_run(
+        RMFSModel,
+        parameters=params,
+        iterations=1,
+        max_steps=20_000,
+        number_processes=1,
+        display_progress=False,
+    )
+    summary = RMFSModel(policy="greedy", seed=2, **SMALL, **PRIORITY).run()
+    assert row["complete"] and row["late_lines"] == summary["late_lines"] > 0
+    assert row["late_share"] == pytest.approx(summary["late_share"])
+    model = RMFSModel(policy="greedy", seed=2, **SMALL, **PRIORITY)
+    model.run()
+    frame = model.datacollector.get_model_vars_dataframe()
+    assert frame["late_lines"].iloc[:-1].isna().all()  # not scanned while the run goes on
+    assert frame["late_lines"].iloc[-1] == summary["late_lines"]
