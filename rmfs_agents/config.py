@@ -290,6 +290,18 @@ class OrderConfig(_Strict):
     revenue_max: float = Field(
         10.0, ge=0, le=1e6, description="Highest task revenue omega_k, uniform draw (revenue units)."
     )
+    priority_classes: list[PriorityClass] = Field(
+        default_factory=list,
+        description="Order priority classes [{name, share, weight, due_s}], each order drawn into one by its "
+        "share (a stream of its own: the other draws stay the same); empty: every line has weight 1 (off).",
+    )
+    due_s: float | None = Field(
+        None,
+        ge=0,
+        le=1e8,
+        description="Due-time slack of every order line whose class sets none: due = order arrival + due_s; "
+        "unset: no due times (off) (s).",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> OrderConfig:
@@ -339,18 +351,6 @@ class TrafficConfig(_Strict):
         le=1e8,
         description="A cycle in which no task finishes for this long (while tasks are open) is stalled: it "
         "ends with complete = false (s).",
-    )
-    priority_classes: list[PriorityClass] = Field(
-        default_factory=list,
-        description="Order priority classes [{name, share, weight, due_s}], each order drawn into one by its "
-        "share (a stream of its own: the other draws stay the same); empty: every line has weight 1 (off).",
-    )
-    due_s: float | None = Field(
-        None,
-        ge=0,
-        le=1e8,
-        description="Due-time slack of every order line whose class sets none: due = order arrival + due_s; "
-        "unset: no due times (off) (s).",
     )
 
 
