@@ -203,6 +203,31 @@ class EnergyConfig(_Strict):
     charger_queue_length: int = Field(
         2, ge=0, le=50, description="Queue lane in front of each charger, one robot per cell (cells)."
     )
+    charging: Literal["threshold", "opportunistic"] = Field(
+        "threshold",
+        description="When robots charge: 'threshold' (paper: only below threshold_pct) or 'opportunistic' "
+        "(also when idle with no task below opportunistic_below_pct, leaving early when work waits).",
+    )
+    opportunistic_below_pct: float = Field(
+        60.0,
+        ge=0,
+        le=100,
+        description="Opportunistic charging: an idle robot below this level goes to a free charger "
+        "(% of battery).",
+    )
+    opportunistic_idle_s: float = Field(
+        10.0,
+        ge=0,
+        le=86_400,
+        description="Opportunistic charging: after this long idle without a task (s).",
+    )
+    opportunistic_resume_pct: float = Field(
+        40.0,
+        ge=0,
+        le=100,
+        description="Opportunistic charging: a robot charging by choice leaves at this level once tasks wait "
+        "for robots or another robot queues for its charger (% of battery).",
+    )
     energy_margin: float = Field(
         1.25,
         ge=1,
@@ -222,6 +247,13 @@ class EnergyConfig(_Strict):
             raise ValueError(
                 f"charge_target_pct ({self.charge_target_pct}) must exceed threshold_pct "
                 f"({self.threshold_pct})"
+            )
+        if self.charging == "opportunistic" and not (
+            self.threshold_pct < self.opportunistic_resume_pct <= self.charge_target_pct
+        ):
+            raise ValueError(
+                f"opportunistic_resume_pct ({self.opportunistic_resume_pct}) must exceed threshold_pct "
+                f"({self.threshold_pct}) and not exceed charge_target_pct ({self.charge_target_pct})"
             )
         return self
 

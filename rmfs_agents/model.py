@@ -30,7 +30,7 @@ from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
 from policies.base import Policy, is_policy_spec, make_policy, policy_parameters, registered_policies
-from rmfs_agents.bound import bound_from_tasks, task_arrays
+from rmfs_agents.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
 from rmfs_agents.decision import Decision, DecisionRecord
@@ -444,7 +444,9 @@ def makespan_lower_bound(
         if overrides:
             raise ValueError("makespan_lower_bound: overrides apply to a config, not to a model")
         if model.info.tasks and model.order_processing.all_released:
-            return bound_from_tasks(model.layout, model.config, *task_arrays(model))
+            return bound_from_tasks(
+                model.layout, model.config, *task_arrays(model), robot_battery=start_batteries(model)
+            )
         if model.config.orders.arrival != "batch":
             raise ValueError(
                 "makespan_lower_bound: not every order of this model has arrived yet; run it first"
@@ -452,6 +454,8 @@ def makespan_lower_bound(
         model_or_config = model.config
     scratch = _scenario_model(model_or_config, **overrides)
     try:
-        return bound_from_tasks(scratch.layout, scratch.config, *task_arrays(scratch))
+        return bound_from_tasks(
+            scratch.layout, scratch.config, *task_arrays(scratch), robot_battery=start_batteries(scratch)
+        )
     finally:
         scratch.close()

@@ -54,6 +54,7 @@ class InformationManagementAgent(Agent):
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
         self._rows = np.arange(n_robots)
         self._view: ScenarioView | None = None
+        self._free_chargers: tuple[int, list[int]] = (-1, [])
         bus = model.bus
         bus.subscribe(Topic.TASK_ASSIGNED, self._on_assigned)
         bus.subscribe(Topic.PICK_DONE, self._on_pick_done)
@@ -99,6 +100,32 @@ class InformationManagementAgent(Agent):
             if cost < best_cost:
                 best, best_cost = j, cost
         return best
+
+    def free_charger(self, robot: RobotAgent) -> int:
+        """The nearest charger in service that nobody charges at, waits for or drives to (-1 if none).
+
+        Opportunistic charging takes only such a bay, so that it never delays a robot below the threshold.
+        The free bays are found once per tick; :meth:`take_charger` removes the one a robot takes.
+        """
+        model = self.model
+        if self._free_chargers[0] != model.steps:
+            bound = {r.charger for r in model.robots if r.charger >= 0}
+            free = [
+                j
+                for j, ch in enumerate(model.chargers)
+                if ch.in_service and ch.charging is None and not ch.queue and j not in bound
+            ]
+            self._free_chargers = (model.steps, free)
+        free = self._free_chargers[1]
+        if not free:
+            return -1
+        return min(free, key=lambda j: (model.layout.distance(robot.c, model.chargers[j].c, robot.loaded), j))
+
+    def take_charger(self, index: int) -> None:
+        """A robot took charger ``index`` by choice: it is no longer free this tick."""
+        free = self._free_chargers[1]
+        if index in free:
+            free.remove(index)
 
     # ----------------------------------------------------------------------------- what policies read
     def scenario_view(self) -> ScenarioView:

@@ -39,8 +39,9 @@ _BREAKABLE = _MOVING | {RobotState.IDLE}
 
 #: Events that are not messages: the environment agent moved the robot onto its goal cell; the work in
 #: progress (lift, set-down, hold, charge, repair) is done; the battery fell below the threshold while
-#: idle; the robot breaks down.
+#: idle; the robot breaks down; (opportunistic charging) it has been idle long enough to charge by choice.
 ARRIVED, WORK_DONE, LOW_BATTERY, BREAKDOWN = "arrived", "work_done", "low_battery", "breakdown"
+CHARGE_AHEAD = "charge_ahead"
 
 _S = RobotState
 #: The robot's whole state machine: (state, event) -> the method that takes the transition. What a
@@ -62,6 +63,7 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     (_S.SETTING_DOWN, WORK_DONE): "_shelf_home",
     # energy
     (_S.IDLE, LOW_BATTERY): "_request_charge",
+    (_S.IDLE, CHARGE_AHEAD): "_charge_by_choice",
     (_S.TO_CHARGER, ARRIVED): "_join_charger_queue",
     (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_start_charging",
     (_S.CHARGING, WORK_DONE): "_charged",
@@ -102,12 +104,18 @@ class RobotAgent(CellAgent):
         self.c = cell
         self.home = cell
         self.battery = float(battery)
+        #: Battery at the start of the cycle (the lower bound's charging term needs it).
+        self.start_battery = float(battery)
         self.state = RobotState.IDLE
         self.task: Task | None = None
         self.shelf = -1
         self.goal = -1
         self.timer = 0
         self.charger = -1
+        #: Whether the current charging trip is opportunistic (may end early when work waits).
+        self.by_choice = False
+        #: Tick at which the robot last became idle (opportunistic charging waits for a long idle).
+        self.idle_since = 0
         self.fault_resume: RobotState | None = None
         self.next_fault_tick = model.fault_interval_ticks()
         self.distance = 0
@@ -119,6 +127,9 @@ class RobotAgent(CellAgent):
         self._move_pct = cfg.energy.move_pct
         self._move_loaded_pct = cfg.energy.move_loaded_pct
         self._idle_pct = cfg.energy.idle_pct_per_s * cfg.tick_s
+        e = cfg.energy
+        self._opportunistic = e.charging == "opportunistic"
+        self._ahead_ticks = e.opportunistic_idle_s / cfg.tick_s
 
     # ----------------------------------------------------------------------------- helpers
     @property
@@ -160,6 +171,7 @@ class RobotAgent(CellAgent):
 
     def _idle(self) -> None:
         self.goal = self.model.env.park(self)
+        self.idle_since = self.model.steps
         self._set_state(RobotState.IDLE)
 
     def moved_to(self, cell: int) -> None:
@@ -190,6 +202,8 @@ class RobotAgent(CellAgent):
             self._drain(self._idle_pct)
             if self.battery < model.config.energy.threshold_pct:
                 self.on(LOW_BATTERY)
+            elif self._opportunistic and self._wants_charge():
+                self.on(CHARGE_AHEAD)
         elif st in _MOVING:
             if self.c == self.goal:
                 self.on(ARRIVED)
@@ -205,7 +219,9 @@ class RobotAgent(CellAgent):
         elif st is RobotState.CHARGING:
             e = model.config.energy
             self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
-            if self.battery >= e.charge_target_pct:
+            if self.battery >= e.charge_target_pct or (
+                self.by_choice and self.battery >= e.opportunistic_resume_pct and self._work_waits()
+            ):
                 self.on(WORK_DONE)
         # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
         model.info.report_robot(self)
@@ -333,6 +349,32 @@ class RobotAgent(CellAgent):
             return
         self._go(model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
 
+    def _wants_charge(self) -> bool:
+        """Opportunistic charging: idle long enough, below the level, and a charger bay is free now."""
+        e = self.model.config.energy
+        return (
+            self.battery < e.opportunistic_below_pct
+            and self.model.steps - self.idle_since >= self._ahead_ticks
+            and self.model.info.free_charger(self) >= 0
+        )
+
+    def _charge_by_choice(self, msg: None = None) -> None:
+        """Idle with no task: charge now, at a charger nobody waits for, rather than later mid-cycle."""
+        self.charger = self.model.info.free_charger(self)
+        self.model.info.take_charger(self.charger)
+        self.by_choice = True
+        self.model.bus.publish(
+            Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3), by_choice=True
+        )
+        self._go(self.model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
+
+    def _work_waits(self) -> bool:
+        """Whether a robot charging by choice is needed: tasks wait for robots, or a robot for its bay."""
+        model = self.model
+        if model.chargers[self.charger].queue:
+            return True
+        return len(model.picking.open_tasks) > len(model.info.free_robots())
+
     def _join_charger_queue(self, msg: None = None) -> None:
         self.charging_events += 1
         self._work(RobotState.CHARGE_QUEUE)
@@ -351,12 +393,14 @@ class RobotAgent(CellAgent):
             Topic.CHARGING_DONE, self.unique_id, charger.unique_id, battery=round(self.battery, 3)
         )
         self.charger = -1
+        self.by_choice = False
         self._go(model.env.park(self, self.home), RobotState.PARKING)
 
     def _charger_down(self, msg: Message) -> None:
         """Its charger went out of service: find another one (or, charged enough, go back to work)."""
         self.charger = -1
         if self.battery >= self.model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
+            self.by_choice = False
             self._go(self.model.env.park(self, self.home), RobotState.PARKING)
         else:
             self._request_charge()
