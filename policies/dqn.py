@@ -195,6 +195,17 @@ def _training_config(training: Any) -> TrainingConfig:
         raise ConfigError("invalid training config: " + "; ".join(parts) + ".") from None
 
 
+def _cpu(obj: Any) -> Any:
+    """``obj`` with every tensor in it (nested dicts and lists) on the CPU, so a checkpoint loads anywhere."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu() if obj.device.type != "cpu" else obj
+    if isinstance(obj, dict):
+        return {k: _cpu(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_cpu(v) for v in obj]
+    return obj
+
+
 def _whole(value: Any, name: str, minimum: int = 0) -> int:
     """``value`` as an int if it is a whole number >= ``minimum`` (bools and fractions refused)."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
@@ -288,11 +299,19 @@ class DQNLearner(BasePolicy):
                 raise
             raise CheckpointError(f"{source}: {exc}") from None
         self.rng = np.random.default_rng(seed)
+        self.device = torch.device(self.training.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ConfigError(
+                "training.device = 'cuda': torch sees no CUDA GPU here (torch.cuda.is_available() is "
+                "False); use training.device = 'cpu'"
+            )
         with torch.random.fork_rng():  # seeded init without touching the global torch stream
             torch.manual_seed(seed)
             self.online = QNetwork(self.obs_dim, cfg.hidden)
         self.target = QNetwork(self.obs_dim, cfg.hidden)
         hard_update(self.target, self.online)
+        self.online.to(self.device)
+        self.target.to(self.device)
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.learning_rate)
         self.buffer = self._make_buffer()
@@ -305,6 +324,8 @@ class DQNLearner(BasePolicy):
         self.tau_s = 100.0
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
         self._cache: tuple[DecisionContext, np.ndarray, np.ndarray] | None = None  # (ctx, obs, advantage)
+        #: Actor mode (:meth:`start_actor`): the transitions of each decision step go here, not to the buffer.
+        self.outbox: list[tuple[np.ndarray, ...] | None] | None = None
         if state is not None:
             self.load_state_dict(state, source)
 
@@ -318,7 +339,12 @@ class DQNLearner(BasePolicy):
     def q_matrices(self, ctx: DecisionContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations ``(R, T, D)`` and ``Q(refuse)``, ``Q(accept)`` ``(R, T)`` in one forward pass."""
         obs = observation(ctx)
-        q = self.online.q_values(obs.reshape(-1, self.obs_dim)).reshape(ctx.n_robots, ctx.n_tasks, 2)
+        flat = obs.reshape(-1, self.obs_dim)
+        if self.training.inference == "numpy":
+            q = self.online.numpy_q_values(flat)
+        else:
+            q = self.online.q_values(flat)
+        q = q.reshape(ctx.n_robots, ctx.n_tasks, 2)
         return obs, q[..., 0], q[..., 1]
 
     def act(self, ctx: DecisionContext, explore: bool = False) -> Decision:
@@ -437,21 +463,81 @@ class DQNLearner(BasePolicy):
             else:
                 r = float(record.rewards[i, k])  # Eq. 7
             self._pending[rid] = (obs[i, k].copy(), action, r, ctx.time_s)
-        self._store(batch)
+        self.learn_step(self._pack(batch))
+
+    def learn_step(self, arrays: tuple[np.ndarray, ...] | None) -> None:
+        """One decision step's learning: store its transitions, count the step, train on schedule.
+
+        In actor mode (:meth:`start_actor`) the transitions go to :attr:`outbox` instead and nothing is
+        trained; :meth:`ingest` later replays the steps on the learner in the same order.
+
+        Args:
+            arrays: The step's transitions as packed by :meth:`_pack` (``None``: none this step).
+        """
         self.steps += 1
+        if self.outbox is not None:
+            self.outbox.append(arrays)
+            return
+        if arrays is not None:
+            self.buffer.add(*arrays)
         t = self.training
         if len(self.buffer) >= max(1, t.learning_starts) and self.steps % t.train_every == 0:
-            self.losses.append(self.update())
+            for _ in range(t.updates_per_step):
+                self.losses.append(self.update())
 
     def end_episode(self) -> None:
         """Close every pending transition as terminal (``y = r``) and forget per-episode state."""
         empty = np.zeros((0, self.obs_dim), dtype=np.float32)
-        self._store([self._close(p, p[3], empty, True) for p in self._pending.values()])
+        final = self._pack([self._close(p, p[3], empty, True) for p in self._pending.values()])
+        if self.outbox is not None:
+            self.outbox.append(final)
+        elif final is not None:
+            self.buffer.add(*final)
         self._pending.clear()
         self._idle.clear()
         self._cache = None
-        if self.learning:
+        if self.learning and self.outbox is None:
             self.episodes += 1
+
+    # ------------------------------------------------------------------------------ actors
+    def acting_weights(self) -> dict[str, np.ndarray]:
+        """A frozen copy of the online network's weights (numpy, CPU) for an actor."""
+        return {k: v.detach().cpu().numpy().copy() for k, v in self.online.state_dict().items()}
+
+    def start_actor(self, weights: dict[str, np.ndarray], steps: int, episode: int, seed: int) -> None:
+        """Act in one episode as an actor: frozen ``weights``, transitions to :attr:`outbox`, no training.
+
+        Args:
+            weights: From :meth:`acting_weights` of the learner.
+            steps: The learner's decision-step count when the weights were taken (the greedy probability
+                rises from there with this actor's own steps).
+            episode: The training episode about to run (the warm start and the exploration stream depend
+                on it).
+            seed: The run seed; exploration draws from ``SeedSequence([seed, episode, 1])``.
+        """
+        with torch.no_grad():
+            self.online.load_state_dict({k: torch.from_numpy(np.asarray(v)) for k, v in weights.items()})
+        self.steps, self.episodes = int(steps), int(episode)
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(episode), 1]))
+        self.outbox = []
+
+    def finish_actor(self) -> list[tuple[np.ndarray, ...] | None]:
+        """End actor mode; returns the outbox: one entry per decision step, then the episode's last one."""
+        out, self.outbox = self.outbox or [], None
+        return out
+
+    def ingest(self, outbox: list[tuple[np.ndarray, ...] | None]) -> None:
+        """Learn from an actor's episode as if it had run here: each step stored and trained in order.
+
+        Args:
+            outbox: :meth:`finish_actor`'s list (the last entry is the episode's terminal transitions).
+        """
+        *steps, final = outbox
+        for arrays in steps:
+            self.learn_step(arrays)
+        if final is not None:
+            self.buffer.add(*final)
+        self.episodes += 1
 
     def reset(self, scenario: ScenarioView) -> None:
         """Refuse a scenario whose reward (the units of Q) differs from the checkpoint's; clear state."""
@@ -498,17 +584,20 @@ class DQNLearner(BasePolicy):
             reward = -dt / self.tau_s
         return obs, action, reward, next_obs, done, float(semi_mdp_discount(gamma, dt, self.tau_s))
 
-    def _store(self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]) -> None:
+    def _pack(
+        self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]
+    ) -> tuple[np.ndarray, ...] | None:
+        """Transitions as the replay buffer's ``add`` arrays (``None`` for none)."""
         if not batch:
-            return
+            return None
         k_max, n = self.training.max_next, len(batch)
         next_obs = np.zeros((n, k_max, self.obs_dim), dtype=np.float32)
         next_mask = np.zeros((n, k_max), dtype=bool)
         for j, (_, _, _, nxt, _, _) in enumerate(batch):
             next_obs[j, : len(nxt)] = nxt
             next_mask[j, : len(nxt)] = True
-        self.buffer.add(
-            np.stack([b[0] for b in batch]),
+        return (
+            np.stack([b[0] for b in batch]).astype(np.float32, copy=False),
             np.array([b[1] for b in batch]),
             np.array([b[2] for b in batch]),
             next_obs,
@@ -517,29 +606,39 @@ class DQNLearner(BasePolicy):
             np.array([b[5] for b in batch]),
         )
 
+    def _store(self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]) -> None:
+        arrays = self._pack(batch)
+        if arrays is not None:
+            self.buffer.add(*arrays)
+
     def update(self) -> float:
         """One gradient step on a replay minibatch; returns the loss."""
         t = self.training
         b = self.buffer.sample(t.batch_size)
-        obs = torch.from_numpy(b.obs)
-        next_obs = torch.from_numpy(b.next_obs)
+        dev = self.device
+
+        def tensor(a: np.ndarray) -> torch.Tensor:
+            x = torch.from_numpy(a)
+            return x if dev.type == "cpu" else x.to(dev, non_blocking=True)
+
         # Padding candidates get a large negative offset; rows that are terminal or have no next
-        # candidate get factor 0 (prepared in numpy: fewer small torch ops on the hot path).
-        offset = torch.from_numpy(np.where(b.next_mask, np.float32(0), np.float32(-1e9)))
-        factor = torch.from_numpy((~b.done & b.next_mask.any(axis=1)).astype(np.float32))
+        # candidate get factor 0; reward and discount * factor are folded in numpy (fewer small torch
+        # ops on the hot path).
+        offset = tensor(np.where(b.next_mask, np.float32(0), np.float32(-1e9)))
+        factor = (~b.done & b.next_mask.any(axis=1)).astype(np.float32)
+        factor *= b.discount
         with torch.no_grad():
-            q_next = self.target(next_obs).amax(dim=-1) + offset
+            q_next = self.target(tensor(b.next_obs)).amax(dim=-1) + offset
             best = q_next.amax(dim=-1)  # max over s' candidates ~ a*(s'), see module docstring
-            y = (
-                torch.from_numpy(b.reward) + torch.from_numpy(b.discount) * factor * best
-            )  # line 18, sign fixed
-        q = self.online(obs).gather(1, torch.from_numpy(b.action)[:, None]).squeeze(1)
+            y = tensor(b.reward).addcmul_(tensor(factor), best)  # line 18, sign fixed
+        q = self.online(tensor(b.obs)).gather(1, tensor(b.action)[:, None]).squeeze(1)
         td = y - q  # Eq. 13 delta
-        loss = (torch.from_numpy(b.weights) * td.pow(2)).mean()
+        loss = (tensor(b.weights) * td.pow(2)).mean()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
-        self.buffer.update_priorities(b.indices, td.detach().numpy())  # Eq. 13-14
+        self.online.mark_stale()
+        self.buffer.update_priorities(b.indices, td.detach().cpu().numpy())  # Eq. 13-14
         self.updates += 1
         if self.updates % t.target_update == 0:
             hard_update(self.target, self.online)
@@ -579,12 +678,12 @@ class DQNLearner(BasePolicy):
             "obs_dim": self.obs_dim,
             "idle_patience": self.idle_patience,
             "seed": self.seed,
-            "online": self.online.state_dict(),
-            "target": self.target.state_dict(),
+            "online": _cpu(self.online.state_dict()),
+            "target": _cpu(self.target.state_dict()),
             "counters": {"steps": self.steps, "updates": self.updates, "episodes": self.episodes},
         }
         if include_replay:
-            state["optimizer"] = self.optimizer.state_dict()
+            state["optimizer"] = _cpu(self.optimizer.state_dict())
             state["replay"] = self.buffer.state_dict()
             state["rng"] = self.rng.bit_generator.state
         return state
@@ -625,6 +724,7 @@ class DQNLearner(BasePolicy):
                 raise CheckpointError(f"{source}: rng is not a valid generator state ({exc})") from None
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
+        self.online.mark_stale()
         counters = state["counters"]
         self.steps, self.updates, self.episodes = (int(counters[k]) for k in ("steps", "updates", "episodes"))
         if "optimizer" in state:

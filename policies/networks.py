@@ -4,6 +4,11 @@ One small MLP maps the observation of a (robot, task) pair to the two action val
 output 0 is ``Q(s, refuse)`` and output 1 is ``Q(s, accept)``. All robots share the network (the
 paper's shared decision-making strategy); the target network of DQN is a second copy refreshed by
 :func:`hard_update`.
+
+For acting, :meth:`QNetwork.numpy_q_values` evaluates the same MLP in numpy: the batches of one decision
+epoch are small (a few hundred pairs), where torch's per-call overhead dominates. On the CPU the numpy
+weights are views of the parameters (no copy: an optimizer step or a ``load_state_dict`` is seen at once);
+on a GPU they are copied back when :meth:`QNetwork.mark_stale` says the weights changed.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ class QNetwork(nn.Module):
             width = h
         layers.append(nn.Linear(width, 2))
         self.net = nn.Sequential(*layers)
+        self._np: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._np_key: tuple[int, ...] = ()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Return Q-values of shape ``[..., 2]`` for observations of shape ``[..., obs_dim]``."""
@@ -57,6 +64,38 @@ class QNetwork(nn.Module):
         param = next(self.parameters())
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=param.device)
         return self.forward(x).cpu().numpy().astype(np.float32, copy=False)
+
+    def mark_stale(self) -> None:
+        """Say that the weights changed (needed only for a network off the CPU; cheap otherwise)."""
+        if next(self.parameters()).device.type != "cpu":
+            self._np = None
+
+    def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        linears = [m for m in self.net if isinstance(m, nn.Linear)]
+        key = tuple(p.data_ptr() for m in linears for p in (m.weight, m.bias))
+        if self._np is None or key != self._np_key:  # views on the CPU; copies from a GPU
+            self._np = [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy()) for m in linears]
+            self._np_key = key
+        return self._np
+
+    def numpy_q_values(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`q_values` computed in numpy (float32; equal to it up to float rounding).
+
+        Args:
+            obs: Observations of shape ``[..., obs_dim]``.
+        """
+        layers = self._numpy_layers()
+        x = np.asarray(obs, dtype=np.float32)
+        shape = x.shape[:-1]
+        h = x.reshape(-1, self.obs_dim)
+        for w, b in layers[:-1]:
+            h = h @ w
+            h += b
+            np.maximum(h, 0.0, out=h)
+        w, b = layers[-1]
+        out = h @ w
+        out += b
+        return out.reshape(*shape, 2)
 
 
 def hard_update(target: nn.Module, online: nn.Module) -> None:

@@ -543,6 +543,43 @@ class TrainingConfig(_Strict):
         description="Beyond the paper: the first episodes act like queue_aware (demonstrations the learner "
         "learns from, off-policy); 0 is the paper's protocol (episodes).",
     )
+    updates_per_step: int = Field(
+        1,
+        gt=0,
+        le=1000,
+        description="Gradient steps taken each time training happens (every train_every decision steps); "
+        "1 is the paper's (gradient steps).",
+    )
+    actors: int = Field(
+        0,
+        ge=0,
+        le=64,
+        description="Worker processes that simulate episodes side by side with a frozen copy of the weights "
+        "and ship their transitions to the learner (rmfs train --actors); 0: the episodes run in the "
+        "training process and learn online, the paper's loop (processes).",
+    )
+    device: Literal["cpu", "cuda"] = Field(
+        "cpu", description="Where the learner's networks live and train (rmfs train --device)."
+    )
+    inference: Literal["numpy", "torch"] = Field(
+        "numpy",
+        description="How the Q-network is evaluated for acting: a numpy copy of the MLP (faster for its "
+        "small batches) or torch.",
+    )
+    eval_every: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="A greedy evaluation on the held-out seeds every this many training episodes, written "
+        "to eval.csv; 0: none (episodes).",
+    )
+    eval_seeds: int = Field(
+        5,
+        gt=0,
+        le=1000,
+        description="Held-out simulation seeds of each evaluation; they never equal a training episode's "
+        "seed (seeds).",
+    )
 
     @field_validator("hidden")
     @classmethod

@@ -10,7 +10,22 @@
   a SHA-256 checksum, networks, optimizer, replay buffer, RNG states (numpy, torch, python) and the
   episode counter (see :mod:`policies.checkpoint`);
 * ``policy.pt``: the same without optimizer and replay (small; what ``RMFSModel(checkpoint=...)`` needs);
-* ``loss.png`` and ``revenue.png``: the curves of the paper's Figures 5/6 (loss) and 7 (total revenue).
+* ``loss.png`` and ``revenue.png``: the curves of the paper's Figures 5/6 (loss) and 7 (total revenue);
+* with ``training.eval_every = k`` (off by default), ``eval.csv`` and ``eval.png``: every ``k`` episodes a
+  greedy evaluation of the current network on ``training.eval_seeds`` held-out seeds
+  (:func:`heldout_seeds`, never a training episode's seed); its return is minus the mean makespan (an
+  incomplete cycle counts with its elapsed time), the mean Eq. 7 revenue beside it. The evaluation draws
+  on no generator of the training, so a run's weights are the same with or without it.
+
+**Actors** (``--actors N``, ``training.actors``; 0 by default, the paper's loop). With ``N >= 1``, ``N``
+worker processes simulate episodes side by side, each with a frozen copy of the weights, and ship their
+transitions to the learner, which replays every decision step in episode order (store, count, train on
+schedule: the same updates as online learning). Episode ``e`` acts with the weights the learner had after
+episode ``e - N - 1`` (a window of ``N + 1`` episodes in flight keeps the workers and the learner busy at
+once), so a run is a pure function of ``(config, algo, episodes, N)``: the same seed and actor count give
+the same weights and CSV (but for ``wall_s``), whatever the timing. An actor explores with its own stream
+``SeedSequence([seed, episode, 1])`` and its greedy probability starts from the learner's step count of
+its weights. ``--device cuda`` puts the learner on a GPU (acting stays in numpy on the CPU).
 
 Episode ``e`` simulates the scenario with seed ``SeedSequence([seed, e])``, so every episode is a new
 allocation cycle and a run is a pure function of ``(config, algo, episodes)``. ``--resume`` after a crash
@@ -43,20 +58,22 @@ from typing import Any
 import numpy as np
 import torch
 
-from policies.checkpoint import CheckpointError
+from policies.checkpoint import CheckpointError, pack, unpack
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
 from rmfs_agents.cli import CLIError, CommandParser, paragraph, positive_int
-from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.config import ConfigError, ScenarioConfig, TrainingConfig, build_config
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.overrides import UsageError, check_output_dir, parse_overrides
 
 __all__ = [
     "ALGOS",
     "CSV_FIELDS",
+    "EVAL_FIELDS",
     "LOCK_NAME",
     "RESULT_FILES",
     "check_compatible",
     "episode_seed",
+    "heldout_seeds",
     "plot_history",
     "train",
     "train_main",
@@ -75,21 +92,60 @@ CSV_FIELDS = (
     "decision_epochs",
     "updates",
 )
+#: Columns of ``eval.csv``: one row per greedy evaluation on the held-out seeds.
+EVAL_FIELDS = (
+    "episode",
+    "return",
+    "makespan_s",
+    "total_revenue",
+    "complete",
+    "seeds",
+    "conflicts",
+    "wall_s",
+)
 #: Columns of ``history.csv`` renamed since earlier versions, old -> new: a resumed run renames them.
 _RENAMED_COLUMNS = {"epsilon": "greedy_prob"}
 #: The lock file a training holds in its output folder.
 LOCK_NAME = ".rmfs-train.lock"
 #: Files of a run that a new training (one without a checkpoint to resume) would overwrite.
-RESULT_FILES = ("history.csv", "policy.pt", "loss.png", "revenue.png")
+RESULT_FILES = ("history.csv", "policy.pt", "loss.png", "revenue.png", "eval.csv", "eval.png")
 #: Fields a checkpoint needs to be resumed (a slim ``policy.pt`` lacks them).
 _TRAINING_STATE = ("episode", "rng_states", "optimizer", "replay")
 #: Config keys that may differ between a checkpoint and the run resuming it.
-_RESUMABLE = {"training.episodes", "policy", "policy_kwargs"}
+_RESUMABLE = {
+    "training.episodes",
+    "policy",
+    "policy_kwargs",
+    "training.device",
+    "training.eval_every",
+    "training.eval_seeds",
+}
+#: Training settings added after checkpoints were first written: a checkpoint without one is compatible
+#: with its default.
+_TRAINING_DEFAULTS = {f"training.{k}": v for k, v in TrainingConfig().model_dump(mode="json").items()}
 
 
 def episode_seed(seed: int, episode: int) -> int:
     """The simulation seed of ``episode`` in a run seeded ``seed``."""
     return int(np.random.SeedSequence([seed, episode]).generate_state(1, dtype=np.uint32)[0])
+
+
+def heldout_seeds(seed: int, n: int, episodes: int) -> list[int]:
+    """The ``n`` simulation seeds of the greedy evaluations of a run seeded ``seed``.
+
+    They come from ``SeedSequence([seed, 2**32 + j])`` (an entropy no training episode uses), and any that
+    equals the seed of one of the run's ``episodes`` training episodes (:func:`episode_seed`) is skipped,
+    so an evaluation never replays a training cycle.
+    """
+    taken = {episode_seed(seed, e) for e in range(episodes)}
+    out: list[int] = []
+    j = 0
+    while len(out) < n:
+        s = int(np.random.SeedSequence([seed, 2**32 + j]).generate_state(1, dtype=np.uint32)[0])
+        if s not in taken and s not in out:
+            out.append(s)
+        j += 1
+    return out
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -115,7 +171,7 @@ def check_compatible(saved: dict[str, Any], config: ScenarioConfig, algo: str, s
     diffs = [
         f"{k}: checkpoint {old.get(k)!r} != now {new.get(k)!r}"
         for k in sorted(set(old) | set(new))
-        if k not in _RESUMABLE and old.get(k) != new.get(k)
+        if k not in _RESUMABLE and old.get(k, _TRAINING_DEFAULTS.get(k)) != new.get(k)
     ]
     if diffs:
         raise CheckpointError(f"{source}: incompatible scenario: " + "; ".join(diffs))
@@ -270,8 +326,13 @@ def _whole(value: Any, name: str, minimum: int) -> int:
 
 def _prepare(
     config: ScenarioConfig, algo: str, episodes: int, out_dir: Path, resume: bool, option: str
-) -> tuple[DQNLearner, int, float, list[dict[str, str]]]:
-    """Every check and load before the first episode; writes nothing. Returns learner, start, wall, rows."""
+) -> tuple[DQNLearner, int, float, list[dict[str, str]], dict[int, Any]]:
+    """Every check and load before the first episode; writes nothing.
+
+    Returns:
+        The learner, the first episode to run, the wall seconds so far, the CSV rows to keep, and (with
+        actors) the weights each episode in flight at the checkpoint acts with.
+    """
     ckpt_path, csv_path = out_dir / "checkpoint.pt", out_dir / "history.csv"
     source = f"checkpoint {str(ckpt_path)!r}"
     if ckpt_path.exists() and not resume:
@@ -290,7 +351,7 @@ def _prepare(
     learner = ALGOS[algo](
         learning=True, training=config.training, seed=config.seed, scenario=config.to_dict()
     )
-    start, prior_wall = 0, 0.0
+    start, prior_wall, snapshots = 0, 0.0, {}
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path)
         lacking = [k for k in _TRAINING_STATE if k not in state]
@@ -307,10 +368,17 @@ def _prepare(
                 f"train: episodes = {episodes} is fewer than the {start} episodes {source} already holds; "
                 f"ask for at least {start}"
             )
+        if config.training.actors and start < episodes:
+            if "actor_snapshots" not in state:
+                raise CheckpointError(f"{source} lacks actor_snapshots, which training.actors > 0 needs")
+            snapshots = {int(e): (w, int(st)) for e, w, st in unpack(state["actor_snapshots"])}
+            lacking = sorted(set(range(start, start + config.training.actors + 1)) - set(snapshots))
+            if lacking:
+                raise CheckpointError(f"{source}: actor_snapshots lacks the weights of episode(s) {lacking}")
         learner.load_state_dict(state, source)
         _set_rng_states(state["rng_states"])
     rows = _read_rows(csv_path, start)
-    return learner, start, prior_wall, rows
+    return learner, start, prior_wall, rows, snapshots
 
 
 def train(
@@ -354,12 +422,19 @@ def train(
     if config is not None and not isinstance(config, ScenarioConfig | dict):
         raise ConfigError(f"config = {config!r}: expected a ScenarioConfig, a dict or None")
     config = build_config(config, **{"training.episodes": episodes})
+    if config.training.device == "cuda" and not torch.cuda.is_available():
+        raise UsageError(
+            "train: training.device = 'cuda' (--device cuda), but torch sees no CUDA GPU on this machine "
+            f"(torch {torch.__version__}, torch.cuda.is_available() is False); use --device cpu"
+        )
     out_dir = check_output_dir(out_dir, option)
     created = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     out_dir.mkdir(parents=True, exist_ok=True)
     lock = _acquire_lock(out_dir, option)
     try:
-        learner, start, prior_wall, rows = _prepare(config, algo, episodes, out_dir, resume, option)
+        learner, start, prior_wall, rows, snapshots = _prepare(
+            config, algo, episodes, out_dir, resume, option
+        )
     except BaseException:
         _release_lock(lock)
         for folder in created:  # leave no trace of a refused run
@@ -368,10 +443,201 @@ def train(
         raise
     try:
         return _run(
-            config, algo, episodes, out_dir, learner, start, prior_wall, rows, progress, checkpoint_every
+            config,
+            algo,
+            episodes,
+            out_dir,
+            learner,
+            start,
+            prior_wall,
+            rows,
+            progress,
+            checkpoint_every,
+            snapshots,
         )
     finally:
         _release_lock(lock)
+
+
+def _row(
+    episode: int, summary: dict[str, Any], losses: list[float], greedy_prob: float, wall: float, updates: int
+) -> dict[str, Any]:
+    return {
+        "episode": episode,
+        "total_revenue": round(summary["total_revenue"], 6),
+        "mean_loss": round(float(np.mean(losses)), 8) if losses else "",
+        "greedy_prob": round(greedy_prob, 6),
+        "makespan_s": summary["makespan_s"],
+        "conflicts": summary["conflicts"],
+        "wall_s": round(wall, 4),
+        "complete": int(summary["complete"]),
+        "decision_epochs": summary["decision_epochs"],
+        "updates": updates,
+    }
+
+
+_SUMMARY_KEYS = ("total_revenue", "makespan_s", "conflicts", "complete", "decision_epochs", "elapsed_s")
+
+#: How actor processes start: forked where the platform can (no second import of torch; the workers only
+#: run numpy inference, as PyTorch's own DataLoader workers do), spawned elsewhere.
+_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
+
+#: The actor of a worker process (set by :func:`_actor_init`).
+_ACTOR: dict[str, Any] = {}
+
+
+def _actor_init(config: ScenarioConfig, algo: str) -> None:
+    """Worker-process set-up: one torch thread and a learner in actor mode (CPU, no replay use)."""
+    torch.set_num_threads(1)
+    training = config.training.model_copy(update={"device": "cpu"})
+    _ACTOR["config"] = config
+    _ACTOR["learner"] = ALGOS[algo](learning=True, training=training, seed=config.seed, scenario=None)
+
+
+def _actor_episode(
+    episode: int, weights: dict[str, np.ndarray], steps: int
+) -> tuple[list[Any], dict[str, Any], float, float]:
+    """Run training episode ``episode`` in a worker with frozen ``weights``: (outbox, summary, p, wall)."""
+    t0 = time.perf_counter()
+    config, learner = _ACTOR["config"], _ACTOR["learner"]
+    learner.start_actor(weights, steps, episode, config.seed)
+    summary = RMFSModel(config, policy=learner, seed=episode_seed(config.seed, episode)).run()
+    greedy_prob = learner.greedy_prob
+    outbox = learner.finish_actor()
+    return outbox, {k: summary[k] for k in _SUMMARY_KEYS}, greedy_prob, time.perf_counter() - t0
+
+
+class _Evaluator:
+    """Greedy evaluations of the learner's current network on the held-out seeds (``eval.csv``)."""
+
+    def __init__(self, config: ScenarioConfig, algo: str, episodes: int, out_dir: Path, start: int) -> None:
+        t = config.training
+        self.every, self.config = t.eval_every, config
+        self.path = out_dir / "eval.csv"
+        self.rows = _read_eval_rows(self.path, start) if self.every else []
+        if not self.every:
+            return
+        self.seeds = heldout_seeds(config.seed, t.eval_seeds, episodes)
+        training = t.model_copy(update={"device": "cpu"})
+        self.policy = ALGOS[algo](learning=True, training=training, seed=0)
+        self.policy.learning = False  # greedy; no pretrained file is loaded for a learning=True build
+        _write_csv(self.path, EVAL_FIELDS, self.rows)
+
+    def __call__(self, done: int, learner: DQNLearner) -> None:
+        if not self.every or done % self.every:
+            return
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            self.policy.online.load_state_dict(learner.online.state_dict())
+        self.policy.online.mark_stale()
+        spans, revenue, complete, conflicts = [], [], 0, []
+        for s in self.seeds:
+            summary = RMFSModel(self.config, policy=self.policy, seed=s).run()
+            complete += int(summary["complete"])
+            spans.append(summary["makespan_s"] if summary["complete"] else summary["elapsed_s"])
+            revenue.append(summary["total_revenue"])
+            conflicts.append(summary["conflicts"])
+        row = {
+            "episode": done,
+            "return": round(-float(np.mean(spans)), 6),
+            "makespan_s": round(float(np.mean(spans)), 6),
+            "total_revenue": round(float(np.mean(revenue)), 6),
+            "complete": complete,
+            "seeds": len(self.seeds),
+            "conflicts": round(float(np.mean(conflicts)), 6),
+            "wall_s": round(time.perf_counter() - t0, 4),
+        }
+        self.rows.append(row)
+        with open(self.path, "a", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=EVAL_FIELDS).writerow(row)
+
+
+def _read_eval_rows(path: Path, upto: int) -> list[dict[str, str]]:
+    """The rows of ``eval.csv`` up to episode ``upto`` (those after a resumed checkpoint are dropped)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        if reader.fieldnames is not None and tuple(reader.fieldnames) != EVAL_FIELDS:
+            raise UsageError(
+                f"{str(path)!r} has the columns {reader.fieldnames}, not those of this version "
+                f"({', '.join(EVAL_FIELDS)}); it is left as it is: move it away or use a new --out"
+            )
+        return [r for r in reader if str(r.get("episode", "")).isdigit() and int(r["episode"]) <= upto]
+
+
+def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _episodes_serial(
+    config: ScenarioConfig, learner: DQNLearner, start: int, episodes: int, _snapshots: dict
+) -> Any:
+    """Episodes in this process, learning online (the paper's loop): yields (episode, row) in order."""
+    for episode in range(start, episodes):
+        t0 = time.perf_counter()
+        summary = RMFSModel(config, policy=learner, seed=episode_seed(config.seed, episode)).run()
+        row = _row(
+            episode,
+            summary,
+            learner.pop_losses(),
+            learner.greedy_prob,
+            time.perf_counter() - t0,
+            learner.updates,
+        )
+        yield episode, row
+
+
+def _episodes_actors(
+    config: ScenarioConfig, learner: DQNLearner, start: int, episodes: int, snapshots: dict, algo: str
+) -> Any:
+    """Episodes in ``training.actors`` worker processes; yields (episode, row) in episode order.
+
+    ``snapshots`` maps each episode in flight to the weights and step count it acts with; it is kept up to
+    date (a checkpoint stores it, so a resumed run acts exactly as the straight one).
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = config.training.actors
+    window = n + 1
+    if start == 0:  # the first window acts with the initial weights (a resumed run has its snapshots)
+        initial = (learner.acting_weights(), learner.steps)
+        for e in range(window):
+            snapshots.setdefault(e, initial)
+    with ProcessPoolExecutor(
+        n,
+        mp_context=multiprocessing.get_context(_START_METHOD),
+        initializer=_actor_init,
+        initargs=(config, algo),
+    ) as pool:
+        futures = {
+            e: pool.submit(_actor_episode, e, *snapshots[e])
+            for e in range(start, min(start + window, episodes))
+        }
+        for episode in range(start, episodes):
+            outbox, summary, greedy_prob, wall = futures.pop(episode).result()
+            t0 = time.perf_counter()
+            learner.ingest(outbox)
+            snapshots.pop(episode, None)
+            nxt = episode + window  # recorded even past the end: a resumed longer run acts with it
+            snapshots[nxt] = (learner.acting_weights(), learner.steps)
+            if nxt < episodes:
+                futures[nxt] = pool.submit(_actor_episode, nxt, *snapshots[nxt])
+            row = _row(
+                episode,
+                summary,
+                learner.pop_losses(),
+                greedy_prob,
+                wall + time.perf_counter() - t0,
+                learner.updates,
+            )
+            yield episode, row
 
 
 def _run(
@@ -385,6 +651,7 @@ def _run(
     rows: list[dict[str, str]],
     progress: bool,
     checkpoint_every: int,
+    snapshots: dict[int, tuple[dict[str, np.ndarray], int]],
 ) -> dict[str, Any]:
     torch.set_num_threads(config.training.torch_threads)
     ckpt_path, policy_path, csv_path = (
@@ -393,11 +660,16 @@ def _run(
         out_dir / "history.csv",
     )
     _write_rows(csv_path, rows)  # drop rows of episodes lost after the checkpoint
+    evaluate = _Evaluator(config, algo, episodes, out_dir, start)
 
     def checkpoint(episode: int, wall: float) -> None:
-        extra = {"episode": episode, "wall_s": wall}
+        extra: dict[str, Any] = {"episode": episode, "wall_s": wall}
+        if config.training.actors:
+            extra["actor_snapshots"] = pack(
+                [[e, w, s] for e, (w, s) in sorted(snapshots.items()) if e >= episode]
+            )
         learner.save(ckpt_path, include_replay=True, rng_states=_rng_states(), **extra)
-        learner.save(policy_path, include_replay=False, **extra)
+        learner.save(policy_path, include_replay=False, episode=episode, wall_s=wall)
 
     bar = None
     if progress:
@@ -406,29 +678,18 @@ def _run(
         bar = tqdm(total=episodes, initial=start, desc=f"train {algo}", unit="ep", dynamic_ncols=True)
     t_run = time.perf_counter()
     last: dict[str, Any] = {}
+    if config.training.actors:
+        stream = _episodes_actors(config, learner, start, episodes, snapshots, algo)
+    else:
+        stream = _episodes_serial(config, learner, start, episodes, snapshots)
 
     with open(csv_path, "a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
-        for episode in range(start, episodes):
-            t0 = time.perf_counter()
-            model = RMFSModel(config, policy=learner, seed=episode_seed(config.seed, episode))
-            summary = model.run()  # a finished model frees itself: nothing to close
-            losses = learner.pop_losses()
-            last = {
-                "episode": episode,
-                "total_revenue": round(summary["total_revenue"], 6),
-                "mean_loss": round(float(np.mean(losses)), 8) if losses else "",
-                "greedy_prob": round(learner.greedy_prob, 6),
-                "makespan_s": summary["makespan_s"],
-                "conflicts": summary["conflicts"],
-                "wall_s": round(time.perf_counter() - t0, 4),
-                "complete": int(summary["complete"]),
-                "decision_epochs": summary["decision_epochs"],
-                "updates": learner.updates,
-            }
+        for episode, last in stream:
             writer.writerow(last)
             fh.flush()
             done = episode + 1
+            evaluate(done, learner)
             if done % checkpoint_every == 0 or done == episodes:
                 checkpoint(done, prior_wall + time.perf_counter() - t_run)
             if bar is not None:
@@ -442,6 +703,8 @@ def _run(
     if bar is not None:
         bar.close()
     plots = plot_history(csv_path, out_dir, algo)
+    if evaluate.rows:
+        plots.append(plot_eval(evaluate.path, out_dir, algo))
     return {
         "algo": algo,
         "episodes": episodes,
@@ -451,9 +714,43 @@ def _run(
         "checkpoint": str(ckpt_path),
         "policy": str(policy_path),
         "csv": str(csv_path),
+        "eval_csv": str(evaluate.path) if evaluate.every else None,
         "plots": [str(p) for p in plots],
         "last": last,
     }
+
+
+def plot_eval(csv_path: Path, out_dir: Path, algo: str) -> Path:
+    """Write ``eval.png``: the held-out greedy return (minus makespan) and the Eq. 7 revenue beside it."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    ep = np.array([int(r["episode"]) for r in rows])
+    fig = Figure(figsize=(7, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.plot(ep, [float(r["return"]) for r in rows], marker="o", lw=1.2, label="return = - makespan (s)")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("greedy return on held-out seeds (- s)")
+    ax2 = ax.twinx()
+    ax2.plot(
+        ep,
+        [float(r["total_revenue"]) for r in rows],
+        color="tab:orange",
+        lw=1,
+        ls="--",
+        label="Eq. 7 revenue",
+    )
+    ax2.set_ylabel("total revenue (sum of Eq. 7)")
+    ax.set_title(f"{algo}: greedy evaluation on {rows[0]['seeds']} held-out seeds")
+    lines = ax.get_lines() + ax2.get_lines()
+    ax.legend(lines, [ln.get_label() for ln in lines], loc="lower right")
+    fig.tight_layout()
+    path = Path(out_dir) / "eval.png"
+    fig.savefig(path, dpi=90)
+    return path
 
 
 def plot_history(csv_path: Path, out_dir: Path, algo: str, window: int = 100) -> list[Path]:
@@ -526,6 +823,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between checkpoints")
+    p.add_argument(
+        "--actors",
+        type=int,
+        default=None,
+        metavar="N",
+        help="worker processes simulating episodes side by side (default: training.actors, 0: in process)",
+    )
+    p.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default=None,
+        help="where the learner trains (default: training.device, cpu)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -538,6 +848,10 @@ def train_main(argv: list[str] | None = None) -> int:
         overrides = parse_overrides(args.sets)
         if args.seed is not None:
             overrides["seed"] = args.seed
+        if args.actors is not None:
+            overrides["training.actors"] = args.actors
+        if args.device is not None:
+            overrides["training.device"] = args.device
         config = (
             ScenarioConfig.load(args.config, **overrides) if args.config else build_config(None, **overrides)
         )

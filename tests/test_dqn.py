@@ -203,3 +203,41 @@ def test_incompatible_checkpoint_is_refused(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="cannot be read"):
         ImprovedDQNPolicy(tmp_path / "junk.pt")
+
+
+def test_actor_outbox_ingested_by_the_learner_equals_online_learning():
+    """An actor with the learner's weights, replayed by ``ingest``, trains exactly as ``observe`` does."""
+    cfg = {**FAST, "learning_starts": 8, "batch_size": 8, "updates_per_step": 2, "train_every": 2}
+    online = ImprovedDQNPolicy(learning=True, training=cfg, seed=0)
+    learner = ImprovedDQNPolicy(learning=True, training=cfg, seed=0)
+    actor = ImprovedDQNPolicy(learning=True, training=cfg, seed=9)
+    rng = np.random.default_rng(5)
+    # two-step episodes trained after their second step (so online learning acts on the weights the
+    # episode started with too), greedy acting (the exploration streams differ by design)
+    for episode in range(30):
+        contexts = [bandit_context(rng) for _ in range(2)]
+        actor.start_actor(learner.acting_weights(), learner.steps, episode, seed=1)
+        for ctx in contexts:
+            online.observe(execute(ctx, online.act(ctx, explore=False)))
+            actor.observe(execute(ctx, actor.act(ctx, explore=False)))
+        online.end_episode()
+        actor.end_episode()
+        learner.ingest(actor.finish_actor())
+    assert online.updates == learner.updates >= 50 and online.steps == learner.steps == 60
+    assert online.episodes == learner.episodes == 30 and actor.outbox is None
+    for name in ("obs", "action", "reward", "next_obs", "next_mask", "done", "discount"):
+        np.testing.assert_array_equal(getattr(online.buffer, name), getattr(learner.buffer, name))
+    for a, b in zip(online.online.parameters(), learner.online.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_numpy_and_torch_inference_choose_alike():
+    torch_agent = ImprovedDQNPolicy(learning=False, training={**FAST, "inference": "torch"}, checkpoint=None)
+    numpy_agent = ImprovedDQNPolicy(learning=False, training={**FAST, "inference": "numpy"}, checkpoint=None)
+    numpy_agent.online.load_state_dict(torch_agent.online.state_dict())
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        ctx = bandit_context(rng, n_r=4, n_t=7)
+        a, b = torch_agent.decide(ctx), numpy_agent.decide(ctx)
+        np.testing.assert_allclose(a.scores, b.scores, rtol=1e-5, atol=1e-6)
+        assert a.accepts == b.accepts

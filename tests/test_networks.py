@@ -58,3 +58,19 @@ def test_hard_update_copies_weights():
 def test_rejects_bad_obs_dim():
     with pytest.raises(ValueError):
         QNetwork(0)
+
+
+def test_numpy_q_values_match_torch_and_follow_weight_changes():
+    torch.manual_seed(4)
+    net, other = QNetwork(6, hidden=(32, 16)), QNetwork(6, hidden=(32, 16))
+    obs = np.random.default_rng(4).normal(size=(3, 7, 6))
+    q = net.numpy_q_values(obs)
+    assert q.shape == (3, 7, 2) and q.dtype == np.float32
+    np.testing.assert_allclose(q, net.q_values(obs), rtol=1e-5, atol=1e-5)
+    opt = torch.optim.Adam(net.parameters(), lr=0.1)  # an in-place optimizer step is seen at once
+    net(torch.as_tensor(obs, dtype=torch.float32)).sum().backward()
+    opt.step()
+    np.testing.assert_allclose(net.numpy_q_values(obs), net.q_values(obs), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(net.numpy_q_values(obs), q)
+    hard_update(net, other)  # and so is a load_state_dict
+    np.testing.assert_allclose(net.numpy_q_values(obs), other.q_values(obs), rtol=1e-5, atol=1e-5)
