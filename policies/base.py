@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import re
+import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -98,6 +99,9 @@ TORCH_INSTALL = (
 #: A built-in policy as good as the learners on the paper's scenario that needs no torch.
 NO_TORCH_POLICY = "queue_aware"
 
+#: (sys.path, the entry points by name) as last read by :func:`_entry_points`.
+_EP_CACHE: tuple[tuple[str, ...], dict[str, Any]] | None = None
+
 _SPEC_RE = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
 
 
@@ -134,14 +138,20 @@ def registered_policies() -> list[str]:
 
 
 def _entry_points() -> dict[str, Any]:
-    """The entry points of :data:`ENTRY_POINT_GROUP` by name, built-in names left out (they win)."""
-    from importlib.metadata import entry_points
+    """The entry points of :data:`ENTRY_POINT_GROUP` by name, built-in names left out (they win).
 
-    out: dict[str, Any] = {}
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in _REGISTRY:
-            out.setdefault(ep.name, ep)
-    return out
+    Read once per ``sys.path`` (scanning the installed packages costs milliseconds, and every model asks).
+    """
+    global _EP_CACHE
+    key = tuple(sys.path)
+    if _EP_CACHE is None or _EP_CACHE[0] != key:
+        from importlib.metadata import entry_points
+
+        found: dict[str, Any] = {}
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            found.setdefault(ep.name, ep)  # the first on sys.path wins, as for imports
+        _EP_CACHE = (key, found)
+    return {name: ep for name, ep in _EP_CACHE[1].items() if name not in _REGISTRY}
 
 
 def _check_policy_class(obj: Any, what: str) -> type:
