@@ -51,6 +51,8 @@ RUN_COLUMNS = [
     "throughput_tasks_per_h",
     "revenue",
     "utilisation",
+    "late_lines",
+    "late_share",
     "conflicts",
     "livelocks",
     "invariant_violations",
@@ -175,6 +177,8 @@ def _tidy(
                 "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
                 "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
                 "utilisation": float(row.get("utilisation", float("nan"))),
+                "late_lines": row.get("late_lines"),  # None: the run had no due times
+                "late_share": row.get("late_share"),
                 "conflicts": int(row.get("conflicts", 0)),
                 "livelocks": int(row.get("livelocks", 0)),
                 "invariant_violations": int(row.get("invariant_violations", 0)),
