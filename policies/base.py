@@ -96,7 +96,7 @@ TORCH_INSTALL = (
     "pip install -e '.[learn]' --extra-index-url https://download.pytorch.org/whl/cpu "
     "(from the repository root; or: pip install torch --index-url https://download.pytorch.org/whl/cpu)"
 )
-#: A built-in policy as good as the learners on the paper's scenario that needs no torch.
+#: The built-in policy that the message for a learning policy without torch suggests instead.
 NO_TORCH_POLICY = "queue_aware"
 
 #: (sys.path, the entry points by name) as last read by :func:`_entry_points`.
@@ -177,7 +177,10 @@ def _load_entry_point(ep: Any) -> Callable[..., Policy]:
             "the built-in policies still work"
         ) from None
     cls = _check_policy_class(obj, what)
-    return register_policy(ep.name)(cls)
+    # A subclass named after the entry point: the plugin's own class (maybe a built-in) is left as it is.
+    named = type(cls.__name__, (cls,), {"__doc__": cls.__doc__, "__module__": cls.__module__})
+    named.__qualname__ = cls.__qualname__
+    return register_policy(ep.name)(named)
 
 
 def _load_spec(spec: str) -> type:

@@ -216,9 +216,12 @@ def test_entry_point_plugin_in_process(installed_plugin) -> None:
     names = registered_policies()
     assert {"first_fit", "broken_one", "greedy", "queue_aware", "improved_dqn"} <= set(names)
     assert names == sorted(names) and names.count("greedy") == 1
+    import rmfs_ep_plugin
+
     policy = make_policy("first_fit")
-    assert type(policy).__name__ == "EntryFirstFit" and policy.name == "first_fit"
-    assert type(make_policy("greedy")).__name__ != "EntryFirstFit"
+    assert isinstance(policy, rmfs_ep_plugin.EntryFirstFit) and policy.name == "first_fit"
+    assert rmfs_ep_plugin.EntryFirstFit.name == "base"  # the plugin's class is not renamed
+    assert not isinstance(make_policy("greedy"), rmfs_ep_plugin.EntryFirstFit)  # the built-in wins
     summary = RMFSModel(policy="first_fit", seed=1, **TINY).run()
     assert summary["complete"] and summary["policy"] == "first_fit"
     with pytest.raises(ValueError) as err:
