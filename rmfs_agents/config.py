@@ -603,7 +603,8 @@ class ScenarioConfig(_Strict):
     )
     policy: str = Field(
         "greedy",
-        description="Name of the allocation policy (see rmfs policies); checked when the model is built.",
+        description="Allocation policy: a name from rmfs policies (built-in or an installed plugin) or a "
+        "class of your own as package.module:ClassName (docs/plugins.md); checked when the model is built.",
     )
     policy_kwargs: dict[str, Any] = Field(
         default_factory=dict, description="Keyword arguments for the policy."
