@@ -113,6 +113,12 @@ def evaluate(policy, seeds: list[int], *, k: int = 4, overrides: dict[str, Any] 
             done = terminated or truncated
         s = env.model.summary()
         row = {"seed": seed, "maskable_ppo": s["makespan_s"], "maskable_ppo_conflicts": s["conflicts"]}
+        env.reset(seed=seed)  # reference without learning: every robot accepts its cheapest candidate
+        done = False
+        while not done:
+            choices = env.action_masks().reshape(env.driver.n_robots, -1)[:, 1].astype(np.int64)
+            done = any(env.step(choices)[2:4])
+        row["cheapest_candidate"] = env.model.summary()["makespan_s"]
         for name in BASELINES:
             row[name] = RMFSModel(policy=name, seed=seed, **overrides).run()["makespan_s"]
         rows.append(row)
@@ -123,7 +129,7 @@ def evaluate(policy, seeds: list[int], *, k: int = 4, overrides: dict[str, Any] 
 def means(rows: list[dict]) -> dict[str, float | None]:
     """Mean makespan per policy (``None`` if a run of that policy did not complete)."""
     out: dict[str, float | None] = {}
-    for name in ("maskable_ppo", *BASELINES):
+    for name in ("maskable_ppo", "cheapest_candidate", *BASELINES):
         values = [r[name] for r in rows]
         out[name] = None if any(v is None for v in values) else float(np.mean(values))
     return out
@@ -139,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override")
     parser.add_argument("--json", type=Path, help="write the rows, means and settings as JSON")
     parser.add_argument("--save", type=Path, help="save the trained policy (a .zip of stable-baselines3)")
+    parser.add_argument("--load", type=Path, help="evaluate this saved policy instead of training one")
     try:
         args = parser.parse_args(argv)
         from rmfs_agents.config import build_config
@@ -156,22 +163,31 @@ def main(argv: list[str] | None = None) -> int:
         for option, path in (("--json", args.json), ("--save", args.save)):
             if path is not None:
                 check_output_file(path, option)
+        if args.load is not None and not args.load.is_file():
+            raise _Usage(f"--load = {str(args.load)!r}: no such file (a policy saved with --save)")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    policy = train(args.timesteps, k=args.k, train_seed=args.train_seed, overrides=overrides)
+    if args.load is not None:
+        from sb3_contrib import MaskablePPO
+
+        policy = MaskablePPO.load(args.load, device="cpu")
+        args.timesteps = int(policy.num_timesteps)
+    else:
+        policy = train(args.timesteps, k=args.k, train_seed=args.train_seed, overrides=overrides)
     train_s = time.perf_counter() - t0
     if args.save is not None:
         policy.save(args.save)
     rows = evaluate(policy, seeds, k=args.k, overrides=overrides)
     avg = means(rows)
-    names = ("maskable_ppo", *BASELINES)
-    print(f"MaskablePPO, {args.timesteps} steps in {train_s:.0f} s; makespan (s) per evaluation seed")
-    print("seed  " + "  ".join(f"{n:>12}" for n in names))
+    names = ("maskable_ppo", "cheapest_candidate", *BASELINES)
+    how = f"loaded from {args.load}" if args.load is not None else f"trained in {train_s:.0f} s"
+    print(f"MaskablePPO, {args.timesteps} steps, {how}; makespan (s) per evaluation seed")
+    print("seed  " + "  ".join(f"{n:>18}" for n in names))
     for r in rows:
-        print(f"{r['seed']:>4}  " + "  ".join(f"{str(r[n]):>12}" for n in names))
-    print("mean  " + "  ".join(f"{'-' if avg[n] is None else f'{avg[n]:.1f}':>12}" for n in names))
+        print(f"{r['seed']:>4}  " + "  ".join(f"{str(r[n]):>18}" for n in names))
+    print("mean  " + "  ".join(f"{'-' if avg[n] is None else f'{avg[n]:.1f}':>18}" for n in names))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         settings = {"timesteps": args.timesteps, "train_seed": args.train_seed, "k": args.k, "seeds": seeds}

@@ -243,7 +243,7 @@ def test_maskable_ppo_trains_on_the_dispatch_env_and_is_compared() -> None:
     assert policy.num_timesteps == 64
     rows = example.evaluate(policy, [7], overrides=SMALL)
     assert [r["seed"] for r in rows] == [7]
-    for name in ("maskable_ppo", *example.BASELINES):
+    for name in ("maskable_ppo", "cheapest_candidate", *example.BASELINES):
         assert rows[0][name] is not None and rows[0][name] > 0
     assert rows[0]["queue_aware"] == RMFSModel(policy="queue_aware", seed=7, **SMALL).run()["makespan_s"]
     assert example.means(rows)["maskable_ppo"] == rows[0]["maskable_ppo"]
@@ -256,6 +256,7 @@ def test_maskable_ppo_trains_on_the_dispatch_env_and_is_compared() -> None:
         (["--timesteps", "0"], "--timesteps = 0"),
         (["--k", "0"], "k = 0"),
         (["--set", "n_robot=3"], "n_robot"),
+        (["--load", "no/such/policy.zip"], "--load = 'no/such/policy.zip'"),
     ],
 )
 def test_example_bad_input_exits_2(argv: list[str], named: str, capsys) -> None:
