@@ -32,6 +32,7 @@ This module lives inside the package so that ``rmfs viz`` finds it in an install
 
 from __future__ import annotations
 
+import importlib.util
 import threading
 from typing import Any
 
@@ -39,12 +40,17 @@ import solara
 from mesa.visualization import SolaraViz
 from mesa.visualization.utils import update_counter
 
-from policies.base import registered_policies
+from policies.base import NO_TORCH_POLICY, registered_policies
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import GridRenderer, KpiPlotter, bus_html, decision_html
 
-#: Initial parameter values (the paper's scenario).
-DEFAULTS: dict[str, Any] = {"policy": "improved_dqn", "n_robots": 10, "n_tasks": 180, "seed": 0}
+#: Initial parameter values (the paper's scenario); the improved DQN where torch is installed.
+DEFAULTS: dict[str, Any] = {
+    "policy": "improved_dqn" if importlib.util.find_spec("torch") else NO_TORCH_POLICY,
+    "n_robots": 10,
+    "n_tasks": 180,
+    "seed": 0,
+}
 
 #: Milliseconds between steps while playing (Mesa's default is 100). It must stay above the time a render
 #: pass takes: Mesa's play thread changes state after every step, and a click that re-renders while that

@@ -178,6 +178,18 @@ def _kpi_table(summary: dict[str, Any]) -> str:
             f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery",
         ),
         ("charging events", summary["charging_events"]),
+        *(
+            [
+                (
+                    "late lines",
+                    f"{summary['late_lines']} / {summary['lines_with_due']} "
+                    f"({100 * (summary['late_share'] or 0):.1f} %), "
+                    f"mean tardiness {summary['tardiness_mean_s']:.0f} s",
+                )
+            ]
+            if summary.get("lines_with_due")
+            else []
+        ),
         ("total revenue (Eq. 7)", f"{summary['total_revenue']:.2f}"),
         ("waits / livelocks", f"{summary['waits']} / {summary.get('livelocks', 0)}"),
         ("conflicts", summary["conflicts"]),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -42,6 +43,18 @@ def test_run_writes_summary_json(tmp_path, capsys) -> None:
     assert set(data) >= REQUIRED
     assert data["policy"] == "hungarian" and data["seed"] == 4 and data["completed_tasks"] == data["n_tasks"]
     assert "makespan" in capsys.readouterr().out
+
+
+def test_run_shows_late_lines_only_when_lines_have_due_times(tmp_path, capsys) -> None:
+    out = tmp_path / "s.json"
+    argv = ["run", "--policy", "greedy", "--seed", "1", "--json", str(out), *SMALL]
+    assert main([*argv, "--set", "orders.due_s=120"]) == 0
+    data = json.loads(out.read_text())
+    text = capsys.readouterr().out
+    assert data["lines_with_due"] > 0
+    assert re.search(rf"late lines\s+{data['late_lines']} / {data['lines_with_due']} ", text)
+    assert main(argv) == 0
+    assert "late lines" not in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
