@@ -3,6 +3,8 @@
 Usage::
 
     python benchmarks/bench_training.py speed [--episodes 5]
+    python benchmarks/bench_training.py actors [--episodes 20] [--actors 0 1 2]
+    python benchmarks/bench_training.py inference
     python benchmarks/bench_training.py study [--episodes 6000] [--seeds 0 1 2] \
         [--set key=value ...] [--out DIR]
 
@@ -10,6 +12,13 @@ Usage::
 sampling, target, backward, Adam, priority update) on a full replay buffer, (b) a bare torch loop of the
 same forward/backward/Adam step on fixed tensors, (c) gradient updates per wall second of real training
 episodes of the paper scenario (simulation included), and the extrapolated wall time of 6000 episodes.
+
+``actors`` runs the same ``--episodes`` training episodes of the paper scenario (improved DQN, default
+objective) once per actor count, one after the other in one run, and reports episodes/s, updates/s and
+the 6000-episode wall time each implies, with the ratio to ``--actors 0`` (the paper's in-process loop).
+
+``inference`` times the acting forward pass, numpy against torch, on the observation batches of real
+decision epochs (collected from one episode of the paper scenario).
 
 ``study`` trains DQN, improved DQN and both ablations (utilitarian only, PER only) for each seed and
 reports episodes to convergence: the first episode after which the moving average of total revenue
@@ -21,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -29,6 +39,7 @@ import numpy as np
 import torch
 
 from policies.dqn import DQNPolicy, ImprovedDQNPolicy
+from policies.networks import limit_blas_threads
 from rmfs_agents.config import build_config, parse_value
 from rmfs_agents.training import episode_seed, train
 
@@ -172,19 +183,100 @@ def study(args) -> dict:
     return results
 
 
+def actors(args) -> dict:
+    """Episodes/s of the paper's training for each actor count, side by side in one run."""
+    torch.set_num_threads(1)
+    out: dict = {"episodes": args.episodes, "runs": {}}
+    for n in args.actors:
+        cfg = build_config(None, **{"training.actors": n})
+        tmp = Path(args.out) / f"actors_{n}"
+        if tmp.exists():
+            import shutil
+
+            shutil.rmtree(tmp)
+        import resource
+
+        def cpu() -> float:
+            me = resource.getrusage(resource.RUSAGE_SELF)
+            kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the actors, once they have exited
+            return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+        c0, t0 = cpu(), time.perf_counter()
+        res = train(cfg, "improved_dqn", args.episodes, tmp, progress=False, checkpoint_every=10**9)
+        wall, cpu_s = time.perf_counter() - t0, cpu() - c0
+        out["runs"][n] = {
+            "wall_s": wall,
+            "cpu_s": cpu_s,
+            "cpu_s_per_episode": cpu_s / args.episodes,
+            "cores_used": cpu_s / wall,
+            "episodes_per_s": args.episodes / wall,
+            "updates_per_s": res["updates"] / wall,
+            "updates": res["updates"],
+            "est_6000_episodes_min": wall / args.episodes * 6000 / 60,
+        }
+        print(n, out["runs"][n], flush=True)
+    base = out["runs"].get(0)
+    if base:
+        for r in out["runs"].values():
+            r["speedup_vs_actors_0"] = r["episodes_per_s"] / base["episodes_per_s"]
+    return out
+
+
+def inference(args) -> dict:
+    """Acting forward pass: numpy against torch on the batches of real decision epochs."""
+    from rmfs_agents.mdp import observation
+    from rmfs_agents.model import RMFSModel
+
+    torch.set_num_threads(1)
+    agent = ImprovedDQNPolicy(learning=True, seed=0)
+    batches = []
+
+    class Recorder(ImprovedDQNPolicy):
+        def decide(self, ctx):
+            batches.append(observation(ctx).reshape(-1, agent.obs_dim))
+            return agent.act(ctx, explore=False)
+
+    RMFSModel(policy=Recorder(learning=False, checkpoint=None), seed=episode_seed(0, 0)).run()
+    sizes = np.array([len(b) for b in batches])
+    net = agent.online
+    rates: dict[str, list[float]] = {"numpy, BLAS threaded": [], "numpy, BLAS 1 thread": [], "torch": []}
+    cpus = os.cpu_count() or 1
+    for _ in range(5):  # interleaved repetitions: all see the same machine load
+        for name, fn in (
+            ("numpy, BLAS threaded", net.numpy_q_values),
+            ("numpy, BLAS 1 thread", net.numpy_q_values),
+            ("torch", net.q_values),
+        ):
+            limit_blas_threads(1 if "1 thread" in name else cpus)
+            t0 = time.perf_counter()
+            for b in batches:
+                fn(b)
+            rates[name].append((time.perf_counter() - t0) / len(batches))
+    limit_blas_threads(1)
+    med = {k: float(np.median(v)) * 1e3 for k, v in rates.items()}
+    return {
+        "epochs": len(batches),
+        "pairs_per_epoch": {"median": float(np.median(sizes)), "max": int(sizes.max())},
+        "ms_per_epoch": med,
+        "torch_over_numpy_1_thread": med["torch"] / med["numpy, BLAS 1 thread"],
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("mode", choices=["speed", "study"])
+    p.add_argument("mode", choices=["speed", "study", "actors", "inference"])
+    p.add_argument("--actors", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=None)
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--set", dest="sets", action="append", default=[])
     p.add_argument("--out", default="runs/bench_training")
     args = p.parse_args()
-    args.episodes = args.episodes or (5 if args.mode == "speed" else 6000)
-    res = speed(args) if args.mode == "speed" else study(args)
+    args.episodes = args.episodes or {"speed": 5, "actors": 20}.get(args.mode, 6000)
+    res = {"speed": speed, "study": study, "actors": actors, "inference": inference}[args.mode](args)
     res["machine"] = (
-        f"{platform.processor() or platform.machine()}, {platform.system()}, torch {torch.__version__}"
+        f"{platform.processor() or platform.machine()}, {platform.system()}, {os.cpu_count()} CPUs, "
+        f"torch {torch.__version__}"
     )
     res["date"] = time.strftime("%Y-%m-%d %H:%M")
     Path(args.out).mkdir(parents=True, exist_ok=True)

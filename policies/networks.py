@@ -13,13 +13,15 @@ on a GPU they are copied back when :meth:`QNetwork.mark_stale` says the weights 
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["ACCEPT", "REFUSE", "QNetwork", "hard_update"]
+__all__ = ["ACCEPT", "REFUSE", "QNetwork", "hard_update", "limit_blas_threads"]
 
 #: Action indices (Eq. 5): a = 0 refuses the task, a = 1 accepts it.
 REFUSE = 0
@@ -101,3 +103,34 @@ class QNetwork(nn.Module):
 def hard_update(target: nn.Module, online: nn.Module) -> None:
     """Copy the weights of ``online`` into ``target`` (DQN's periodic target-network refresh)."""
     target.load_state_dict(online.state_dict())
+
+
+def limit_blas_threads(n: int) -> bool:
+    """Best effort: let the OpenBLAS that numpy loaded use ``n`` threads (Linux; True if one was set).
+
+    This is for numpy what ``torch.set_num_threads`` is for torch; training sets it to
+    ``training.torch_threads``. The acting matmuls are small, and on a busy 2-core machine a threaded
+    OpenBLAS made them six times slower than with one thread (``benchmarks/bench_training.py inference``).
+    """
+    maps = Path("/proc/self/maps")
+    if not maps.is_file():
+        return False
+    paths = {line.split()[-1] for line in maps.read_text().splitlines() if "openblas" in line.lower()}
+    done = False
+    for path in sorted(p for p in paths if ".so" in p):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in (
+            "scipy_openblas_set_num_threads64_",
+            "scipy_openblas_set_num_threads",
+            "openblas_set_num_threads64_",
+            "openblas_set_num_threads",
+        ):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn(ctypes.c_int(int(n)))
+                done = True
+                break
+    return done

@@ -60,6 +60,7 @@ import torch
 
 from policies.checkpoint import CheckpointError, pack, unpack
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
+from policies.networks import limit_blas_threads
 from rmfs_agents.cli import CLIError, CommandParser, paragraph, positive_int
 from rmfs_agents.config import ConfigError, ScenarioConfig, TrainingConfig, build_config
 from rmfs_agents.model import RMFSModel
@@ -488,7 +489,8 @@ _ACTOR: dict[str, Any] = {}
 
 def _actor_init(config: ScenarioConfig, algo: str) -> None:
     """Worker-process set-up: one torch thread and a learner in actor mode (CPU, no replay use)."""
-    torch.set_num_threads(1)
+    torch.set_num_threads(config.training.torch_threads)
+    limit_blas_threads(config.training.torch_threads)
     training = config.training.model_copy(update={"device": "cpu"})
     _ACTOR["config"] = config
     _ACTOR["learner"] = ALGOS[algo](learning=True, training=training, seed=config.seed, scenario=None)
@@ -654,6 +656,7 @@ def _run(
     snapshots: dict[int, tuple[dict[str, np.ndarray], int]],
 ) -> dict[str, Any]:
     torch.set_num_threads(config.training.torch_threads)
+    limit_blas_threads(config.training.torch_threads)
     ckpt_path, policy_path, csv_path = (
         out_dir / "checkpoint.pt",
         out_dir / "policy.pt",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -74,3 +76,16 @@ def test_numpy_q_values_match_torch_and_follow_weight_changes():
     assert not np.allclose(net.numpy_q_values(obs), q)
     hard_update(net, other)  # and so is a load_state_dict
     np.testing.assert_allclose(net.numpy_q_values(obs), other.q_values(obs), rtol=1e-5, atol=1e-5)
+
+
+def test_limit_blas_threads_sets_numpys_openblas():  # Linux (CI): it reads /proc/self/maps
+    import ctypes
+
+    from policies.networks import limit_blas_threads
+
+    assert limit_blas_threads(1)
+    maps = Path("/proc/self/maps").read_text().splitlines()
+    paths = {line.split()[-1] for line in maps if "openblas" in line.lower()}
+    lib = ctypes.CDLL(sorted(p for p in paths if ".so" in p)[0])
+    getter = getattr(lib, "scipy_openblas_get_num_threads64_", None) or lib.openblas_get_num_threads
+    assert getter() == 1
