@@ -45,6 +45,7 @@ DELEGATES: dict[str, tuple[str, str, str]] = {
         "compare policies over order sizes and seeds (Fig. 8)",
     ),
     "viz": ("rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
+    "train-sweep": ("rmfs_agents.distributed", "sweep_main", "train variants x seeds, locally or on Ray"),
 }
 
 

@@ -1,13 +1,17 @@
 """Policy comparison over order sizes and seeds on Mesa's batch runner (the paper's Figure 8).
 
-Every (policy, order size, seed) combination runs through ``mesa.batch_run`` on
-:class:`~rmfs_agents.model.RMFSModel` with the flat override names; every policy sees the same seeds
-(a paired design). The results are sorted by run, so parallel processes give the same table as a
-serial run. Outputs in ``out_dir``:
+Every (policy, order size, seed) combination is one run of :func:`run_one`: ``mesa.batch_run`` on
+:class:`~rmfs_agents.model.RMFSModel` for that single combination, with the flat override names; every
+policy sees the same seeds (a paired design). The runs execute on a backend of
+:mod:`rmfs_agents.distributed`: this process, ``jobs`` local processes, or Ray tasks on a cluster
+(``backend="ray"``, ``rmfs compare --backend ray [--address HOST:PORT]``). Results come back in grid
+order (policy, then order size, then seed), so every backend gives the same table, wall times aside.
+Outputs in ``out_dir``:
 
 * ``runs.csv``: one tidy row per run (policy, n_tasks, seed, makespan, bound, gap, throughput,
   revenue, utilisation, conflicts, livelocks, invariant violations, complete, stalled, the reason
-  an incomplete run stopped, steps, wall time);
+  an incomplete run stopped, steps, wall time, and ``config_hash``: a digest of the run's whole
+  resolved config and step limit);
 * ``summary.csv`` and ``summary.md``: mean and 95 % confidence interval (t distribution) per policy
   and order size, and the paired difference against the reference policy (``market``) with the
   paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI;
@@ -18,6 +22,14 @@ their ``makespan_s`` and ``gap`` empty, and every per-cycle statistic of the sum
 throughput, revenue, utilisation, conflicts, the paired differences) is over the complete runs
 only. Each summary row counts them (``incomplete``), and a warning naming them is printed and
 written to ``summary.md``.
+
+**Resume** (``resume=True``, ``rmfs compare --resume``). While a comparison runs, every finished run is
+appended to ``runs.partial.csv`` (``runs.csv`` and the other outputs are written, atomically, only at
+the end, and the partial file is then removed). With ``resume``, the complete rows of ``runs.csv`` and
+``runs.partial.csv`` whose (policy, n_tasks, seed) is in the grid and whose ``config_hash`` equals that
+run's are kept and only the other runs execute; the final files equal an uninterrupted comparison's
+(a kept row keeps its ``wall_s``). Without ``resume`` every run executes, as before, and the outputs
+are overwritten.
 
 Python::
 
@@ -31,8 +43,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import itertools
+import json
 import math
+import os
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -61,7 +76,15 @@ RUN_COLUMNS = [
     "incomplete_reason",
     "steps",
     "wall_s",
+    "config_hash",
 ]
+#: Columns of ``runs.csv`` by type, to read rows back (resume); the others are floats or empty (None).
+_INT_COLUMNS = {"n_tasks", "seed", "conflicts", "livelocks", "invariant_violations", "steps"}
+_OPTIONAL_INT_COLUMNS = {"late_lines"}
+_BOOL_COLUMNS = {"complete", "stalled"}
+_STR_COLUMNS = {"policy", "incomplete_reason", "config_hash"}
+#: The file finished runs are appended to while a comparison runs (what ``resume`` reads besides runs.csv).
+PARTIAL_NAME = "runs.partial.csv"
 #: Columns of ``summary.csv``.
 SUMMARY_COLUMNS = [
     "policy",
@@ -153,43 +176,155 @@ def _tidy(
 ) -> list[dict[str, Any]]:
     """One row per run, sorted by run; an incomplete run gets no makespan and no gap (``None``)."""
     by_run = _kwargs_by_run(params)
-    out = []
-    for row in sorted(rows, key=lambda r: r["RunId"]):
-        kw = by_run[row["RunId"]]  # the parameters (a reporter may shadow a parameter's name in the row)
-        n, s = int(kw["n_tasks"]), int(kw["seed"])
-        bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
-        complete = bool(row.get("complete", True))
-        makespan = _float_or_none(row.get("makespan_s")) if complete else None
-        gap = makespan / bound - 1 if makespan is not None and bound > 0 else None
-        reason = None
-        if not complete:
-            reason = row.get("incomplete_reason") or "stopped with tasks open"
-            if reason.startswith("still running") and max_steps is not None:
-                reason = f"stopped by the step limit max_steps = {max_steps}"
-        out.append(
-            {
-                "policy": kw["policy"],
-                "n_tasks": n,
-                "seed": s,
-                "makespan_s": makespan,
-                "bound_s": bound,
-                "gap": gap,
-                "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
-                "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
-                "utilisation": float(row.get("utilisation", float("nan"))),
-                "late_lines": row.get("late_lines"),  # None: the run had no due times
-                "late_share": row.get("late_share"),
-                "conflicts": int(row.get("conflicts", 0)),
-                "livelocks": int(row.get("livelocks", 0)),
-                "invariant_violations": int(row.get("invariant_violations", 0)),
-                "complete": complete,
-                "stalled": bool(row.get("stalled", False)),
-                "incomplete_reason": reason,
-                "steps": int(row["Step"]) + 1,
-                "wall_s": float(row.get("wall_s", float("nan"))),
-            }
-        )
+    return [
+        _tidy_row(row, by_run[row["RunId"]], bounds, max_steps)
+        for row in sorted(rows, key=lambda r: r["RunId"])
+    ]
+
+
+def _tidy_row(
+    row: dict[str, Any],
+    kw: dict[str, Any],
+    bounds: dict[tuple[int, int], float],
+    max_steps: int | None = None,
+) -> dict[str, Any]:
+    """The ``runs.csv`` row of one batch_run row; ``kw`` are the run's parameters.
+
+    ``kw`` rather than the row names the run: a reporter may shadow a parameter's name in the row.
+    """
+    n, s = int(kw["n_tasks"]), int(kw["seed"])
+    bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
+    complete = bool(row.get("complete", True))
+    makespan = _float_or_none(row.get("makespan_s")) if complete else None
+    gap = makespan / bound - 1 if makespan is not None and bound > 0 else None
+    reason = None
+    if not complete:
+        reason = row.get("incomplete_reason") or "stopped with tasks open"
+        if reason.startswith("still running") and max_steps is not None:
+            reason = f"stopped by the step limit max_steps = {max_steps}"
+    return {
+        "policy": kw["policy"],
+        "n_tasks": n,
+        "seed": s,
+        "makespan_s": makespan,
+        "bound_s": bound,
+        "gap": gap,
+        "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),
+        "revenue": float(row.get("total_revenue", row.get("revenue", float("nan")))),
+        "utilisation": float(row.get("utilisation", float("nan"))),
+        "late_lines": row.get("late_lines"),  # None: the run had no due times
+        "late_share": row.get("late_share"),
+        "conflicts": int(row.get("conflicts", 0)),
+        "livelocks": int(row.get("livelocks", 0)),
+        "invariant_violations": int(row.get("invariant_violations", 0)),
+        "complete": complete,
+        "stalled": bool(row.get("stalled", False)),
+        "incomplete_reason": reason,
+        "steps": int(row["Step"]) + 1,
+        "wall_s": float(row.get("wall_s", float("nan"))),
+    }
+
+
+def config_hash(kwargs: dict[str, Any], max_steps: int) -> str:
+    """A digest of one run: its whole resolved scenario config (every default filled in) and step limit.
+
+    Two runs with the same digest simulate the same thing (the same code given), so :func:`run_compare`
+    with ``resume`` may keep the row of one for the other.
+    """
+    from rmfs_agents.config import build_config
+
+    cfg = build_config(None, **kwargs).to_dict()
+    text = json.dumps({"config": cfg, "max_steps": int(max_steps)}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_one(job: dict[str, Any]) -> dict[str, Any]:
+    """Run one (policy, order size, seed) of a comparison: its ``runs.csv`` row.
+
+    The one code path of every backend (this process, local processes, a Ray task): ``mesa.batch_run`` on
+    :class:`~rmfs_agents.model.RMFSModel` for that single combination, then the tidy row.
+
+    Args:
+        job: ``{"kwargs": the run's RMFSModel keyword arguments, "max_steps": the step limit,
+            "config_hash": its digest (:func:`config_hash`)}``.
+
+    Returns:
+        The row, with the :data:`RUN_COLUMNS`.
+    """
+    from mesa.batchrunner import batch_run
+
+    from rmfs_agents.model import RMFSModel
+
+    kw = job["kwargs"]
+    rows = batch_run(
+        RMFSModel,
+        parameters={k: [v] for k, v in kw.items()},  # one value each, even a list or a dict
+        iterations=1,
+        max_steps=job["max_steps"],
+        number_processes=1,
+        data_collection_period=-1,
+        display_progress=False,
+    )
+    row = rows[0]
+    base = {k: v for k, v in kw.items() if k not in ("policy", "n_tasks", "seed")}
+    bounds = {} if "lower_bound_s" in row else _bounds([kw["n_tasks"]], [kw["seed"]], base)
+    return {**_tidy_row(row, kw, bounds, job["max_steps"]), "config_hash": job["config_hash"]}
+
+
+def _parse_row(text: dict[str, Any]) -> dict[str, Any] | None:
+    """A ``runs.csv`` row read back with its types (``None``: not a complete row, e.g. cut by a kill)."""
+    if list(text) != RUN_COLUMNS or any(v is None for v in text.values()) or None in text:
+        return None
+    out: dict[str, Any] = {}
+    try:
+        for k, v in text.items():
+            if k in _STR_COLUMNS:
+                out[k] = v or None
+            elif k in _BOOL_COLUMNS:
+                if v not in ("True", "False"):
+                    return None
+                out[k] = v == "True"
+            elif k in _INT_COLUMNS:
+                out[k] = int(v)
+            elif k in _OPTIONAL_INT_COLUMNS:
+                out[k] = int(v) if v else None
+            else:
+                out[k] = float(v) if v else None
+    except ValueError:
+        return None
+    if out["policy"] is None or out["config_hash"] is None:
+        return None
     return out
+
+
+def finished_runs(out_dir: str | Path, jobs: list[dict[str, Any]]) -> dict[int, dict[str, Any]]:
+    """The runs of ``jobs`` already finished in ``out_dir``: job index -> its row.
+
+    A row counts when it is complete (every column, the types right), its (policy, n_tasks, seed) is a
+    job's and its ``config_hash`` equals that job's; ``runs.csv`` first, then ``runs.partial.csv``.
+    """
+    want = {
+        (j["kwargs"]["policy"], int(j["kwargs"]["n_tasks"]), int(j["kwargs"]["seed"])): i
+        for i, j in enumerate(jobs)
+    }
+    found: dict[int, dict[str, Any]] = {}
+    for name in ("runs.csv", PARTIAL_NAME):
+        path = Path(out_dir) / name
+        if not path.is_file():
+            continue
+        try:
+            with path.open(newline="") as f:
+                rows = list(csv.DictReader(f))
+        except (OSError, UnicodeDecodeError, csv.Error):
+            continue
+        for text in rows:
+            row = _parse_row(text)
+            if row is None:
+                continue
+            i = want.get((row["policy"], row["n_tasks"], row["seed"]))
+            if i is not None and i not in found and row["config_hash"] == jobs[i]["config_hash"]:
+                found[i] = row
+    return found
 
 
 def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dict[str, Any]]:
@@ -371,10 +506,13 @@ def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
-    with path.open("w", newline="") as f:
+    """Write ``rows`` atomically (a temporary file, then ``os.replace``): a kill never leaves half a file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
+    os.replace(tmp, path)
 
 
 def _whole(value: Any, name: str, minimum: int) -> int:
@@ -460,8 +598,11 @@ def run_compare(
     progress: bool = True,
     max_steps: int | None = None,
     reference: str | None = None,
+    backend: Any = "local",
+    address: str | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run every (policy, order size, seed) through ``mesa.batch_run`` and write the comparison.
+    """Run every (policy, order size, seed) (:func:`run_one`) on a backend and write the comparison.
 
     Everything is checked before the first run (:func:`check_compare`, the output folder), so a
     comparison is never lost at its end to a bad setting or an unwritable ``out_dir``.
@@ -472,25 +613,33 @@ def run_compare(
         seeds: Seeds; every policy runs every seed (paired design).
         out_dir: Folder for ``runs.csv``, ``summary.csv``, ``summary.md`` and ``figure8.png``
             (``None``: write nothing).
-        jobs: Processes for ``mesa.batch_run`` (1: serial, in this process).
+        jobs: Local processes (1: serial, in this process); with ``backend="ray"`` and no ``address``,
+            the CPUs of the local Ray started (1: all of them).
         base_overrides: Flat or dotted config overrides applied to every run (``n_robots=20``).
         progress: Show the batch runner's progress bar.
         max_steps: Step limit per run (default: the config's ``max_ticks``).
         reference: The policy the paired differences are taken against; it must be among ``policies``
             (``None``: ``market`` if it is compared, else the first policy).
+        backend: ``"local"``, ``"ray"`` or a backend object of :mod:`rmfs_agents.distributed` (used as
+            given, not closed).
+        address: The Ray cluster's ``HOST:PORT`` (``backend="ray"``; ``None``: the Ray of this process or
+            a new local one, shut down at the end).
+        resume: Keep the finished runs in ``out_dir`` (same grid point, same ``config_hash``) and run only
+            the others.
 
     Returns:
-        ``{"runs": [...], "summary": [...], "markdown": str, "warning": str | None, "files": {name: path}}``;
-        ``warning`` names the incomplete runs (left out of the makespan statistics), ``None`` if none.
+        ``{"runs": [...], "summary": [...], "markdown": str, "warning": str | None, "files": {name: path},
+        "ran": [(policy, n_tasks, seed), ...], "kept": [...]}``; ``warning`` names the incomplete runs
+        (left out of the makespan statistics), ``None`` if none; ``ran`` and ``kept`` list the runs
+        executed now and the finished ones kept (``resume``), in grid order.
 
     Raises:
         ValueError: Bad input (see :func:`check_compare`), a bad ``jobs``/``max_steps``/seed/order size,
-            or an ``out_dir`` that is a file or under one; raised before any run.
+            an ``out_dir`` that is a file or under one, an unknown backend, Ray not installed or a bad
+            ``address``; raised before any run.
     """
-    from mesa.batchrunner import batch_run
-
     from rmfs_agents.config import build_config
-    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.distributed import make_backend
     from rmfs_agents.overrides import check_output_dir
 
     if isinstance(policies, str):
@@ -507,26 +656,60 @@ def run_compare(
     reference = check_compare(policies, tasks, seeds, base, reference)
     if out_dir is not None:
         out_dir = check_output_dir(out_dir, "out_dir")
+    if not isinstance(resume, bool):
+        raise ValueError(f"compare: resume = {resume!r}: expected True or False")
     params = _grid(policies, tasks, seeds, base)
     limit = max_steps or build_config(None, **base).max_ticks
-    rows = batch_run(
-        RMFSModel,
-        parameters=params,
-        iterations=1,
-        max_steps=limit,
-        number_processes=jobs,
-        data_collection_period=-1,
-        display_progress=progress,
-    )
-    bounds = {} if rows and "lower_bound_s" in rows[0] else _bounds(tasks, seeds, base)
-    runs = _tidy(rows, params, bounds, limit)
+    grid = [
+        {"kwargs": kw, "max_steps": limit, "config_hash": config_hash(kw, limit)}
+        for kw in _kwargs_by_run(params)
+    ]
+    owned = isinstance(backend, str)
+    if owned:
+        n_cpus = jobs if backend == "local" or jobs > 1 else None
+        backend = make_backend(backend, address, n_cpus, option="backend")
+    elif address is not None:
+        raise ValueError(
+            f"compare: address = {address!r} is given with a backend object; give one or the other"
+        )
+    try:
+        done: dict[int, dict[str, Any]] = {}
+        if resume and out_dir is not None:
+            done = finished_runs(out_dir, grid)
+        todo = [i for i in range(len(grid)) if i not in done]
+        runs_by_index = dict(done)
+        partial = None
+        if out_dir is not None:
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+            partial = Path(out_dir) / PARTIAL_NAME
+            _write_csv(partial, [done[i] for i in sorted(done)], RUN_COLUMNS)
+        bar = None
+        if progress and todo:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(todo), unit="run", desc="runs")
+
+        def finished(k: int, row: dict[str, Any]) -> None:
+            runs_by_index[todo[k]] = row
+            if partial is not None:  # as each run finishes: what a resumed comparison keeps
+                with partial.open("a", newline="") as f:
+                    csv.DictWriter(f, fieldnames=RUN_COLUMNS, extrasaction="ignore").writerow(row)
+            if bar is not None:
+                bar.update()
+
+        backend.map(run_one, [grid[i] for i in todo], on_result=finished)
+        if bar is not None:
+            bar.close()
+    finally:
+        if owned:
+            backend.close()
+    runs = [runs_by_index[i] for i in range(len(grid))]
     summary = summarise(runs, reference)
     warning = incomplete_warning(runs)
     md = summary_markdown(summary, warning)
     files: dict[str, Path] = {}
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
         files = {
             "runs": out / "runs.csv",
             "summary": out / "summary.csv",
@@ -537,7 +720,17 @@ def run_compare(
         _write_csv(files["summary"], summary, SUMMARY_COLUMNS)
         files["markdown"].write_text(md)
         plot_figure8(summary, files["figure"])
-    return {"runs": runs, "summary": summary, "markdown": md, "warning": warning, "files": files}
+        (out / PARTIAL_NAME).unlink(missing_ok=True)
+    key = [(r["policy"], r["n_tasks"], r["seed"]) for r in runs]
+    return {
+        "runs": runs,
+        "summary": summary,
+        "markdown": md,
+        "warning": warning,
+        "files": files,
+        "ran": [key[i] for i in todo],
+        "kept": [key[i] for i in sorted(done)],
+    }
 
 
 def _int_list(text: str) -> list[int]:
@@ -568,7 +761,33 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--jobs", type=positive_int, default=1, help="parallel processes (default 1)")
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=1,
+        help="parallel local processes (default 1); with --backend ray and no --address, the CPUs of the "
+        "local Ray started (default: all)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where the runs execute: local (this machine) or ray (a Ray task per run; pip install -e "
+        "'.[distributed]'); the CSVs are the same but for wall times (default local)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="HOST:PORT",
+        help="with --backend ray: the Ray head node to join (e.g. 10.0.0.5:6379, or auto); default: start "
+        "a local Ray",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the finished runs in --out (same grid point and config, runs.csv or runs.partial.csv) "
+        "and run only the missing ones",
+    )
     p.add_argument(
         "--reference",
         default=None,
@@ -614,7 +833,12 @@ def compare_main(argv: list[str]) -> int:
         progress=not args.no_progress,
         max_steps=args.max_steps,
         reference=args.reference,
+        backend=args.backend,
+        address=args.address,
+        resume=args.resume,
     )
+    if res["kept"]:
+        print(f"rmfs compare: resumed: {len(res['kept'])} finished runs kept, {len(res['ran'])} run now")
     print(res["markdown"], end="")
     print(f"wrote {', '.join(str(p) for p in res['files'].values())}")
     if res["warning"]:
