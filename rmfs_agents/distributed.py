@@ -305,17 +305,46 @@ def finished_run(out_dir: str | Path, episodes: int) -> bool:
 
 
 def _sweep_job(job: dict[str, Any]) -> dict[str, Any]:
-    """One training of the sweep (in a worker): ``train(...)`` into its folder, unless finished there."""
-    from rmfs_agents.config import build_config
-    from rmfs_agents.training import train
+    """One training of the sweep (in a worker): ``train(..., resume=True)``, unless finished there.
 
-    out = Path(job["out"])
-    base = {"variant": job["variant"], "seed": job["seed"], "out": str(out)}
-    if finished_run(out, job["episodes"]):
-        return {**base, "skipped": True, "wall_s": None}
+    With ``job["files"]`` (the Ray backend) the worker trains in a temporary folder seeded with those
+    files (an unfinished run's checkpoint) and returns every file it wrote as bytes (``"files"``), so the
+    nodes need no shared filesystem; else it trains in ``job["out"]`` itself.
+    """
+    import tempfile
+
+    from rmfs_agents.config import build_config
+    from rmfs_agents.training import LOCK_NAME, train
+
+    base = {"variant": job["variant"], "seed": job["seed"], "out": job["out"]}
     cfg = build_config(job["config"], **{**job["overrides"], "seed": job["seed"]})
-    res = train(cfg, job["algo"], job["episodes"], out, resume=True, progress=False, option="--out")
-    return {**base, "skipped": False, "wall_s": float(res.get("wall_s", float("nan")))}
+    if job.get("files") is None:
+        out = Path(job["out"])
+        if finished_run(out, job["episodes"]):
+            return {**base, "skipped": True, "wall_s": None}
+        res = train(cfg, job["algo"], job["episodes"], out, resume=True, progress=False, option="--out")
+        return {**base, "skipped": False, "wall_s": float(res.get("wall_s", float("nan")))}
+    with tempfile.TemporaryDirectory(prefix="rmfs-sweep-") as tmp:
+        out = Path(tmp) / Path(job["out"]).name
+        out.mkdir()
+        for name, data in job["files"].items():
+            (out / name).write_bytes(data)
+        res = train(cfg, job["algo"], job["episodes"], out, resume=True, progress=False, option="--out")
+        files = {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.is_file() and p.name != LOCK_NAME}
+    return {**base, "skipped": False, "wall_s": float(res.get("wall_s", float("nan"))), "files": files}
+
+
+def _write_files(folder: Path, files: dict[str, bytes]) -> None:
+    """Write a worker's files into ``folder``, each atomically (a temporary file, then ``os.replace``)."""
+    import os
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        if Path(name).name != name or name.startswith("."):
+            raise ValueError(f"train-sweep: a worker returned the file name {name!r}, not a plain file name")
+        tmp = folder / f".{name}.tmp"
+        tmp.write_bytes(data)
+        os.replace(tmp, folder / name)
 
 
 def sweep(
@@ -362,9 +391,27 @@ def run_sweep(jobs: list[dict[str, Any]], backend: LocalBackend | RayBackend | N
             rows[i]["wall_s"] = None
         else:
             todo.append(i)
-    results = (backend or LocalBackend()).map(_sweep_job, [jobs[i] for i in todo])
-    for i, row in zip(todo, results, strict=True):
-        rows[i] = row
+    backend = backend or LocalBackend()
+    ship = isinstance(backend, RayBackend)  # a Ray worker may sit on another node: files travel by value
+    sent = []
+    for i in todo:
+        job = dict(jobs[i])
+        if ship:
+            folder = Path(job["out"])
+            job["files"] = (
+                {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file() and p.name[0] != "."}
+                if folder.is_dir()
+                else {}
+            )
+        sent.append(job)
+
+    def finished(k: int, row: dict[str, Any]) -> None:  # as each run finishes: a killed sweep keeps it
+        files = row.pop("files", None)
+        if files is not None:
+            _write_files(Path(jobs[todo[k]]["out"]), files)
+        rows[todo[k]] = row
+
+    backend.map(_sweep_job, sent, on_result=finished)
     return rows
 
 

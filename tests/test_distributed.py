@@ -37,7 +37,7 @@ def test_ray_map_keeps_job_order(ray_cluster):
     def slow_first(x):  # a nested function: Ray ships it by value
         import time
 
-        time.sleep(1.5 if x == 0 else 0.05)
+        time.sleep(1.0 if x == 0 else 0.05)
         return 10 * x
 
     seen = []
@@ -109,6 +109,15 @@ def test_sweep_on_ray_equals_local_and_skips_finished(ray_cluster, tmp_path):
     stamp = (b / "history.csv").stat().st_mtime_ns
     again = sweep(*args, tmp_path / "ray", TINY_TRAINING, backend=RayBackend())
     assert again[0]["skipped"] and (b / "history.csv").stat().st_mtime_ns == stamp
+
+    # one episode more: the Ray worker resumes from the shipped checkpoint, as a 3-episode run from scratch
+    longer = sweep(["improved_dqn"], [0], 3, tmp_path / "ray", TINY_TRAINING, backend=RayBackend())
+    fresh = sweep(["improved_dqn"], [0], 3, tmp_path / "local3", TINY_TRAINING)
+    assert not longer[0]["skipped"] and not fresh[0]["skipped"]
+    c = tmp_path / "local3" / "improved_dqn_s0"
+    assert len(_rows(b / "history.csv")) == 3 and _rows(b / "history.csv") == _rows(c / "history.csv")
+    wb, wc = load_checkpoint(b / "policy.pt"), load_checkpoint(c / "policy.pt")
+    assert all(torch.equal(wb["online"][k], wc["online"][k]) for k in wc["online"])
     with pytest.raises(UsageError, match="nope"):
         sweep(["nope"], [0], 2, tmp_path / "x")
 
