@@ -20,7 +20,9 @@ run on a real cluster.
 false``). A training is a pure function of its config, algorithm and episodes, so a folder holds the same
 ``history.csv`` (but for ``wall_s``) and the same ``policy.pt`` weights on either backend. A folder that
 already holds a finished run (``history.csv`` with every episode and ``policy.pt``) is skipped; an
-unfinished one resumes from its checkpoint (``train(..., resume=True)``).
+unfinished one resumes from its checkpoint (``train(..., resume=True)``). On Ray, a worker gets the
+run's folder as bytes, trains in a temporary folder and sends every file back, which is written into
+``DIR`` as each run finishes: the nodes share no filesystem.
 """
 
 from __future__ import annotations
@@ -198,7 +200,13 @@ class RayBackend:
                     "leave out the address to use it"
                 )
         else:
-            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            import logging
+
+            kwargs: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "logging_level": logging.WARNING,
+            }
             if address is None:
                 kwargs["num_cpus"] = num_cpus
             try:
@@ -531,6 +539,9 @@ def sweep_main(argv: list[str]) -> int:
     overrides = parse_overrides(args.set)
     config = ScenarioConfig.load(args.config) if args.config else None
     jobs = sweep_jobs(args.algos, args.seeds, args.episodes, args.out, overrides, config)  # before Ray starts
+    if args.backend == "ray" and all(finished_run(j["out"], j["episodes"]) for j in jobs):
+        check_address(args.address)  # nothing to run, so no Ray to start; a bad address is still refused
+        args.backend, args.address = "local", None
     with make_backend(args.backend, args.address, args.jobs) as backend:
         rows = run_sweep(jobs, backend)
     for r in rows:
