@@ -639,7 +639,7 @@ def run_compare(
             ``address``; raised before any run.
     """
     from rmfs_agents.config import build_config
-    from rmfs_agents.distributed import make_backend
+    from rmfs_agents.distributed import check_backend, make_backend
     from rmfs_agents.overrides import check_output_dir
 
     if isinstance(policies, str):
@@ -666,17 +666,19 @@ def run_compare(
     ]
     owned = isinstance(backend, str)
     if owned:
-        n_cpus = jobs if backend == "local" or jobs > 1 else None
-        backend = make_backend(backend, address, n_cpus, option="backend")
+        check_backend(backend, address, option="backend")
     elif address is not None:
         raise ValueError(
             f"compare: address = {address!r} is given with a backend object; give one or the other"
         )
+    done: dict[int, dict[str, Any]] = {}
+    if resume and out_dir is not None:
+        done = finished_runs(out_dir, grid)
+    todo = [i for i in range(len(grid)) if i not in done]
+    if owned:  # a Ray is started only when there is something to run
+        n_cpus = jobs if backend == "local" or jobs > 1 else None
+        backend = make_backend(backend if todo else "local", address if todo else None, n_cpus)
     try:
-        done: dict[int, dict[str, Any]] = {}
-        if resume and out_dir is not None:
-            done = finished_runs(out_dir, grid)
-        todo = [i for i in range(len(grid)) if i not in done]
         runs_by_index = dict(done)
         partial = None
         if out_dir is not None:

@@ -44,6 +44,8 @@ __all__ = [
     "VARIANTS",
     "LocalBackend",
     "RayBackend",
+    "check_address",
+    "check_backend",
     "finished_run",
     "make_backend",
     "sweep",
@@ -266,6 +268,21 @@ class RayBackend:
         self.close()
 
 
+def check_backend(backend: str, address: str | None = None, option: str = "--backend") -> None:
+    """Check a backend choice without starting anything: the name, an address only with Ray, Ray there.
+
+    Raises:
+        UsageError: An unknown backend, an address without ``ray``, Ray missing, a bad address.
+    """
+    if backend not in BACKENDS:
+        raise UsageError(f"{option} = {backend!r}: choose one of {', '.join(BACKENDS)}")
+    if backend == "local" and address is not None:
+        raise UsageError(f"--address = {address!r} needs --backend ray (the backend is {backend!r})")
+    if backend == "ray":
+        _import_ray()
+        check_address(address)
+
+
 def make_backend(
     backend: str, address: str | None = None, jobs: int | None = None, option: str = "--backend"
 ) -> LocalBackend | RayBackend:
@@ -281,13 +298,10 @@ def make_backend(
         A backend; use it as a context manager (a local Ray it started is shut down at the end).
 
     Raises:
-        UsageError: An unknown backend, an address without ``ray``, Ray missing, a bad address.
+        UsageError: See :func:`check_backend`.
     """
-    if backend not in BACKENDS:
-        raise UsageError(f"{option} = {backend!r}: choose one of {', '.join(BACKENDS)}")
+    check_backend(backend, address, option)
     if backend == "local":
-        if address is not None:
-            raise UsageError(f"--address = {address!r} needs --backend ray (the backend is {backend!r})")
         return LocalBackend(1 if jobs is None else jobs)
     return RayBackend(address, num_cpus=jobs)
 
@@ -539,8 +553,8 @@ def sweep_main(argv: list[str]) -> int:
     overrides = parse_overrides(args.set)
     config = ScenarioConfig.load(args.config) if args.config else None
     jobs = sweep_jobs(args.algos, args.seeds, args.episodes, args.out, overrides, config)  # before Ray starts
-    if args.backend == "ray" and all(finished_run(j["out"], j["episodes"]) for j in jobs):
-        check_address(args.address)  # nothing to run, so no Ray to start; a bad address is still refused
+    check_backend(args.backend, args.address)
+    if all(finished_run(j["out"], j["episodes"]) for j in jobs):  # nothing to run: no Ray to start
         args.backend, args.address = "local", None
     with make_backend(args.backend, args.address, args.jobs) as backend:
         rows = run_sweep(jobs, backend)

@@ -70,6 +70,10 @@ def test_compare_on_ray_equals_local_and_resumes(ray_cluster, tmp_path):
     for name in ("summary.csv", "summary.md"):
         assert (tmp_path / "ray" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
     assert not (tmp_path / "ray" / PARTIAL_NAME).exists()
+    again = run_compare(
+        *GRID, range(2), tmp_path / "ray", base_overrides=SMALL, progress=False, backend="ray", resume=True
+    )
+    assert again["ran"] == [] and again["runs"] == full["runs"]  # all finished: nothing runs
 
     # a comparison killed midway: two complete rows in the partial file, one cut off; a row of another
     # config (its hash changed) in runs.csv. Only the complete rows of the same config are kept.
