@@ -100,11 +100,23 @@ def speed(args) -> dict:
         agent = _filled(cls)
         learner_loop(agent, 50)
         bare_loop(agent, 50)  # warm-up
-        rates = [(learner_loop(agent, args.steps), bare_loop(agent, args.steps)) for _ in range(3)]
+        # many short alternating blocks: on a shared machine both loops see the same load
+        rates = [(learner_loop(agent, args.steps), bare_loop(agent, args.steps)) for _ in range(args.reps)]
         lr, br = (float(np.median(x)) for x in zip(*rates, strict=True))
-        out[name] = {"learner_updates_per_s": lr, "bare_updates_per_s": br, "ratio": lr / br}
+        ratios = sorted(a / b for a, b in rates)
+        out[name] = {
+            "learner_updates_per_s": lr,
+            "bare_updates_per_s": br,
+            "ratio": lr / br,
+            "ratio_per_block_median": float(np.median(ratios)),
+            "ratio_per_block_range": [ratios[0], ratios[-1]],
+        }
     for algo in ("improved_dqn", "dqn"):
         tmp = Path(args.out) / f"speed_{algo}"
+        if tmp.exists():
+            import shutil
+
+            shutil.rmtree(tmp)
         res = train(build_config(None), algo, args.episodes, tmp, progress=False, checkpoint_every=10**9)
         per_ep = res["wall_s"] / args.episodes
         out[algo]["train_loop_updates_per_s"] = res["updates"] / res["wall_s"]
@@ -267,7 +279,8 @@ def main() -> None:
     p.add_argument("mode", choices=["speed", "study", "actors", "inference"])
     p.add_argument("--actors", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=None)
-    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--reps", type=int, default=9)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--set", dest="sets", action="append", default=[])
     p.add_argument("--out", default="runs/bench_training")
