@@ -168,29 +168,16 @@ def _float_or_none(x: Any) -> float | None:
     return None if x != x else x
 
 
-def _tidy(
-    rows: list[dict[str, Any]],
-    params: dict[str, list[Any]],
-    bounds: dict[tuple[int, int], float],
-    max_steps: int | None = None,
-) -> list[dict[str, Any]]:
-    """One row per run, sorted by run; an incomplete run gets no makespan and no gap (``None``)."""
-    by_run = _kwargs_by_run(params)
-    return [
-        _tidy_row(row, by_run[row["RunId"]], bounds, max_steps)
-        for row in sorted(rows, key=lambda r: r["RunId"])
-    ]
-
-
 def _tidy_row(
     row: dict[str, Any],
     kw: dict[str, Any],
     bounds: dict[tuple[int, int], float],
     max_steps: int | None = None,
 ) -> dict[str, Any]:
-    """The ``runs.csv`` row of one batch_run row; ``kw`` are the run's parameters.
+    """The ``runs.csv`` row of one batch_run row; an incomplete run gets no makespan and no gap (``None``).
 
-    ``kw`` rather than the row names the run: a reporter may shadow a parameter's name in the row.
+    ``kw`` (the run's parameters) rather than the row names the run: a reporter may shadow a parameter's
+    name in the row.
     """
     n, s = int(kw["n_tasks"]), int(kw["seed"])
     bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
