@@ -256,7 +256,10 @@ class RayBackend:
         return out
 
     def close(self) -> None:
-        """Shut down the local Ray this backend started (a joined or a pre-existing one stays up)."""
+        """Stop the local Ray this backend started, or leave the cluster it joined (which keeps running).
+
+        A Ray initialised before this backend is left as it was.
+        """
         if self._owned and self._ray.is_initialized():
             self._ray.shutdown()
         self._owned = False
