@@ -46,6 +46,12 @@ DELEGATES: dict[str, tuple[str, str, str]] = {
     ),
     "viz": ("rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
     "train-sweep": ("rmfs_agents.distributed", "sweep_main", "train variants x seeds, locally or on Ray"),
+    "protocol": (
+        "rmfs_agents.figures",
+        "protocol_main",
+        "the training protocol: every variant x seed with held-out evaluations, then Figures 5-7",
+    ),
+    "figures": ("rmfs_agents.figures", "main", "Figures 5-7 and the convergence table of a training sweep"),
 }
 
 

@@ -1,0 +1,81 @@
+"""Figures 5-7 and the convergence protocol: ``rmfs protocol`` and ``rmfs figures`` on a tiny sweep."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from rmfs_agents.cli import main
+from rmfs_agents.figures import convergence_episode, load_sweep, plot_protocol
+
+TINY = [
+    "--set", "n_robots=3", "--set", "n_tasks=12", "--set", "block_rows=2", "--set", "block_cols=3",
+    "--set", "n_stations=2", "--set", "training.learning_starts=8", "--set", "training.batch_size=8",
+    "--set", "training.eval_seeds=1",
+]  # fmt: skip
+
+
+def test_converged_is_where_the_mean_enters_the_band_for_good() -> None:
+    x = np.arange(10) * 10.0
+    base = np.array([-10, -8, -6, -5, -4.2, -3.9, -4.1, -4.0, -3.95, -4.0])
+    curves = np.stack([base + 0.1, base - 0.1])  # between-seed std of the final value: 0.141
+    at, final, band = convergence_episode(curves, x, window=1)
+    assert final == pytest.approx(-4.0) and band == pytest.approx(np.std([-3.9, -4.1], ddof=1))
+    assert at == 50.0  # -3.9 is the first point after which every point stays within 0.141 of -4.0
+    late = np.stack([np.r_[base[:-1], -1.0], np.r_[base[:-1], -1.2]])  # jumps at the very end
+    at_late, _, _ = convergence_episode(late, x, window=1)
+    assert at_late == 90.0
+    flat = np.full((3, 5), -2.0)
+    assert convergence_episode(flat, np.arange(5.0), window=2)[0] == 0.0
+
+
+def test_protocol_trains_evaluates_draws_and_resumes(tmp_path, capsys) -> None:
+    out = tmp_path / "proto"
+    argv = ["protocol", "--episodes", "4", "--seeds", "0,1", "--algos", "improved_dqn,dqn",
+            "--eval-every", "2", "--window", "2", "--out", str(out), *TINY]  # fmt: skip
+    assert main(argv) == 0
+    runs = load_sweep(out)
+    assert set(runs) == {"improved_dqn", "dqn"} and all(set(s) == {0, 1} for s in runs.values())
+    for seeds in runs.values():
+        for run in seeds.values():
+            assert list(run["eval"]["episode"]) == [2.0, 4.0]
+            assert (run["eval"]["return"] < 0).all()  # minus a makespan
+    for name in ("fig5_dqn_loss.png", "fig6_improved_dqn_loss.png", "fig7_return.png"):
+        assert (out / name).stat().st_size > 5_000
+    with (out / "convergence.csv").open() as fh:
+        rows = {r["variant"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"improved_dqn", "dqn"}
+    for variant, row in rows.items():
+        finals = [runs[variant][s]["eval"]["return"][-1] for s in (0, 1)]
+        assert row["basis"] == "held-out" and int(row["seeds"]) == 2 and int(row["episodes"]) == 4
+        assert float(row["final_return"]) == pytest.approx(np.mean(finals), abs=1e-3)
+    first = capsys.readouterr().out
+    assert "converged at" in first
+    before = {p: p.stat().st_mtime_ns for p in out.glob("*_s*/policy.pt")}
+    assert main(argv) == 0  # finished runs are skipped, the figures drawn again
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*_s*/policy.pt")} == before
+    figs = tmp_path / "figs"
+    assert main(["figures", str(out), "--figures", str(figs), "--window", "2"]) == 0
+    assert (figs / "fig7_return.png").stat().st_size > 5_000
+    drawn = plot_protocol(out, tmp_path / "again", window=2)["points"]
+    assert drawn["fig7_return.png"] == {"improved_dqn": 2, "dqn": 2}  # two evaluations each
+    assert drawn["fig7_revenue"] == {"improved_dqn": 4, "dqn": 4}  # four episodes each
+    assert drawn["fig5_dqn_loss.png"]["dqn"] > 0 and drawn["fig6_improved_dqn_loss.png"]["improved_dqn"] > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["figures", "/no/such/sweep"], ["/no/such/sweep", "no training runs"]),
+        (["protocol", "--out", "x", "--seeds", "a,b"], ["--seeds", "a,b"]),
+        (["protocol", "--out", "x", "--algos", "ppo"], ["ppo"]),
+        (["protocol", "--out", "x", "--episodes", "0"], ["--episodes", "0"]),
+    ],
+)
+def test_bad_input_exits_2_with_one_paragraph(argv, words, capsys, tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert all(w in err for w in words) and "Traceback" not in err
