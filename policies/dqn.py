@@ -320,6 +320,9 @@ class DQNLearner(BasePolicy):
         self.episodes = 0
         self.losses: list[float] = []
         self._pending: dict[int, tuple[np.ndarray, int, float, float]] = {}  # robot id -> (s, a, r, t0)
+        #: ``reward.refusal_until = "next_accept"``: robot id -> its refusals since its last accept.
+        self._refusals: dict[int, list[tuple[np.ndarray, int, float, float]]] = {}
+        self.refusal_until = "next_epoch"
         self.objective = "paper"  # set from the scenario in reset()
         self.tau_s = 100.0
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
@@ -450,19 +453,26 @@ class DQNLearner(BasePolicy):
             if len(cand) == 0:
                 continue  # no choice this epoch: the robot keeps waiting for its s'
             rid = int(ctx.robot_ids[i])
+            nxt = cand
+            if len(cand) > k_max:  # s' = the max_next candidates with the largest advantage
+                nxt = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
             if rid in self._pending:
-                if len(cand) > k_max:  # s' = the max_next candidates with the largest advantage
-                    cand = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
-                batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, cand], False))
+                batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, nxt], False))
             if i in chosen:
                 k, action = chosen[i], 1
+                for p in self._refusals.pop(rid, ()):  # the chain of refusals ends in this accept's state
+                    batch.append(self._close(p, ctx.time_s, obs[i, nxt], False))
             else:  # refused everything: the refused pair it valued most
                 k, action = int(cand[np.argmax(adv[i, cand])]), 0
             if self.objective == "time":  # an accept pays for the time it costs; a refusal at close
                 r = -float(cost[i, k]) / self.tau_s if action == 1 else 0.0
             else:
                 r = float(record.rewards[i, k])  # Eq. 7
-            self._pending[rid] = (obs[i, k].copy(), action, r, ctx.time_s)
+            step = (obs[i, k].copy(), action, r, ctx.time_s)
+            if action == 0 and self.objective == "time" and self.refusal_until == "next_accept":
+                self._refusals.setdefault(rid, []).append(step)
+            else:
+                self._pending[rid] = step
         self.learn_step(self._pack(batch))
 
     def learn_step(self, arrays: tuple[np.ndarray, ...] | None) -> None:
@@ -488,12 +498,14 @@ class DQNLearner(BasePolicy):
     def end_episode(self) -> None:
         """Close every pending transition as terminal (``y = r``) and forget per-episode state."""
         empty = np.zeros((0, self.obs_dim), dtype=np.float32)
-        final = self._pack([self._close(p, p[3], empty, True) for p in self._pending.values()])
+        ends = [*self._pending.values(), *(p for chain in self._refusals.values() for p in chain)]
+        final = self._pack([self._close(p, p[3], empty, True) for p in ends])
         if self.outbox is not None:
             self.outbox.append(final)
         elif final is not None:
             self.buffer.add(*final)
         self._pending.clear()
+        self._refusals.clear()
         self._idle.clear()
         self._cache = None
         if self.learning and self.outbox is None:
@@ -562,9 +574,11 @@ class DQNLearner(BasePolicy):
                         f"{mine[key]}, but this scenario has reward.{key}={theirs[key]} (Eq. 7 units differ)"
                     )
         self._pending.clear()
+        self._refusals.clear()
         self._idle.clear()
         reward = scenario.config.reward
         self.objective, self.tau_s = reward.objective, float(reward.tau_s)
+        self.refusal_until = reward.refusal_until
 
     def _close(
         self, pending: tuple[np.ndarray, int, float, float], now_s: float, next_obs: np.ndarray, done: bool

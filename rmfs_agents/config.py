@@ -478,6 +478,12 @@ class RewardConfig(_Strict):
         "lateness of the pick to the time cost; 0: off, the rewards are exactly those without priority "
         "(dimensionless).",
     )
+    refusal_until: Literal["next_epoch", "next_accept"] = Field(
+        "next_epoch",
+        description="'time' objective: a refusal's transition closes at the robot's next decision epoch "
+        "(one step, as an accept's), or at its next accept (the idle seconds of the whole chain of refusals "
+        "in one reward, bootstrapped from the state it accepts in: a multi-step target).",
+    )
 
 
 class TrainingConfig(_Strict):

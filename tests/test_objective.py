@@ -101,3 +101,51 @@ def test_warm_start_demonstrates_queue_aware_then_acts_on_its_own() -> None:
     second = RMFSModel(policy=policy, seed=3, **SMALL)
     second.run()
     assert not any(r.decision.info["demonstrated"] for r in second.decisions)
+
+
+def test_refusal_chains_close_at_the_robots_next_accept() -> None:
+    """``reward.refusal_until = "next_accept"``: one transition per refusal, closed when the robot accepts."""
+    policy = ImprovedDQNPolicy(learning=True, training=FAST, seed=1)
+    model = RMFSModel(policy=policy, seed=1, **{**SMALL, "reward.refusal_until": "next_accept"})
+    closes: list[tuple[int, float, float, float]] = []
+    close, observe = policy._close, policy.observe
+
+    def spy_close(pending, now_s, next_obs, done):
+        out = close(pending, now_s, next_obs, done)
+        closes.append((pending[1], pending[3], now_s, out[2]))
+        return out
+
+    checked = {"accepts": 0, "chained": 0}
+
+    def spy_observe(record):
+        ctx = record.context
+        before = {rid: len(chain) for rid, chain in policy._refusals.items()}
+        closes.clear()
+        observe(record)
+        chosen = {}
+        for i, k in record.decision.accepts:
+            chosen.setdefault(int(i), int(k))
+        offered = [i for i in range(ctx.n_robots) if ctx.feasible[i].any()]
+        want = sum(before.get(int(ctx.robot_ids[i]), 0) for i in offered if i in chosen)
+        refusals = [c for c in closes if c[0] == 0]
+        assert len(refusals) == want  # only an accept closes the robot's chain, all of it
+        for _, t0, now, reward in refusals:
+            assert now == ctx.time_s and reward == pytest.approx(-(now - t0) / model.config.reward.tau_s)
+        for i in offered:
+            rid = int(ctx.robot_ids[i])
+            if i in chosen:
+                assert rid not in policy._refusals
+                checked["accepts"] += 1
+            else:
+                assert len(policy._refusals[rid]) == before.get(rid, 0) + 1
+                checked["chained"] += want > 0
+
+    policy._close, policy.observe = spy_close, spy_observe
+    assert model.run()["complete"]
+    assert checked["accepts"] > 10
+    assert not policy._refusals  # the episode's end closed what was left
+
+
+def test_refusals_close_one_step_later_by_default() -> None:
+    policy, model, b = _trained_buffer("time")
+    assert model.config.reward.refusal_until == "next_epoch" and not policy._refusals
