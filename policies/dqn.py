@@ -79,6 +79,7 @@ from policies.checkpoint import (
     unpack,
 )
 from policies.networks import QNetwork, hard_update
+from policies.pruned import sparse_decision, sparse_pairs
 from policies.queue_aware import QueueAwarePolicy
 from policies.replay import PrioritizedReplayBuffer, UniformReplayBuffer
 from policies.selection import independent_argmax, utilitarian_assignment
@@ -342,13 +343,20 @@ class DQNLearner(BasePolicy):
     def q_matrices(self, ctx: DecisionContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations ``(R, T, D)`` and ``Q(refuse)``, ``Q(accept)`` ``(R, T)`` in one forward pass."""
         obs = observation(ctx)
-        flat = obs.reshape(-1, self.obs_dim)
-        if self.training.inference == "numpy":
-            q = self.online.numpy_q_values(flat)
-        else:
-            q = self.online.q_values(flat)
-        q = q.reshape(ctx.n_robots, ctx.n_tasks, 2)
+        q = self._q_values(obs.reshape(-1, self.obs_dim)).reshape(ctx.n_robots, ctx.n_tasks, 2)
         return obs, q[..., 0], q[..., 1]
+
+    def _q_values(self, flat: np.ndarray) -> np.ndarray:
+        """Q (refuse, accept) of a flat ``(P, D)`` batch of observations, shape (P, 2)."""
+        if self.training.inference == "numpy":
+            return self.online.numpy_q_values(flat)
+        return self.online.q_values(flat)
+
+    #: Greedy acting on an epoch of at least ``sparse_min_pairs`` pairs with at most ``sparse_max_share``
+    #: of them feasible (``max_candidates_per_robot`` set) computes Q of the feasible pairs only and solves
+    #: the sparse matching (:mod:`policies.pruned`); smaller or denser epochs act as before.
+    sparse_min_pairs = 100_000
+    sparse_max_share = 0.1
 
     def act(self, ctx: DecisionContext, explore: bool = False) -> Decision:
         """Choose the joint accept/refuse action of an epoch.
@@ -362,13 +370,21 @@ class DQNLearner(BasePolicy):
             The decision; ``scores`` is the advantage matrix, ``info`` holds ``q_accept``, ``q_refuse``,
             ``advantage``, ``assignment``, ``explored`` and ``forced`` robot rows, ``greedy_prob``.
         """
-        obs, q_refuse, q_accept = self.q_matrices(ctx)
-        adv = (q_accept - q_refuse).astype(np.float64)
+        greedy = not (explore or self.learning)
+        sparse = sparse_pairs(ctx, self.sparse_min_pairs, self.sparse_max_share) if greedy else None
+        obs = None  # the sparse route (greedy, large pruned epoch) needs no dense observations
+        if sparse is not None:
+            q_refuse, q_accept, adv, accepts = sparse_decision(self._q_values, ctx, *sparse, self.utilitarian)
+        else:
+            obs, q_refuse, q_accept = self.q_matrices(ctx)
+            adv = (q_accept - q_refuse).astype(np.float64)
         feas = ctx.feasible
         explored = np.zeros(ctx.n_robots, dtype=bool)
         if explore:
             explored = self.rng.random(ctx.n_robots) >= self.greedy_prob
-        if explore and self.episodes < self.training.warm_start_episodes:  # demonstrations: queue_aware
+        if sparse is not None:
+            pass
+        elif explore and self.episodes < self.training.warm_start_episodes:  # demonstrations: queue_aware
             accepts = _DEMONSTRATOR.decide(ctx).accepts
             explored[:] = False
         elif self.utilitarian:
@@ -387,7 +403,7 @@ class DQNLearner(BasePolicy):
                     accepts.append((int(i), int(options[choice])))
             accepts.sort()
         forced = self._idle_guard(ctx, adv, accepts)
-        self._cache = (ctx, obs, adv)
+        self._cache = None if obs is None else (ctx, obs, adv)
         return Decision(
             accepts=accepts,
             scores=adv,

@@ -6,6 +6,8 @@ For every free robot ``i`` and open task ``k`` the shared Q-network gives ``Q(s_
 * :func:`utilitarian_assignment` is the improved DQN's shared utilitarian selection (Eq. 10-12): the joint
   accept/refuse action that maximises the sum of all agents' Q-values under the constraints that a robot
   takes at most one task (Eq. 2) and a task goes to at most one robot (Eq. 3);
+* :func:`sparse_utilitarian_assignment` is the same selection on a list of candidate pairs (a pruned epoch:
+  each robot offered its k nearest tasks), solved as a sparse bipartite matching without the dense matrix;
 * :func:`independent_argmax` is the original DQN's choice, where each robot decides on its own (Eq. 8) and
   two robots can accept the same task - the "inconsistent information" problem of section 4.1.
 """
@@ -14,8 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-__all__ = ["independent_argmax", "joint_value", "utilitarian_assignment"]
+__all__ = ["independent_argmax", "joint_value", "sparse_utilitarian_assignment", "utilitarian_assignment"]
 
 
 def _feasibility(shape: tuple[int, ...], feasible: np.ndarray | None) -> np.ndarray:
@@ -64,6 +68,58 @@ def utilitarian_assignment(
     rows, cols = linear_sum_assignment(gain, maximize=True)
     keep = gain[rows, cols] > 0  # implies feasible and A > 0
     return [(int(i), int(k)) for i, k in zip(rows[keep], cols[keep], strict=True)]
+
+
+def sparse_utilitarian_assignment(
+    rows: np.ndarray, cols: np.ndarray, advantage: np.ndarray
+) -> list[tuple[int, int]]:
+    """:func:`utilitarian_assignment` on candidate pairs only: a maximum-weight partial matching, sparse.
+
+    The pairs ``(rows[j], cols[j])`` are the feasible ones (every other pair is refused), ``advantage[j]``
+    their ``A``. Only pairs with ``A > 0`` enter the graph; each robot also gets a "refuse" column of its
+    own, so a full matching of the robots always exists, and minimising ``sum(M - A)`` over it (``M`` above
+    every ``A``; a refusal costs ``M``) maximises the sum of the accepted ``A``: the same optimum as the
+    dense solver (a different pair set only where two assignments tie exactly). It costs about the number
+    of candidate pairs, not ``n_robots x n_tasks``.
+
+    Args:
+        rows: Robot index of each candidate pair, shape (P,).
+        cols: Task index of each candidate pair, shape (P,); each (row, col) at most once.
+        advantage: ``A`` of each pair, shape (P,).
+
+    Returns:
+        The accepted ``(robot, task)`` pairs, sorted by robot.
+
+    Raises:
+        ValueError: The arrays disagree in length, or an advantage is not finite.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    advantage = np.asarray(advantage, dtype=np.float64)
+    if not (rows.shape == cols.shape == advantage.shape) or rows.ndim != 1:
+        raise ValueError(
+            f"selection: rows, cols and advantage must be 1-D of one length, got shapes {rows.shape}, "
+            f"{cols.shape}, {advantage.shape}"
+        )
+    if not np.all(np.isfinite(advantage)):
+        raise ValueError("selection: advantages of feasible pairs must be finite")
+    keep = advantage > 0  # Eq. 12: refusing (gain 0) is always allowed
+    rows, cols, gain = rows[keep], cols[keep], advantage[keep]
+    if len(gain) == 0:
+        return []
+    robots, r = np.unique(rows, return_inverse=True)
+    tasks, c = np.unique(cols, return_inverse=True)
+    n_r, n_t = len(robots), len(tasks)
+    big = float(gain.max()) * 2.0 + 1.0  # every cost M - A > 0: no explicit zero leaves the graph
+    cost = np.concatenate([big - gain, np.full(n_r, big)])
+    graph = csr_matrix(
+        (cost, (np.concatenate([r, np.arange(n_r)]), np.concatenate([c, n_t + np.arange(n_r)]))),
+        shape=(n_r, n_t + n_r),
+    )
+    match_r, match_c = min_weight_full_bipartite_matching(graph)
+    real = match_c < n_t  # the rest took their refuse column
+    pairs = zip(robots[match_r[real]], tasks[match_c[real]], strict=True)
+    return sorted((int(i), int(k)) for i, k in pairs)
 
 
 def independent_argmax(

@@ -1,0 +1,121 @@
+"""Greedy acting on a large pruned epoch: Q of the candidate pairs only, and a sparse joint assignment.
+
+With ``max_candidates_per_robot = k`` the picking agent offers each free robot only its ``k`` nearest open
+tasks, but the context's matrices stay dense ``(R, T)``. For 1,000 robots x 5,000 tasks a dense forward
+pass would push 5 million observations through the Q-network and the dense assignment would solve a
+1,000 x 5,000 problem; here only the ``R * k`` feasible pairs are gathered into one flat float32 batch
+(:func:`pair_observation`), and the improved DQN's utilitarian selection is solved as a sparse matching
+(:func:`policies.selection.sparse_utilitarian_assignment`). ``DQNLearner.act`` takes this route when it
+acts greedily on an epoch with at least ``sparse_min_pairs`` pairs of which at most ``sparse_max_share``
+are feasible; Q of the other pairs is then left 0 (no one reads it: every choice is among feasible pairs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from policies.selection import independent_argmax, sparse_utilitarian_assignment
+from rmfs_agents.decision import DecisionContext
+from rmfs_agents.mdp import OBS_FEATURES
+
+__all__ = ["PAIR_FEATURES", "pair_observation", "sparse_decision", "sparse_pairs"]
+
+#: The feature order :func:`pair_observation` writes; the sparse route is off if ``OBS_FEATURES`` differs.
+PAIR_FEATURES: tuple[str, ...] = (
+    "f_i",
+    "B_i",
+    "to_shelf",
+    "travel",
+    "G_k",
+    "omega_k",
+    "station_queue",
+    "age",
+    "holds_shelf",
+    "margin",
+    "wait",
+    "station_free",
+)
+
+
+def pair_observation(ctx: DecisionContext, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """:func:`rmfs_agents.mdp.observation` of the pairs ``(rows[j], cols[j])`` only, shape (P, D), float32.
+
+    Equal to ``observation(ctx)[rows, cols]`` without building the dense ``(R, T, D)`` array.
+    """
+    scale = float(ctx.info.get("time_scale_s", 100.0))
+    revenue_max = float(ctx.info.get("revenue_max", max(1.0, float(ctx.task_revenue.max(initial=1.0)))))
+    energy_scale = float(ctx.info.get("energy_scale", 1.0))
+    energy = ctx.energy[rows, cols]
+    battery = ctx.robot_battery[rows]
+    free = ctx.station_free_s[ctx.task_station[cols]]
+    obs = np.empty((len(rows), len(PAIR_FEATURES)), dtype=np.float32)
+    obs[:, 0] = ctx.robot_free[rows]
+    obs[:, 1] = battery / 100.0
+    obs[:, 2] = ctx.to_shelf_s[rows, cols] / scale
+    obs[:, 3] = ctx.travel_s[rows, cols] / scale
+    obs[:, 4] = energy / energy_scale
+    obs[:, 5] = ctx.task_revenue[cols] / revenue_max
+    obs[:, 6] = ctx.station_queue[cols] / 10.0
+    obs[:, 7] = ctx.task_age_s[cols] / scale
+    obs[:, 8] = ctx.robot_shelf[rows] == ctx.task_shelf[cols]
+    obs[:, 9] = (battery - energy) / 100.0
+    obs[:, 10] = np.maximum(0.0, free - ctx.to_station_s[rows, cols]) / scale
+    obs[:, 11] = free / scale
+    return obs
+
+
+def sparse_pairs(
+    ctx: DecisionContext, min_pairs: int, max_share: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The feasible pairs ``(rows, cols)`` if the epoch is large and sparse enough for the sparse route.
+
+    Args:
+        ctx: The decision epoch.
+        min_pairs: Least ``n_robots * n_tasks`` for the sparse route.
+        max_share: Largest share of feasible pairs for it.
+
+    Returns:
+        ``(rows, cols)`` of the feasible pairs, row-major, or None: act densely.
+    """
+    size = ctx.n_robots * ctx.n_tasks
+    if size == 0 or size < min_pairs or tuple(OBS_FEATURES) != PAIR_FEATURES:
+        return None
+    rows, cols = np.nonzero(ctx.feasible)
+    return (rows, cols) if len(rows) <= max_share * size else None
+
+
+def sparse_decision(
+    q_values: Callable[[np.ndarray], np.ndarray],
+    ctx: DecisionContext,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    utilitarian: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    """Q of the feasible pairs as one flat batch, and the greedy joint action.
+
+    Args:
+        q_values: The network's forward pass, ``(P, D)`` observations to ``(P, 2)`` Q (refuse, accept).
+        ctx: The decision epoch.
+        rows: Robot index of each feasible pair.
+        cols: Task index of each feasible pair.
+        utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
+
+    Returns:
+        ``Q(refuse)``, ``Q(accept)`` (float32) and the advantage (float64), dense ``(R, T)`` with 0 at
+        infeasible pairs, and the accepted pairs.
+    """
+    q = q_values(pair_observation(ctx, rows, cols))
+    q_refuse = np.zeros((ctx.n_robots, ctx.n_tasks), dtype=np.float32)
+    q_accept = np.zeros_like(q_refuse)
+    q_refuse[rows, cols] = q[:, 0]
+    q_accept[rows, cols] = q[:, 1]
+    pair_adv = (q[:, 1] - q[:, 0]).astype(np.float64)  # as the dense route rounds it
+    adv = np.zeros((ctx.n_robots, ctx.n_tasks))
+    adv[rows, cols] = pair_adv
+    if utilitarian:
+        accepts = sparse_utilitarian_assignment(rows, cols, pair_adv)
+    else:
+        accepts = independent_argmax(q_accept, q_refuse, ctx.feasible)
+    return q_refuse, q_accept, adv, accepts
