@@ -86,7 +86,13 @@ from policies.selection import independent_argmax, utilitarian_assignment
 from rmfs_agents.config import ConfigError, TrainingConfig
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
 from rmfs_agents.fleet import ScenarioView
-from rmfs_agents.mdp import OBS_FEATURES, observation, observation_schema, semi_mdp_discount, time_cost_s
+from rmfs_agents.mdp import (
+    OBS_FEATURES,
+    observation,
+    observation_schema,
+    priority_time_cost_s,
+    semi_mdp_discount,
+)
 
 __all__ = [
     "CHECKPOINT_KIND",
@@ -116,7 +122,7 @@ _DEMONSTRATOR = QueueAwarePolicy()
 #: Where the shipped pretrained checkpoints live.
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "rmfs_agents" / "data"
 
-_REWARD_KEYS = ("alpha", "beta")  # Q-values are in units of the Eq. 7 reward
+_REWARD_KEYS = ("alpha", "beta", "priority_weight")  # Q-values are in units of the reward
 
 #: Upper bounds on what a training config (or a checkpoint) may ask the learner to allocate. The config
 #: itself (``rmfs_agents.config.TrainingConfig``) bounds each number; these bound the memory they imply.
@@ -324,6 +330,7 @@ class DQNLearner(BasePolicy):
         #: ``reward.refusal_until = "next_accept"``: robot id -> its refusals since its last accept.
         self._refusals: dict[int, list[tuple[np.ndarray, int, float, float]]] = {}
         self.refusal_until = "next_epoch"
+        self.priority_weight = 0.0
         self.objective = "paper"  # set from the scenario in reset()
         self.tau_s = 100.0
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
@@ -462,7 +469,7 @@ class DQNLearner(BasePolicy):
         for i, k in record.decision.accepts:  # the robot's own choice (first accept of its row)
             chosen.setdefault(int(i), int(k))
         k_max = self.training.max_next
-        cost = time_cost_s(ctx) if self.objective == "time" else None
+        cost = priority_time_cost_s(ctx, self.priority_weight) if self.objective == "time" else None
         batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]] = []
         for i in range(ctx.n_robots):
             cand = np.flatnonzero(ctx.feasible[i])
@@ -595,6 +602,7 @@ class DQNLearner(BasePolicy):
         reward = scenario.config.reward
         self.objective, self.tau_s = reward.objective, float(reward.tau_s)
         self.refusal_until = reward.refusal_until
+        self.priority_weight = float(reward.priority_weight)
 
     def _close(
         self, pending: tuple[np.ndarray, int, float, float], now_s: float, next_obs: np.ndarray, done: bool

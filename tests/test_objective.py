@@ -149,3 +149,29 @@ def test_refusal_chains_close_at_the_robots_next_accept() -> None:
 def test_refusals_close_one_step_later_by_default() -> None:
     policy, model, b = _trained_buffer("time")
     assert model.config.reward.refusal_until == "next_epoch" and not policy._refusals
+
+
+def test_the_learner_pays_the_priority_weighted_time_cost_when_asked() -> None:
+    from rmfs_agents.mdp import priority_time_cost_s
+
+    policy = ImprovedDQNPolicy(learning=True, training=FAST, seed=2)
+    over = {**SMALL, "orders.due_s": 60, "reward.priority_weight": 1.0}
+    model = RMFSModel(policy=policy, seed=2, **over)
+    observe, seen = policy.observe, []
+
+    def spy(record):
+        observe(record)
+        ctx = record.context
+        cost = priority_time_cost_s(ctx, 1.0)
+        chosen = {}
+        for i, k in record.decision.accepts:
+            chosen.setdefault(int(i), int(k))
+        for i, k in chosen.items():
+            pending = policy._pending.get(int(ctx.robot_ids[i]))
+            if pending is not None and pending[1] == 1 and pending[3] == ctx.time_s:
+                assert pending[2] == pytest.approx(-cost[i, k] / model.config.reward.tau_s)
+                seen.append(cost[i, k] - time_cost_s(ctx)[i, k])
+
+    policy.observe = spy
+    assert model.run()["complete"]
+    assert seen and max(seen) > 0  # some accepts paid a lateness penalty on top of the time cost
