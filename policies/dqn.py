@@ -276,6 +276,12 @@ class DQNLearner(BasePolicy):
             state = load_checkpoint(checkpoint)
             source = f"checkpoint {str(checkpoint)!r}"
             training = state["training"]
+            if (
+                isinstance(training, dict)
+                and training.get("device") == "cuda"
+                and not torch.cuda.is_available()
+            ):
+                training = {**training, "device": "cpu"}  # trained on a GPU, run here on the CPU
             utilitarian = state["utilitarian"] if utilitarian is None else utilitarian
             prioritized = state["prioritized"] if prioritized is None else prioritized
             scenario = state.get("scenario")

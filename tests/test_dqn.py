@@ -241,3 +241,17 @@ def test_numpy_and_torch_inference_choose_alike():
         a, b = torch_agent.decide(ctx), numpy_agent.decide(ctx)
         np.testing.assert_allclose(a.scores, b.scores, rtol=1e-5, atol=1e-6)
         assert a.accepts == b.accepts
+
+
+def test_checkpoint_trained_on_a_gpu_acts_on_a_cpu_only_machine(tmp_path, monkeypatch):
+    agent = ImprovedDQNPolicy(learning=True, training=FAST, seed=0)
+    state = agent.state_dict()
+    state["training"]["device"] = "cuda"  # as a GPU training writes it (tensors are saved on the CPU)
+    save_atomic(state, tmp_path / "gpu.pt")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    policy = ImprovedDQNPolicy(tmp_path / "gpu.pt")
+    assert policy.device.type == "cpu" and policy.training.device == "cpu"
+    ctx = bandit_context(np.random.default_rng(8))
+    assert policy.decide(ctx).accepts == agent.act(ctx).accepts
+    with pytest.raises(ValueError, match="training.device = 'cuda': torch sees no CUDA GPU"):
+        ImprovedDQNPolicy(learning=True, training={**FAST, "device": "cuda"})
