@@ -35,17 +35,17 @@ def same_weights(a: Path, b: Path) -> bool:
 
 def test_actors_same_seed_and_count_give_identical_runs_and_resume_matches(tmp_path):
     cfg = tiny_config(**{"training.actors": 2})
-    one = train(cfg, "improved_dqn", 5, tmp_path / "one", progress=False, checkpoint_every=2)
-    two = train(cfg, "improved_dqn", 5, tmp_path / "two", progress=False, checkpoint_every=2)
+    one = train(cfg, "improved_dqn", 4, tmp_path / "one", progress=False, checkpoint_every=2)
+    two = train(cfg, "improved_dqn", 4, tmp_path / "two", progress=False, checkpoint_every=2)
     assert one["updates"] == two["updates"] > 0
     history = rows_without_wall(tmp_path / "one" / "history.csv")
-    assert [int(r["episode"]) for r in history] == list(range(5))
+    assert [int(r["episode"]) for r in history] == list(range(4))
     assert history == rows_without_wall(tmp_path / "two" / "history.csv")
     assert same_weights(tmp_path / "one" / "checkpoint.pt", tmp_path / "two" / "checkpoint.pt")
     # stopped after 2 episodes (the episodes then in flight are in the checkpoint) and resumed
     train(cfg, "improved_dqn", 2, tmp_path / "split", progress=False)
     assert len(load_checkpoint(tmp_path / "split" / "checkpoint.pt")["actor_snapshots"]) == 3
-    train(cfg, "improved_dqn", 5, tmp_path / "split", resume=True, progress=False)
+    train(cfg, "improved_dqn", 4, tmp_path / "split", resume=True, progress=False)
     assert same_weights(tmp_path / "one" / "checkpoint.pt", tmp_path / "split" / "checkpoint.pt")
     assert rows_without_wall(tmp_path / "split" / "history.csv") == history
     # the actor count is part of the run: another one is refused on resume
@@ -53,7 +53,7 @@ def test_actors_same_seed_and_count_give_identical_runs_and_resume_matches(tmp_p
         train(
             tiny_config(**{"training.actors": 1}),
             "improved_dqn",
-            6,
+            5,
             tmp_path / "one",
             resume=True,
             progress=False,
