@@ -41,10 +41,17 @@ def _context(epoch: tuple[RMFSModel, np.ndarray], k: int | None):  # noqa: ANN20
     return model.picking.build_context(rows)
 
 
+_POLICIES: dict[bool, ImprovedDQNPolicy] = {}
+
+
 def _policy(sparse: bool) -> ImprovedDQNPolicy:
-    policy = ImprovedDQNPolicy()
-    policy.sparse_min_pairs = 0 if sparse else 10**12  # force the route, whatever the epoch's size
+    """The shipped improved DQN, forced onto the sparse or the dense route whatever the epoch's size."""
+    if sparse not in _POLICIES:
+        _POLICIES[sparse] = ImprovedDQNPolicy()
+    policy = _POLICIES[sparse]
+    policy.sparse_min_pairs = 0 if sparse else 10**12
     policy.sparse_max_share = 1.0
+    policy._idle.clear()  # every test starts with no robot idle: the idle guard forces nothing
     return policy
 
 
@@ -98,8 +105,8 @@ def test_sparse_route_only_on_large_sparse_epochs(epoch) -> None:
     assert sparse_pairs(pruned, pruned.n_robots * pruned.n_tasks + 1, 0.1) is None  # too small
     rows, cols = sparse_pairs(pruned, 0, 0.1)
     assert len(rows) == int(pruned.feasible.sum())
-    learner = ImprovedDQNPolicy()
-    learner.sparse_min_pairs = 0
+    learner = _policy(True)
+    learner.sparse_max_share = 0.1
     dec = learner.decide(pruned)
     assert learner._cache is None  # greedy sparse route: no dense observations kept
     _assert_valid(pruned, dec.accepts)
