@@ -33,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,7 @@ SCALES = {
     100: {"block_rows": 14, "block_cols": 16, "n_stations": 12, "n_chargers": 5},
     500: {"block_rows": 30, "block_cols": 36, "n_stations": 25, "n_chargers": 25},
     1000: {"block_rows": 40, "block_cols": 50, "n_stations": 36, "n_chargers": 50},
-    2000: {"block_rows": 56, "block_cols": 72, "n_stations": 50, "n_chargers": 100},
+    2000: {"block_rows": 56, "block_cols": 72, "n_stations": 50, "n_chargers": 90},
 }
 TASKS_PER_ROBOT = 2
 LOW_BATTERY = {"energy.initial_min_pct": 16.0, "energy.initial_max_pct": 40.0}
@@ -194,6 +195,22 @@ def _epoch_context(n_robots: int, n_tasks: int, seed: int):  # noqa: ANN202
     return model, ctx.robot_rows
 
 
+def _k_nearest(cost: np.ndarray, feasible: np.ndarray, k: int, axis: int) -> np.ndarray:
+    """Mask of the ``k`` cheapest feasible entries along ``axis`` (1: per robot, 0: per task)."""
+    if cost.shape[axis] <= k:
+        return feasible.copy()
+    masked = np.where(feasible, cost, np.inf)
+    idx = np.argpartition(masked, k - 1, axis=axis)
+    idx = idx[:, :k] if axis == 1 else idx[:k, :]
+    keep = np.zeros_like(feasible)
+    np.put_along_axis(keep, idx, True, axis=axis)
+    return keep & feasible
+
+
+def _dense(m) -> np.ndarray:  # noqa: ANN001 - a numpy array or a scipy sparse array
+    return m.toarray() if hasattr(m, "toarray") else np.asarray(m)
+
+
 def _timed(fn, repeats: int) -> tuple[float, object]:  # noqa: ANN001
     """Median wall ms of ``fn()`` over ``repeats`` calls, and the last result."""
     times, out = [], None
@@ -229,7 +246,7 @@ def epoch_bench(
     out: dict = {"robots": n_robots, "tasks": n_tasks, "setup_s": setup_s, "runs": []}
     cfg.max_candidates_per_robot = None
     build_ms, full = _timed(lambda: picking.build_context(rows), 2)
-    decide_ms, dec = _timed(lambda: decide(full), 2)
+    decide_ms, dec = _timed(lambda: decide(full), 1)
     adv = dec.info["advantage"]  # Q advantages of every pair (dense route)
     pairs = dec.accepts
 
@@ -246,6 +263,8 @@ def epoch_bench(
     out["runs"].append(
         {
             "k": None,
+            "rule": "none",
+            "tasks_offered": int(full.feasible.any(axis=0).sum()),
             "route": "dense",
             "build_ms": build_ms,
             "decide_ms": decide_ms,
@@ -253,36 +272,45 @@ def epoch_bench(
             **base,
         }
     )
+    variants = []  # (pruning rule, k, context, build ms)
     for k in ks:
         cfg.max_candidates_per_robot = k
         build_ms, ctx = _timed(lambda: picking.build_context(rows), repeats)
+        variants.append(("travel", k, ctx, build_ms))
+    for k in ks:  # other rules, applied to the full context's feasibility (not built by the picking agent)
+        near = _k_nearest(full.to_shelf_s, full.feasible, k, axis=1)
+        variants.append(("to_shelf", k, replace(full, feasible=full.feasible & near), None))
+        both = near | _k_nearest(full.to_shelf_s, full.feasible, k, axis=0)
+        variants.append(("to_shelf+task", k, replace(full, feasible=full.feasible & both), None))
+    for rule, k, ctx, build_ms in variants:
         kept = ctx.feasible
-        for route, min_pairs in (("sparse", ImprovedDQNPolicy.sparse_min_pairs), ("dense", 10**12)):
+        routes = [("sparse", ImprovedDQNPolicy.sparse_min_pairs)]
+        if rule == "travel" and k == max(ks):
+            routes.append(("dense", 10**12))  # the same pruned epoch without the sparse route
+        for route, min_pairs in routes:
             policy.sparse_min_pairs = min_pairs
             ms, dec = _timed(lambda ctx=ctx: decide(ctx), repeats if route == "sparse" else 1)
             q = quality(dec.accepts)
             r, c = np.nonzero(kept)
+            robots = [p[0] for p in dec.accepts]
+            tasks = [p[1] for p in dec.accepts]
             out["runs"].append(
                 {
                     "k": k,
+                    "rule": rule,
                     "route": route,
                     "build_ms": build_ms,
                     "decide_ms": ms,
                     "feasible_pairs": int(kept.sum()),
+                    "tasks_offered": int(kept.any(axis=0).sum()),
                     "valid": bool(
                         all(kept[p] for p in dec.accepts)
-                        and len({p[0] for p in dec.accepts})
-                        == len(dec.accepts)
-                        == len({p[1] for p in dec.accepts})
+                        and len(set(robots)) == len(robots)
+                        and len(set(tasks)) == len(tasks)
                     ),
-                    "q_max_diff": float(np.abs(dec.info["advantage"][r, c] - adv[r, c]).max()),
+                    "q_max_diff": float(np.abs(_dense(dec.info["advantage"])[r, c] - adv[r, c]).max()),
                     **q,
-                    "objective_vs_full": q["objective"] / base["objective"]
-                    if base["objective"]
-                    else float("nan"),
-                    "empty_travel_vs_full": q["empty_travel_s"] / base["empty_travel_s"]
-                    if base["empty_travel_s"]
-                    else float("nan"),
+                    "objective_vs_full": q["objective"] / base["objective"] if base["objective"] else 0.0,
                 }
             )
         policy.sparse_min_pairs = ImprovedDQNPolicy.sparse_min_pairs
@@ -291,14 +319,25 @@ def epoch_bench(
     return out
 
 
+_RESULTS: list[dict] = []
+_JSON: list[Path] = []
+
+
 def _in_fresh_process(args: list[str]) -> dict:
-    """Run this file with ``args`` in a fresh interpreter; its last stdout line is the JSON result."""
+    """Run this file with ``args`` in a fresh interpreter; its last stdout line is the JSON result.
+
+    Every result is also appended to the ``--json`` file at once, so a later failure loses nothing.
+    """
     proc = subprocess.run(
         [sys.executable, __file__, *args], cwd=ROOT, capture_output=True, text=True, check=False
     )
     if proc.returncode != 0:
         raise RuntimeError(f"bench_scale {' '.join(args)} failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    _RESULTS.append(res)
+    for path in _JSON:
+        path.write_text(json.dumps(_RESULTS, indent=1))
+    return res
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -320,8 +359,13 @@ def plot(rows: list[dict], path: Path) -> None:
     if rw:
         n, mean = zip(*rw, strict=True)
         ax.plot(n, mean, "s:", color="grey", label="RWARE (random actions): mean")
-    ax.set_xlabel("robots")
-    ax.set_ylabel("wall ms per tick")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    sizes = sorted({r["robots"] for r in rows})
+    ax.set_xticks(sizes, [str(n) for n in sizes])
+    ax.minorticks_off()
+    ax.set_xlabel("robots (log scale)")
+    ax.set_ylabel("wall ms per tick (log scale)")
     ax.set_title("Cost per tick against fleet size (2-core Xeon, shared)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -340,8 +384,13 @@ def main() -> None:
     p.add_argument("--rware-steps", type=int, default=30, help="timed RWARE steps per fleet size")
     p.add_argument("--dqn-at", default="1000", help="fleet sizes also run with the improved DQN")
     p.add_argument("--json", type=Path, help="write every result here")
+    p.add_argument("--plot-from", type=Path, help="only redraw the figure from a --json file of a fleet run")
     p.add_argument("--one", help=argparse.SUPPRESS)  # internal: one measurement in this process
     args = p.parse_args()
+    if args.plot_from:
+        plot(json.loads(args.plot_from.read_text()), FIGURE)
+        print(f"figure: {FIGURE.relative_to(ROOT)}")
+        return
     if args.one:
         what, *rest = args.one.split(":")
         if what == "fleet":
@@ -380,6 +429,8 @@ def main() -> None:
         str(args.rware_steps),
     ]
     results: list[dict] = []
+    if args.json:
+        _JSON.append(args.json)
     dqn_at = {int(s) for s in args.dqn_at.split(",") if s}
     if parts & {"fleet", "rware"}:
         for n in scales:
@@ -423,17 +474,12 @@ def main() -> None:
             f"epoch {ep['robots']} robots x {ep['tasks']} tasks (set-up {ep['setup_s']:.1f} s):", flush=True
         )
         for r in ep["runs"]:
-            extra = (
-                f", objective {r['objective_vs_full']:.4f} of full, empty travel "
-                f"{r['empty_travel_vs_full']:.3f} of full, valid {r['valid']}"
-                if r["k"] is not None
-                else ""
-            )
+            build = "" if r["build_ms"] is None else f"build {r['build_ms']:6.0f} ms, "
             print(
-                f"  k={r['k']!s:>4} {r['route']:6s}: build {r['build_ms']:7.0f} ms, "
-                f"decide {r['decide_ms']:7.1f} ms,"
-                f" {r['feasible_pairs']} pairs, {r['assigned']} assigned, objective {r['objective']:.3f}, "
-                f"empty travel mean {r['empty_travel_mean_s']:.1f} s{extra}",
+                f"  {r['rule']:>13} k={r['k']!s:>4} {r['route']:6s}: {build}decide {r['decide_ms']:8.1f} ms, "
+                f"{r['feasible_pairs']} pairs on {r['tasks_offered']} tasks, {r['assigned']} assigned, "
+                f"objective {r['objective']:.3f} ({r.get('objective_vs_full', 1.0):.3f} of full), "
+                f"empty travel mean {r['empty_travel_mean_s']:.1f} s",
                 flush=True,
             )
     if args.json:

@@ -444,14 +444,16 @@ class DQNLearner(BasePolicy):
         taken = np.zeros(ctx.n_tasks, dtype=bool)
         taken[[k for _, k in accepts]] = True
         forced = []
+        has_feasible = ctx.feasible.any(axis=1)
         for i in range(ctx.n_robots):
             rid = int(ctx.robot_ids[i])
-            if i in chosen_rows or not ctx.feasible[i].any():
+            if i in chosen_rows or not has_feasible[i]:
                 self._idle[rid] = 0
                 continue
             self._idle[rid] = self._idle.get(rid, 0) + 1
             if self._idle[rid] >= self.idle_patience:
-                options = np.where(ctx.feasible[i] & ~taken, adv[i], -np.inf)
+                row = adv[i] if isinstance(adv, np.ndarray) else adv[[i]].toarray()[0]  # sparse route
+                options = np.where(ctx.feasible[i] & ~taken, row, -np.inf)
                 k = int(np.argmax(options))
                 if np.isfinite(options[k]):
                     accepts.append((i, k))

@@ -7,7 +7,8 @@ pass would push 5 million observations through the Q-network and the dense assig
 (:func:`pair_observation`), and the improved DQN's utilitarian selection is solved as a sparse matching
 (:func:`policies.selection.sparse_utilitarian_assignment`). ``DQNLearner.act`` takes this route when it
 acts greedily on an epoch with at least ``sparse_min_pairs`` pairs of which at most ``sparse_max_share``
-are feasible; Q of the other pairs is then left 0 (no one reads it: every choice is among feasible pairs).
+are feasible; ``Decision.scores`` and the Q matrices in ``Decision.info`` are then sparse arrays holding the
+feasible pairs only (every choice is among those).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy.sparse import csr_array
 
 from policies.selection import independent_argmax, sparse_utilitarian_assignment
 from rmfs_agents.decision import DecisionContext
@@ -82,8 +84,9 @@ def sparse_pairs(
     size = ctx.n_robots * ctx.n_tasks
     if size == 0 or size < min_pairs or tuple(OBS_FEATURES) != PAIR_FEATURES:
         return None
-    rows, cols = np.nonzero(ctx.feasible)
-    return (rows, cols) if len(rows) <= max_share * size else None
+    if np.count_nonzero(ctx.feasible) > max_share * size:
+        return None
+    return np.divmod(np.flatnonzero(ctx.feasible), ctx.n_tasks)
 
 
 def sparse_decision(
@@ -103,19 +106,21 @@ def sparse_decision(
         utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
 
     Returns:
-        ``Q(refuse)``, ``Q(accept)`` (float32) and the advantage (float64), dense ``(R, T)`` with 0 at
-        infeasible pairs, and the accepted pairs.
+        ``Q(refuse)``, ``Q(accept)`` (float32) and the advantage (float64) as sparse ``(R, T)`` arrays
+        (``scipy.sparse.csr_array``: ``m[i, k]`` reads a pair, 0 where it is not feasible; ``.toarray()``
+        gives the dense matrix, which for 1,000 x 5,000 alone costs more than the whole decision), and the
+        accepted pairs.
     """
     q = q_values(pair_observation(ctx, rows, cols))
-    q_refuse = np.zeros((ctx.n_robots, ctx.n_tasks), dtype=np.float32)
-    q_accept = np.zeros_like(q_refuse)
-    q_refuse[rows, cols] = q[:, 0]
-    q_accept[rows, cols] = q[:, 1]
     pair_adv = (q[:, 1] - q[:, 0]).astype(np.float64)  # as the dense route rounds it
-    adv = np.zeros((ctx.n_robots, ctx.n_tasks))
-    adv[rows, cols] = pair_adv
+    shape = (ctx.n_robots, ctx.n_tasks)
+
+    def sparse(values: np.ndarray) -> csr_array:
+        return csr_array((values, (rows, cols)), shape=shape)
+
+    q_refuse, q_accept, adv = sparse(q[:, 0]), sparse(q[:, 1]), sparse(pair_adv)
     if utilitarian:
         accepts = sparse_utilitarian_assignment(rows, cols, pair_adv)
     else:
-        accepts = independent_argmax(q_accept, q_refuse, ctx.feasible)
+        accepts = independent_argmax(q_accept.toarray(), q_refuse.toarray(), ctx.feasible)
     return q_refuse, q_accept, adv, accepts

@@ -76,8 +76,10 @@ def test_pruned_sparse_decision_is_a_valid_assignment_equal_to_the_dense_one(epo
     assert joint_value(adv, sparse.accepts) == pytest.approx(joint_value(adv, dense.accepts), rel=1e-5)
     assert len(sparse.accepts) == len(dense.accepts)
     r, c = np.nonzero(ctx.feasible)
-    np.testing.assert_allclose(sparse.info["advantage"][r, c], adv[r, c], rtol=0, atol=1e-5)
-    assert not sparse.info["advantage"][~ctx.feasible].any()  # Q of the kept pairs only
+    kept = sparse.info["advantage"]  # a sparse array of the kept pairs only
+    assert kept.nnz == len(r) and isinstance(sparse.scores[r[0], c[0]].item(), float)
+    np.testing.assert_allclose(kept.toarray()[r, c], adv[r, c], rtol=0, atol=1e-5)
+    assert not kept.toarray()[~ctx.feasible].any()
 
 
 def test_pruning_with_k_at_least_the_task_count_equals_the_full_decision(epoch) -> None:
@@ -132,6 +134,33 @@ def test_sparse_assignment_rejects_bad_input() -> None:
     with pytest.raises(ValueError, match="finite"):
         sparse_utilitarian_assignment(np.array([0]), np.array([0]), np.array([np.nan]))
     assert sparse_utilitarian_assignment(np.array([0]), np.array([0]), np.array([-1.0])) == []
+
+
+def test_sparse_route_decisions_execute_in_a_model() -> None:
+    """A model whose every epoch takes the sparse route runs, assigns and records sparse scores."""
+    model = RMFSModel(
+        policy="improved_dqn",
+        n_robots=30,
+        n_tasks=120,
+        block_rows=8,
+        block_cols=10,
+        n_stations=6,
+        max_candidates_per_robot=4,
+        seed=5,
+    )
+    model.policy.sparse_min_pairs = 0
+    explained = []
+    for _ in range(40):
+        n = len(model.decisions)
+        model.step()
+        if len(model.decisions) > n and model.decisions[-1].assigned:
+            explained.append(model.explain())  # reads the sparse scores of the accepted pairs
+    assert model.violations == []
+    records = [r for r in model.decisions if r.assigned]
+    assert records and all(hasattr(r.decision.scores, "toarray") for r in records)
+    assert model.picking.completed + sum(len(r.assigned) for r in records) > 0
+    assert explained and all("score" in text for text in explained)
+    model.close()
 
 
 def test_five_hundred_robots_step_without_invariant_violations() -> None:
