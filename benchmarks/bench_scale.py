@@ -11,10 +11,13 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
   run's own. Writes ``docs/figures/tick_cost_vs_fleet.png``.
 * ``epoch``: one decision epoch with 1,000 free robots x 5,000 open tasks (the model's first epoch, every
   robot free), decided by the improved DQN (shipped checkpoint) on the full matrix and with k-nearest
-  pruning (k = 8, 16, 32), each pruned epoch both on the sparse route (Q of the kept pairs only, sparse
-  matching: ``policies/pruned.py``) and on the dense one; the context build is timed too. Quality of
-  pruning: the utilitarian objective (sum of Q advantages of the accepted pairs, under the full matrix's Q)
-  and the predicted empty travel of the accepted pairs, against the full decision.
+  pruning (k = 8, 16, 32) on the sparse route (Q of the kept pairs only, sparse matching:
+  ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too. Pruning
+  rules: ``travel`` (``max_candidates_per_robot``, the picking agent's: shortest whole task time),
+  ``to_shelf`` (shortest empty drive) and ``to_shelf+task`` (also each task's k nearest robots), the last
+  two applied to the full context's mask. Quality of pruning: the utilitarian objective (sum of Q
+  advantages of the accepted pairs, under the full matrix's Q) and the predicted empty travel of the
+  accepted pairs, against the full decision.
 * ``rware``: the pure-Python RWARE warehouse (``pip install rware``, not a dependency of this project)
   with the same fleet sizes at a comparable density (robots per grid cell), random actions, stepped in the
   same process right after our run of that size, so the ratio is measured side by side.
