@@ -13,9 +13,10 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
   robot free), decided by the improved DQN (shipped checkpoint) on the full matrix and with k-nearest
   pruning (k = 8, 16, 32) on the sparse route (Q of the kept pairs only, sparse matching:
   ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too. Pruning
-  rules: ``travel`` (``max_candidates_per_robot``, the picking agent's: shortest whole task time),
-  ``to_shelf`` (shortest empty drive) and ``to_shelf+task`` (also each task's k nearest robots), the last
-  two applied to the full context's mask. Quality of pruning: the utilitarian objective (sum of Q
+  rules: ``picking`` (``max_candidates_per_robot``, built by the picking agent: shortest empty drive since
+  2026-12-16), ``travel`` (the rule before: shortest whole task time), ``to_shelf`` (shortest empty
+  drive) and ``to_shelf+task`` (also each task's k nearest robots), the last three applied to the full
+  context's mask. Quality of pruning: the utilitarian objective (sum of Q
   advantages of the accepted pairs, under the full matrix's Q) and the predicted empty travel of the
   accepted pairs, against the full decision.
 * ``rware``: the pure-Python RWARE warehouse (``pip install rware``, not a dependency of this project)
@@ -279,8 +280,10 @@ def epoch_bench(
     for k in ks:
         cfg.max_candidates_per_robot = k
         build_ms, ctx = _timed(lambda: picking.build_context(rows), repeats)
-        variants.append(("travel", k, ctx, build_ms))
+        variants.append(("picking", k, ctx, build_ms))
     for k in ks:  # other rules, applied to the full context's feasibility (not built by the picking agent)
+        by_travel = _k_nearest(full.travel_s, full.feasible, k, axis=1)
+        variants.append(("travel", k, replace(full, feasible=full.feasible & by_travel), None))
         near = _k_nearest(full.to_shelf_s, full.feasible, k, axis=1)
         variants.append(("to_shelf", k, replace(full, feasible=full.feasible & near), None))
         both = near | _k_nearest(full.to_shelf_s, full.feasible, k, axis=0)
@@ -288,7 +291,7 @@ def epoch_bench(
     for rule, k, ctx, build_ms in variants:
         kept = ctx.feasible
         routes = [("sparse", ImprovedDQNPolicy.sparse_min_pairs)]
-        if rule == "travel" and k == max(ks):
+        if rule == "picking" and k == max(ks):
             routes.append(("dense", 10**12))  # the same pruned epoch without the sparse route
         for route, min_pairs in routes:
             policy.sparse_min_pairs = min_pairs

@@ -616,7 +616,10 @@ class ScenarioConfig(_Strict):
         default_factory=dict, description="Keyword arguments for the policy."
     )
     max_candidates_per_robot: int | None = Field(
-        None, gt=0, description="Offer each free robot only its nearest N open tasks; unset: all (tasks)."
+        None,
+        gt=0,
+        description="Offer each free robot only its N open tasks nearest by empty drive (to the shelf); "
+        "unset: all (tasks).",
     )
     layout: LayoutConfig = Field(
         default_factory=LayoutConfig,

@@ -63,3 +63,18 @@ def test_a_hand_made_context_without_positions_says_so() -> None:
     ctx.task_pos = None
     with pytest.raises(RuntimeError, match="task_pos"):
         ctx.open_tasks_near()
+
+
+def test_candidate_pruning_keeps_each_robots_nearest_tasks_by_empty_drive() -> None:
+    full = _contexts(RMFSModel(policy="greedy", seed=4, **SMALL), limit=3)[0]
+    k = 3
+    pruned = _contexts(RMFSModel(policy="greedy", seed=4, max_candidates_per_robot=k, **SMALL), limit=3)[0]
+    assert np.array_equal(full.task_ids, pruned.task_ids) and np.array_equal(full.robot_ids, pruned.robot_ids)
+    assert (pruned.feasible <= full.feasible).all()
+    assert (full.feasible.sum(axis=1) > k).any()
+    for i in range(full.n_robots):
+        allowed = np.sort(full.to_shelf_s[i][full.feasible[i]])
+        kept = pruned.to_shelf_s[i][pruned.feasible[i]]
+        assert len(kept) == min(k, len(allowed))
+        if len(allowed) > k:  # nothing kept is farther than the k-th nearest feasible task
+            assert kept.max() <= allowed[k - 1]

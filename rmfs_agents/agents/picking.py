@@ -258,7 +258,7 @@ class PickingAgent(Agent):
         feasible &= battery[:, None] >= e.energy_margin * (energy + reserve[None, :])
         if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
             kth = cfg.max_candidates_per_robot
-            masked = np.where(feasible, travel, np.inf)
+            masked = np.where(feasible, to_shelf, np.inf)  # nearest by empty drive (docs/benchmarks.md)
             nearest = np.argpartition(masked, kth - 1, axis=1)[:, :kth]
             keep = np.zeros_like(feasible)
             np.put_along_axis(keep, nearest, True, axis=1)
