@@ -19,9 +19,10 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
   context's mask. Quality of pruning: the utilitarian objective (sum of Q
   advantages of the accepted pairs, under the full matrix's Q) and the predicted empty travel of the
   accepted pairs, against the full decision.
-* ``rware``: the pure-Python RWARE warehouse (``pip install rware``, not a dependency of this project)
-  with the same fleet sizes at a comparable density (robots per grid cell), random actions, stepped in the
-  same process right after our run of that size, so the ratio is measured side by side.
+* ``rware``: the pure-Python RWARE warehouse (the ``bench`` extra: ``pip install -e '.[bench]'``; the
+  tests do not need it) with the same fleet sizes at a comparable density (robots per grid cell),
+  random actions, stepped in the same process right after our run of that size, so the ratio is
+  measured side by side.
 
 Figures go to docs/benchmarks.md ("Thousands of robots").
 """
@@ -55,7 +56,8 @@ SCALES = {
 TASKS_PER_ROBOT = 2
 LOW_BATTERY = {"energy.initial_min_pct": 16.0, "energy.initial_max_pct": 40.0}
 RWARE_HINT = (
-    "the RWARE comparison needs the rware package: .venv/bin/pip install rware torch==2.13.0 "
+    "the RWARE comparison needs the rware package (the bench extra): "
+    ".venv/bin/pip install -e '.[bench]' torch==2.13.0 "
     "(the torch pin keeps the CPU build; add --find-links /opt/wheels where that folder exists)"
 )
 
