@@ -488,7 +488,14 @@ _ACTOR: dict[str, Any] = {}
 
 
 def _actor_init(config: ScenarioConfig, algo: str) -> None:
-    """Worker-process set-up: one torch thread and a learner in actor mode (CPU, no replay use)."""
+    """Worker-process set-up: one torch thread and a learner in actor mode (CPU, no replay use).
+
+    A worker ignores Ctrl-C: the main process stops the pool (and says how to resume), so an interrupt
+    prints no traceback per worker.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(config.training.torch_threads)
     limit_blas_threads(config.training.torch_threads)
     training = config.training.model_copy(update={"device": "cpu"})
@@ -877,6 +884,15 @@ def train_main(argv: list[str] | None = None) -> int:
         )
         print(paragraph(text), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            paragraph(
+                "rmfs train: interrupted; the last checkpoint in the output folder is kept: run the same "
+                "command with --resume to continue from it."
+            ),
+            file=sys.stderr,
+        )
+        return 130
     last = result["last"]
     print(
         f"trained {args.algo} for {result['episodes']} episodes ({result['updates']} updates, "
