@@ -38,7 +38,12 @@ OBS_VERSION = 2
 
 
 def eq7_reward(
-    revenue: np.ndarray, energy: np.ndarray, feasible: np.ndarray, alpha: float, beta: float
+    revenue: np.ndarray,
+    energy: np.ndarray,
+    feasible: np.ndarray,
+    alpha: float,
+    beta: float,
+    gain_scale: np.ndarray | float = 1.0,
 ) -> np.ndarray:
     """Eq. 7: ``r = omega_k * alpha - (G_k / omega_k) * beta`` if accepted, free and ``B_i >= G_k``; else 0.
 
@@ -48,10 +53,12 @@ def eq7_reward(
         feasible: Pairs where the robot is free and ``B_i >= G_k``.
         alpha: Normalised gain index.
         beta: Normalised loss index.
+        gain_scale: A factor on the gain term only (order priority: see :func:`priority_eq7_reward`);
+            1 is Eq. 7 exactly.
     """
     omega = np.broadcast_to(revenue, energy.shape)
     r = (
-        omega * alpha
+        omega * gain_scale * alpha
         - np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
     )
     return np.where(feasible, r, 0.0)
@@ -126,10 +133,7 @@ def priority_eq7_reward(
     """
     if not weight:
         return eq7_reward(revenue, energy, feasible, alpha, beta)
-    omega = np.broadcast_to(revenue, energy.shape)
-    gain = omega * np.power(np.broadcast_to(priority, energy.shape), weight) * alpha
-    loss = np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
-    return np.where(feasible, gain - loss, 0.0)
+    return eq7_reward(revenue, energy, feasible, alpha, beta, gain_scale=np.power(priority, weight))
 
 
 def predicted_lateness_s(ctx: DecisionContext) -> np.ndarray:
