@@ -134,7 +134,7 @@ def registered_policies() -> list[str]:
     ``package.module:ClassName`` policies are not listed (they have no name until they are used).
     """
     _load_builtin()
-    return sorted(set(_REGISTRY) | set(_entry_points()))
+    return sorted(set(_REGISTRY) | set(LEARNING_POLICIES) | set(_entry_points()))
 
 
 def _entry_points() -> dict[str, Any]:
@@ -151,7 +151,8 @@ def _entry_points() -> dict[str, Any]:
         for ep in entry_points(group=ENTRY_POINT_GROUP):
             found.setdefault(ep.name, ep)  # the first on sys.path wins, as for imports
         _EP_CACHE = (key, found)
-    return {name: ep for name, ep in _EP_CACHE[1].items() if name not in _REGISTRY}
+    builtin = set(_REGISTRY) | set(LEARNING_POLICIES)
+    return {name: ep for name, ep in _EP_CACHE[1].items() if name not in builtin}
 
 
 def _check_policy_class(obj: Any, what: str) -> type:
@@ -220,7 +221,7 @@ def _factory(name: str) -> Callable[..., Policy]:
         ValueError: ``name`` is unknown (the message lists the known names) or its plugin cannot be
             loaded (the message names the entry point or the module).
     """
-    _load_builtin()
+    _load_builtin(learning=name in LEARNING_POLICIES)
     if isinstance(name, str):
         if name in _REGISTRY:
             return _REGISTRY[name]
@@ -351,20 +352,17 @@ _LEARNING_SUMMARIES = {
 }
 
 
-def _load_builtin() -> None:
+def _load_builtin(learning: bool = False) -> None:
     """Import the modules that register the built-in policies (lazy, to keep torch off the import path).
 
-    Without torch, :data:`LEARNING_POLICIES` get stand-ins that raise :class:`PolicyUnavailable`.
+    The learning policies' module (it imports torch, seconds of start-up) is imported only when
+    ``learning`` is set, i.e. when a learning policy is looked up by name; their names are listed
+    without it. Without torch, :data:`LEARNING_POLICIES` get stand-ins that raise :class:`PolicyUnavailable`.
     """
     import importlib
 
-    for mod in (
-        "policies.heuristics",
-        "policies.queue_aware",
-        "policies.market",
-        "policies.ssi",
-        _LEARNING_MODULE,
-    ):
+    mods = ("policies.heuristics", "policies.queue_aware", "policies.market", "policies.ssi")
+    for mod in (*mods, _LEARNING_MODULE) if learning else mods:
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:  # a module not written yet must not break the others

@@ -136,7 +136,6 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
             )
             time.sleep(0.2)
         frames = page.evaluate("() => window.__frames")
-        fps = frames / (time.monotonic() - t0)
         page.get_by_role("button", name="❚❚").click()
         page.get_by_role("button", name="Step").and_(page.locator(":not([disabled])")).wait_for(
             timeout=15_000
@@ -144,7 +143,8 @@ def test_app_steps_plays_and_draws(tmp_path: Path) -> None:
         time.sleep(0.5)
         played = _steps(page)
         assert played >= 30 > s0
-        assert fps >= 3.0, f"only {fps:.1f} frames/s while playing"
+        # the image is replaced during Play, not once at the end (frames/s is a benchmark: docs/benchmarks.md)
+        assert frames >= 5, f"only {frames} grid frames in {played - s0} played steps"
         shot = page.screenshot(full_page=True)
         _wait_grid_matches(page, played)
 
