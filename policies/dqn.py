@@ -82,7 +82,7 @@ from policies.networks import QNetwork, hard_update
 from policies.pruned import sparse_decision, sparse_pairs
 from policies.queue_aware import QueueAwarePolicy
 from policies.replay import PrioritizedReplayBuffer, UniformReplayBuffer
-from policies.selection import independent_argmax, utilitarian_assignment
+from policies.selection import independent_argmax, utilitarian_assignment, work_conserving_scores
 from rmfs_agents.config import ConfigError, TrainingConfig
 from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
 from rmfs_agents.fleet import ScenarioView
@@ -386,11 +386,16 @@ class DQNLearner(BasePolicy):
         greedy = not (explore or self.learning)
         sparse = sparse_pairs(ctx, self.sparse_min_pairs, self.sparse_max_share) if greedy else None
         obs = None  # the sparse route (greedy, large pruned epoch) needs no dense observations
+        wc = self.training.work_conserving
         if sparse is not None:
-            q_refuse, q_accept, adv, accepts = sparse_decision(self._q_values, ctx, *sparse, self.utilitarian)
+            q_refuse, q_accept, adv, accepts = sparse_decision(
+                self._q_values, ctx, *sparse, self.utilitarian, work_conserving=wc
+            )
+            sel = q_accept if wc else adv
         else:
             obs, q_refuse, q_accept = self.q_matrices(ctx)
             adv = (q_accept - q_refuse).astype(np.float64)
+            sel = q_accept.astype(np.float64) if wc else adv  # what the selection ranks pairs by
         feas = ctx.feasible
         explored = np.zeros(ctx.n_robots, dtype=bool)
         if explore:
@@ -401,22 +406,28 @@ class DQNLearner(BasePolicy):
             accepts = _DEMONSTRATOR.decide(ctx).accepts
             explored[:] = False
         elif self.utilitarian:
-            noisy = adv
+            noisy = sel
             if explored.any():  # exploration stays feasible: perturb A, still solve Eq. 12
-                scale = float(np.abs(adv[feas]).max(initial=0.0)) + 1e-6
-                noisy = adv.copy()
+                scale = float(np.abs(sel[feas]).max(initial=0.0)) + 1e-6
+                noisy = sel.copy()
                 noisy[explored] = self.rng.uniform(-scale, scale, size=(int(explored.sum()), ctx.n_tasks))
-            accepts = utilitarian_assignment(noisy, feas)
+            accepts = utilitarian_assignment(work_conserving_scores(noisy, feas) if wc else noisy, feas)
         else:
-            accepts = [p for p in independent_argmax(q_accept, q_refuse, feas) if not explored[p[0]]]
-            for i in np.flatnonzero(explored):  # uniform over {refuse, each feasible task}
+            if wc:  # each robot its best feasible task
+                accepts = independent_argmax(work_conserving_scores(sel, feas), np.zeros(sel.shape), feas)
+            else:
+                accepts = independent_argmax(q_accept, q_refuse, feas)
+            accepts = [p for p in accepts if not explored[p[0]]]
+            for i in np.flatnonzero(explored):  # uniform over {refuse (unless work-conserving), each task}
                 options = np.flatnonzero(feas[i])
-                choice = int(self.rng.integers(len(options) + 1))
+                if wc and len(options) == 0:
+                    continue
+                choice = int(self.rng.integers(len(options) + (0 if wc else 1)))
                 if choice < len(options):
                     accepts.append((int(i), int(options[choice])))
             accepts.sort()
-        forced = self._idle_guard(ctx, adv, accepts)
-        self._cache = None if obs is None else (ctx, obs, adv)
+        forced = self._idle_guard(ctx, sel, accepts)
+        self._cache = None if obs is None else (ctx, obs, sel)
         return Decision(
             accepts=accepts,
             scores=adv,
@@ -437,7 +448,10 @@ class DQNLearner(BasePolicy):
         return self.act(ctx, explore=self.learning)
 
     def _idle_guard(self, ctx: DecisionContext, adv: np.ndarray, accepts: list[tuple[int, int]]) -> list[int]:
-        """Make robots that refused for ``idle_patience`` epochs accept their best untaken task (in place)."""
+        """Make robots that refused for ``idle_patience`` epochs accept their best untaken task (in place).
+
+        ``adv`` is what the selection ranks pairs by (the advantage, or ``Q(accept)`` if work-conserving).
+        """
         if self.idle_patience <= 0:
             return []
         chosen_rows = {i for i, _ in accepts}
@@ -468,10 +482,11 @@ class DQNLearner(BasePolicy):
         """Close the pending transitions of the epoch's robots, open new ones, and train."""
         ctx = record.context
         if self._cache is not None and self._cache[0] is ctx:
-            _, obs, adv = self._cache
+            _, obs, adv = self._cache  # what the selection ranked pairs by
         else:
             obs, q_refuse, q_accept = self.q_matrices(ctx)
-            adv = (q_accept - q_refuse).astype(np.float64)
+            adv = q_accept if self.training.work_conserving else q_accept - q_refuse
+            adv = adv.astype(np.float64)
         self._cache = None
         chosen = {}
         for i, k in record.decision.accepts:  # the robot's own choice (first accept of its row)
@@ -485,7 +500,7 @@ class DQNLearner(BasePolicy):
                 continue  # no choice this epoch: the robot keeps waiting for its s'
             rid = int(ctx.robot_ids[i])
             nxt = cand
-            if len(cand) > k_max:  # s' = the max_next candidates with the largest advantage
+            if len(cand) > k_max:  # s' = the max_next candidates the selection values most
                 nxt = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
             if rid in self._pending:
                 batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, nxt], False))
@@ -674,7 +689,9 @@ class DQNLearner(BasePolicy):
         factor = (~b.done & b.next_mask.any(axis=1)).astype(np.float32)
         factor *= b.discount
         with torch.no_grad():
-            q_next = self.target(tensor(b.next_obs)).amax(dim=-1) + offset
+            q_next = self.target(tensor(b.next_obs))
+            # work-conserving: the robot will accept one of its next candidates, so Q(accept) values it
+            q_next = (q_next[..., 1] if t.work_conserving else q_next.amax(dim=-1)) + offset
             best = q_next.amax(dim=-1)  # max over s' candidates ~ a*(s'), see module docstring
             y = tensor(b.reward).addcmul_(tensor(factor), best)  # line 18, sign fixed
         q = self.online(tensor(b.obs)).gather(1, tensor(b.action)[:, None]).squeeze(1)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.sparse import csr_array
 
-from policies.selection import independent_argmax, sparse_utilitarian_assignment
+from policies.selection import independent_argmax, sparse_utilitarian_assignment, work_conserving_scores
 from rmfs_agents.decision import DecisionContext
 from rmfs_agents.mdp import OBS_FEATURES
 
@@ -95,6 +95,7 @@ def sparse_decision(
     rows: np.ndarray,
     cols: np.ndarray,
     utilitarian: bool,
+    work_conserving: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int]]]:
     """Q of the feasible pairs as one flat batch, and the greedy joint action.
 
@@ -104,6 +105,8 @@ def sparse_decision(
         rows: Robot index of each feasible pair.
         cols: Task index of each feasible pair.
         utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
+        work_conserving: Select on :func:`~policies.selection.work_conserving_scores` of ``Q(accept)``
+            instead of the advantage (``training.work_conserving``).
 
     Returns:
         ``Q(refuse)``, ``Q(accept)`` (float32) and the advantage (float64) as sparse ``(R, T)`` arrays
@@ -119,8 +122,11 @@ def sparse_decision(
         return csr_array((values, (rows, cols)), shape=shape)
 
     q_refuse, q_accept, adv = sparse(q[:, 0]), sparse(q[:, 1]), sparse(pair_adv)
+    pair_sel = work_conserving_scores(q[:, 1]) if work_conserving else pair_adv
     if utilitarian:
-        accepts = sparse_utilitarian_assignment(rows, cols, pair_adv)
+        accepts = sparse_utilitarian_assignment(rows, cols, pair_sel)
+    elif work_conserving:
+        accepts = independent_argmax(sparse(pair_sel).toarray(), np.zeros(shape), ctx.feasible)
     else:
         accepts = independent_argmax(q_accept.toarray(), q_refuse.toarray(), ctx.feasible)
     return q_refuse, q_accept, adv, accepts

@@ -9,7 +9,10 @@ For every free robot ``i`` and open task ``k`` the shared Q-network gives ``Q(s_
 * :func:`sparse_utilitarian_assignment` is the same selection on a list of candidate pairs (a pruned epoch:
   each robot offered its k nearest tasks), solved as a sparse bipartite matching without the dense matrix;
 * :func:`independent_argmax` is the original DQN's choice, where each robot decides on its own (Eq. 8) and
-  two robots can accept the same task - the "inconsistent information" problem of section 4.1.
+  two robots can accept the same task - the "inconsistent information" problem of section 4.1;
+* :func:`work_conserving_scores` turns ``Q(accept)`` into scores under which either selection is
+  *work-conserving* (beyond the paper, ``training.work_conserving``): a robot with a feasible task it can
+  get never refuses, and ``Q(accept)`` only ranks the tasks.
 """
 
 from __future__ import annotations
@@ -19,7 +22,13 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-__all__ = ["independent_argmax", "joint_value", "sparse_utilitarian_assignment", "utilitarian_assignment"]
+__all__ = [
+    "independent_argmax",
+    "joint_value",
+    "sparse_utilitarian_assignment",
+    "utilitarian_assignment",
+    "work_conserving_scores",
+]
 
 
 def _feasibility(shape: tuple[int, ...], feasible: np.ndarray | None) -> np.ndarray:
@@ -29,6 +38,41 @@ def _feasibility(shape: tuple[int, ...], feasible: np.ndarray | None) -> np.ndar
     if feasible.shape != shape:
         raise ValueError(f"selection: feasible has shape {feasible.shape}, expected {shape}")
     return feasible
+
+
+def work_conserving_scores(values: np.ndarray, feasible: np.ndarray | None = None) -> np.ndarray:
+    """Scores of the feasible pairs that make a matching on them work-conserving, ranked by ``values``.
+
+    Every feasible pair gets ``values - min + 1 + M`` with ``M = span * m`` (``span = max - min + 1``, ``m``
+    at least the size of the largest matching): positive, so no feasible pair is refused for its own sake,
+    and a matching with one pair more always outscores one with fewer, so the maximum-weight matching is a
+    maximum-cardinality one, and among those the one with the largest sum of ``values``. Fed to
+    :func:`independent_argmax` (with zero ``Q(refuse)``) each robot takes its best feasible task.
+
+    Args:
+        values: ``Q(accept)`` per pair: a ``[n_robots, n_tasks]`` matrix, or the 1-D values of candidate
+            pairs (then ``m`` is their number).
+        feasible: Bool mask of the same shape; None means all feasible. Infeasible pairs score 0.
+
+    Returns:
+        The scores, float64, same shape as ``values``.
+
+    Raises:
+        ValueError: The shapes disagree, or a feasible value is not finite.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    feasible = _feasibility(values.shape, feasible)
+    out = np.zeros(values.shape)
+    v = values[feasible]
+    if v.size == 0:
+        return out
+    if not np.all(np.isfinite(v)):
+        raise ValueError("selection: Q(accept) of feasible pairs must be finite")
+    m = min(values.shape) if values.ndim == 2 else v.size
+    lo = float(v.min())
+    span = float(v.max()) - lo + 1.0
+    out[feasible] = v - lo + 1.0 + span * m
+    return out
 
 
 def utilitarian_assignment(

@@ -549,6 +549,12 @@ class TrainingConfig(_Strict):
         description="Beyond the paper: the first episodes act like queue_aware (demonstrations the learner "
         "learns from, off-policy); 0 is the paper's protocol (episodes).",
     )
+    work_conserving: bool = Field(
+        False,
+        description="Beyond the paper: a robot with a feasible task it can get never refuses; the selection "
+        "(utilitarian matching or per-robot argmax) ranks tasks by Q(accept) alone and the target bootstraps "
+        "from Q(accept) of the next state's candidates. False is the paper's accept/refuse choice.",
+    )
     updates_per_step: int = Field(
         1,
         gt=0,

@@ -255,3 +255,45 @@ def test_checkpoint_trained_on_a_gpu_acts_on_a_cpu_only_machine(tmp_path, monkey
     assert policy.decide(ctx).accepts == agent.act(ctx).accepts
     with pytest.raises(ValueError, match="training.device = 'cuda': torch sees no CUDA GPU"):
         ImprovedDQNPolicy(learning=True, training={**FAST, "device": "cuda"})
+
+
+@pytest.mark.parametrize("policy_cls", [ImprovedDQNPolicy, DQNPolicy])
+def test_work_conserving_learner_never_refuses_a_task_it_can_get(policy_cls):
+    agent = policy_cls(learning=True, training={**FAST, "work_conserving": True}, seed=0)
+    rng = np.random.default_rng(11)
+    for epoch in range(120):
+        ctx = bandit_context(rng, n_r=int(rng.integers(1, 5)), n_t=int(rng.integers(1, 6)))
+        decision = agent.act(ctx, explore=epoch % 2 == 0)  # exploring and greedy epochs alike
+        rows = {i for i, _ in decision.accepts}
+        assert all(ctx.feasible[p] for p in decision.accepts)
+        if policy_cls is DQNPolicy:  # every robot with a feasible task accepts one
+            assert rows == set(np.flatnonzero(ctx.feasible.any(axis=1)).tolist())
+        else:  # a largest conflict-free matching of the feasible pairs
+            r, c = linear_sum_assignment(ctx.feasible.astype(float), maximize=True)
+            assert len(decision.accepts) == int(ctx.feasible[r, c].sum())
+            assert len({k for _, k in decision.accepts}) == len(decision.accepts)
+        agent.observe(execute(ctx, decision))
+        agent.end_episode()
+    assert agent.updates > 0
+
+
+def test_work_conserving_target_bootstraps_from_q_accept_only():
+    """A huge Q(refuse) in the next state moves the paper's target, not the work-conserving one."""
+    losses = {}
+    for wc in (False, True):
+        agent = ImprovedDQNPolicy(
+            learning=True,
+            training={**FAST, "work_conserving": wc, "learning_starts": 10_000, "batch_size": 8},
+            seed=0,
+        )
+        rng = np.random.default_rng(12)
+        for _ in range(30):  # two-epoch episodes: every transition has a next state
+            for _ in range(2):
+                ctx = bandit_context(rng)
+                agent.observe(execute(ctx, agent.decide(ctx)))
+            agent.end_episode()
+        with torch.no_grad():
+            last = agent.target.net[-1]
+            last.bias[0] += 1e4  # Q_target(s', refuse) = +10,000
+        losses[wc] = agent.update()
+    assert losses[False] > 1e6 and losses[True] < 1e3, losses

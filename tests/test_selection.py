@@ -8,7 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from policies.selection import independent_argmax, joint_value, utilitarian_assignment
+from policies.selection import (
+    independent_argmax,
+    joint_value,
+    sparse_utilitarian_assignment,
+    utilitarian_assignment,
+    work_conserving_scores,
+)
 
 
 def brute_force_value(advantage: np.ndarray, feasible: np.ndarray) -> float:
@@ -139,3 +145,48 @@ def test_joint_value():
     advantage = np.array([[1.0, 2.0], [3.0, 4.0]])
     assert joint_value(advantage, []) == 0.0
     assert joint_value(advantage, [(0, 1), (1, 0)]) == 5.0
+
+
+def brute_force_work_conserving(values: np.ndarray, feasible: np.ndarray) -> tuple[int, float]:
+    """(largest matching size, best sum of values among matchings of that size), by enumeration."""
+    n_rows, n_cols = values.shape
+
+    def best(row: int, used: frozenset[int]) -> tuple[int, float]:
+        if row == n_rows:
+            return 0, 0.0
+        out = best(row + 1, used)
+        for col in range(n_cols):
+            if col not in used and feasible[row, col]:
+                size, value = best(row + 1, used | {col})
+                out = max(out, (size + 1, value + values[row, col]))
+        return out
+
+    return best(0, frozenset())
+
+
+def test_work_conserving_scores_give_the_largest_matching_then_the_best_q():
+    rng = np.random.default_rng(7)
+    for trial in range(500):
+        shape = (int(rng.integers(1, 5)), int(rng.integers(1, 6)))
+        q = rng.normal(size=shape) * (100 if trial % 2 else 0.01) - 3.0  # all negative Q(accept) too
+        feasible = rng.random(shape) < rng.uniform(0.3, 1.0)
+        scores = work_conserving_scores(q, feasible)
+        assert np.all(scores[feasible] > 0) and np.all(scores[~feasible] == 0)
+        pairs = utilitarian_assignment(scores, feasible)
+        assert_valid(pairs, scores, feasible)
+        size, value = brute_force_work_conserving(q, feasible)
+        assert len(pairs) == size  # nobody refuses a task it could get
+        assert sum(q[p] for p in pairs) == pytest.approx(value, abs=1e-6)
+        # the sparse solver on the candidate pairs' scores makes the same choice's value
+        rows, cols = np.nonzero(feasible)
+        sparse = sparse_utilitarian_assignment(rows, cols, work_conserving_scores(q[rows, cols]))
+        assert len(sparse) == size and sum(q[p] for p in sparse) == pytest.approx(value, abs=1e-6)
+
+
+def test_work_conserving_argmax_takes_each_robots_best_task():
+    q = np.array([[-5.0, -1.0, -3.0], [-2.0, -9.0, -4.0], [-1.0, -1.0, -1.0]])
+    feasible = np.array([[True, False, True], [True, True, True], [False, False, False]])
+    pairs = independent_argmax(work_conserving_scores(q, feasible), np.zeros(q.shape), feasible)
+    assert pairs == [(0, 2), (1, 0)]  # robot 0 cannot take task 1; robot 2 has nothing feasible
+    with pytest.raises(ValueError, match="finite"):
+        work_conserving_scores(np.array([[np.nan]]), np.array([[True]]))
