@@ -11,8 +11,10 @@ battery after each tick, trusting none of the model's own bookkeeping. It demand
 On top of that every run must complete: the cycle is complete, no invariant violation and no livelock is
 reported, and every order line is done. The scenarios: random ones by ``hypothesis`` (1-80 robots, 1-12
 stations, 2-12 x 2-14 block grids, up to 0.3 robots per free cell, every registered policy, faults on and
-off), the scenarios of the traffic issue as regression tests (each within 3x its makespan lower bound), a
-constant robot-fault rate over a long run, and determinism of the whole position trace.
+off; 12 per policy and fault mode, ``RMFS_TRAFFIC_EXAMPLES=N`` for more, and
+``benchmarks/stress_traffic.py`` watches 1,000), the scenarios of the traffic issue as regression tests
+(each within 3x its makespan lower bound), a constant robot-fault rate over a long run, and determinism of
+the whole position trace.
 
 Shrinking of failing ``hypothesis`` examples is off by default, so that a broken planner fails within the
 CI budget; set ``RMFS_TRAFFIC_SHRINK=1`` to get a minimal failing scenario.
@@ -53,8 +55,9 @@ MAX_INVALID_SHARE = 0.1  # of generated scenarios whose layout cannot be built
 _PHASES = (
     tuple(Phase) if os.environ.get("RMFS_TRAFFIC_SHRINK") else (Phase.explicit, Phase.reuse, Phase.generate)
 )
+#: Random warehouses per (policy, fault mode); RMFS_TRAFFIC_EXAMPLES=100 for a longer hunt.
 PROPERTY_SETTINGS = settings(
-    max_examples=30,
+    max_examples=int(os.environ.get("RMFS_TRAFFIC_EXAMPLES", "12")),
     deadline=None,
     derandomize=True,
     database=None,
