@@ -700,8 +700,10 @@ class DQNLearner(BasePolicy):
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
-        self.online.mark_stale()
-        self.buffer.update_priorities(b.indices, td.detach().cpu().numpy())  # Eq. 13-14
+        if dev.type != "cpu":  # on the CPU the numpy weights are views of the parameters
+            self.online.mark_stale()
+        if self.prioritized:
+            self.buffer.update_priorities(b.indices, td.detach().cpu().numpy())  # Eq. 13-14
         self.updates += 1
         if self.updates % t.target_update == 0:
             hard_update(self.target, self.online)

@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 
-_SCAN_NODES = 4096  # tree levels up to this size are searched with one prefix sum (see SumTree.find)
+_SCAN_NODES = 16_384  # tree levels up to this size are searched with one prefix sum (see SumTree.find)
 
 
 def _default_arity(capacity: int) -> int:
@@ -65,7 +65,8 @@ class SumTree:
     ``arity*j ... arity*j + arity - 1`` on level ``l + 1``, and the last level holds the leaves (the
     priorities themselves) from :attr:`leaf_offset` on. Leaves past ``capacity`` stay 0.
     Search and update cost O(arity * log_arity N) per item; a batched search scans the top of the tree
-    (a level of at most 4096 nodes) with one prefix sum, then descends the levels below.
+    (a level of at most 16,384 nodes: all of the paper's 10,000 leaves) with one prefix sum, then descends the
+    levels below.
 
     Args:
         capacity: Number of leaves (at least 1).
