@@ -43,6 +43,12 @@ is copied every ``target_update`` gradient steps.
 episodes the learner acts like ``queue_aware`` (:mod:`policies.queue_aware`) and learns from those
 demonstrations off-policy, as from its own actions (``Decision.info["demonstrated"]``).
 
+**Work-conserving selection** (beyond the paper, ``training.work_conserving``, ``docs/learning.md``): a
+robot never refuses a feasible task it can get; both selections rank pairs by ``Q(accept)`` through
+:func:`~policies.selection.work_conserving_scores`, and the target bootstraps from ``Q(accept)`` of the
+next candidates. It removes the one-second refusal self-loop along which the time objective's learners
+drift to refusing.
+
 **Idle guard.** Eq. 7 pays nothing for finishing the cycle, so a converged greedy policy refuses a task
 with negative reward forever and the cycle never completes. A robot that refused all its feasible tasks for
 ``idle_patience`` consecutive epochs therefore accepts its best untaken task (recorded in

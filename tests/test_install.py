@@ -168,3 +168,23 @@ def test_rmfs_run_default_without_torch_exits_2_with_the_install_command(no_torc
     assert RUN_DEFAULT_POLICY in err and "default" in err
     assert f"pip install -e '.[learn]' --extra-index-url {CPU_INDEX}" in err
     assert f"--policy {NO_TORCH_POLICY}" in err
+
+
+def test_a_run_without_a_learning_policy_does_not_import_torch():
+    """torch costs seconds of start-up: only a learning policy looked up by name imports it."""
+    code = (
+        "import sys\n"
+        "from rmfs_agents.model import RMFSModel\n"
+        "from policies.base import registered_policies, policy_summary\n"
+        "m = RMFSModel(policy='queue_aware', n_tasks=5)\n"
+        "m.run()\n"
+        "assert m.summary()['complete'], m.summary()\n"
+        "assert {'dqn', 'improved_dqn'} <= set(registered_policies())\n"
+        "print('before', 'torch' in sys.modules)\n"
+        "policy_summary('improved_dqn')\n"
+        "print('after', 'torch' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, check=True
+    ).stdout
+    assert "before False" in out and "after True" in out, out
