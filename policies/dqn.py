@@ -139,7 +139,9 @@ MAX_HIDDEN_WIDTH = 4096
 MAX_REPLAY_BYTES = 4 * 2**30
 
 
-def replay_bytes(replay_size: int, obs_dim: int, max_next: int, prioritized: bool) -> int:
+def replay_bytes(
+    replay_size: int, obs_dim: int, max_next: int, prioritized: bool, known: bool = False
+) -> int:
     """Bytes the preallocated replay buffer takes: observations, next candidates, masks, the sum tree.
 
     Args:
@@ -147,8 +149,10 @@ def replay_bytes(replay_size: int, obs_dim: int, max_next: int, prioritized: boo
         obs_dim: Observation length.
         max_next: Next-state candidates per transition (``training.max_next``).
         prioritized: Whether a sum tree of priorities comes with it.
+        known: Whether it stores the next candidates' known ``Q(accept)`` (``training.q_residual``).
     """
     per = 4 * obs_dim * (1 + max_next) + max_next + 8 + 4 + 1  # obs, next_obs, mask, action, reward, done
+    per += 4 + 4 * max_next * known  # discount, next_known
     tree = 8 * 2 * replay_size if prioritized else 0  # leaves plus inner levels (arity >= 8: < 2x)
     return int(replay_size) * per + tree
 
@@ -178,7 +182,7 @@ def check_sizes(training: TrainingConfig, obs_dim: int, prioritized: bool) -> No
             f"training.hidden = {hidden}: layer width {wide[0]} exceeds MAX_HIDDEN_WIDTH = "
             f"{MAX_HIDDEN_WIDTH} units"
         )
-    need = replay_bytes(training.replay_size, obs_dim, training.max_next, prioritized)
+    need = replay_bytes(training.replay_size, obs_dim, training.max_next, prioritized, training.q_residual)
     if need > MAX_REPLAY_BYTES:
         raise ConfigError(
             f"training.replay_size = {training.replay_size} with training.max_next = {training.max_next}: "
@@ -360,10 +364,23 @@ class DQNLearner(BasePolicy):
         return min(t.greedy_prob_end, t.greedy_prob_start + t.greedy_prob_increment * self.steps)
 
     def q_matrices(self, ctx: DecisionContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Observations ``(R, T, D)`` and ``Q(refuse)``, ``Q(accept)`` ``(R, T)`` in one forward pass."""
+        """Observations ``(R, T, D)`` and ``Q(refuse)``, ``Q(accept)`` ``(R, T)`` in one forward pass.
+
+        With ``training.q_residual`` ``Q(accept)`` includes its known part (:meth:`known_q`).
+        """
         obs = observation(ctx)
         q = self._q_values(obs.reshape(-1, self.obs_dim)).reshape(ctx.n_robots, ctx.n_tasks, 2)
+        if self.training.q_residual:
+            return obs, q[..., 0], q[..., 1] + self.known_q(ctx)
         return obs, q[..., 0], q[..., 1]
+
+    def known_q(self, ctx: DecisionContext) -> np.ndarray:
+        """The known part of ``Q(accept)`` (``training.q_residual``): the accept's reward, ``(R, T)`` float32.
+
+        Under the time objective an accept earns ``-cost / tau_s`` at once (:func:`priority_time_cost_s`);
+        the network adds the discounted value of what follows.
+        """
+        return (-priority_time_cost_s(ctx, self.priority_weight) / self.tau_s).astype(np.float32)
 
     def _q_values(self, flat: np.ndarray) -> np.ndarray:
         """Q (refuse, accept) of a flat ``(P, D)`` batch of observations, shape (P, 2)."""
@@ -394,8 +411,9 @@ class DQNLearner(BasePolicy):
         obs = None  # the sparse route (greedy, large pruned epoch) needs no dense observations
         wc = self.training.work_conserving
         if sparse is not None:
+            known = self.known_q(ctx)[sparse] if self.training.q_residual else None
             q_refuse, q_accept, adv, accepts = sparse_decision(
-                self._q_values, ctx, *sparse, self.utilitarian, work_conserving=wc
+                self._q_values, ctx, *sparse, self.utilitarian, work_conserving=wc, accept_known=known
             )
             sel = q_accept if wc else adv
         else:
@@ -499,7 +517,8 @@ class DQNLearner(BasePolicy):
             chosen.setdefault(int(i), int(k))
         k_max = self.training.max_next
         cost = priority_time_cost_s(ctx, self.priority_weight) if self.objective == "time" else None
-        batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]] = []
+        known = (-cost / self.tau_s).astype(np.float32) if self.training.q_residual else None
+        batch: list[tuple[Any, ...]] = []
         for i in range(ctx.n_robots):
             cand = np.flatnonzero(ctx.feasible[i])
             if len(cand) == 0:
@@ -508,12 +527,13 @@ class DQNLearner(BasePolicy):
             nxt = cand
             if len(cand) > k_max:  # s' = the max_next candidates the selection values most
                 nxt = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
+            nxt_known = None if known is None else known[i, nxt]
             if rid in self._pending:
-                batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, nxt], False))
+                batch.append(self._close(self._pending.pop(rid), ctx.time_s, obs[i, nxt], False, nxt_known))
             if i in chosen:
                 k, action = chosen[i], 1
                 for p in self._refusals.pop(rid, ()):  # the chain of refusals ends in this accept's state
-                    batch.append(self._close(p, ctx.time_s, obs[i, nxt], False))
+                    batch.append(self._close(p, ctx.time_s, obs[i, nxt], False, nxt_known))
             else:  # refused everything: the refused pair it valued most
                 k, action = int(cand[np.argmax(adv[i, cand])]), 0
             if self.objective == "time":  # an accept pays for the time it costs; a refusal at close
@@ -613,7 +633,7 @@ class DQNLearner(BasePolicy):
                     "a mapping"
                 )
             theirs = scenario.config.reward.model_dump()
-            for key in _REWARD_KEYS:
+            for key in (*_REWARD_KEYS, "tau_s") if self.training.q_residual else _REWARD_KEYS:
                 if key in mine and (isinstance(mine[key], bool) or not isinstance(mine[key], int | float)):
                     raise CheckpointError(
                         f"{self.name}: checkpoint {self.checkpoint_path!r}: scenario.reward.{key} = "
@@ -632,10 +652,20 @@ class DQNLearner(BasePolicy):
         self.objective, self.tau_s = reward.objective, float(reward.tau_s)
         self.refusal_until = reward.refusal_until
         self.priority_weight = float(reward.priority_weight)
+        if self.training.q_residual and self.objective != "time":
+            raise ConfigError(
+                f"training.q_residual = true needs reward.objective = 'time' (the known part of Q(accept) is "
+                f"the time cost), got reward.objective = {self.objective!r}"
+            )
 
     def _close(
-        self, pending: tuple[np.ndarray, int, float, float], now_s: float, next_obs: np.ndarray, done: bool
-    ) -> tuple[np.ndarray, int, float, np.ndarray, bool, float]:
+        self,
+        pending: tuple[np.ndarray, int, float, float],
+        now_s: float,
+        next_obs: np.ndarray,
+        done: bool,
+        next_known: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, int, float, np.ndarray, bool, float, np.ndarray | None]:
         """A pending ``(s, a, r, t0)`` closed at ``now_s``: the transition with its reward and discount.
 
         Under the time objective a refusal pays ``-dt / tau`` for the ``dt`` seconds it waited and the
@@ -645,24 +675,27 @@ class DQNLearner(BasePolicy):
         obs, action, reward, t0 = pending
         gamma = self.training.gamma
         if self.objective != "time":
-            return obs, action, reward, next_obs, done, gamma
+            return obs, action, reward, next_obs, done, gamma, next_known
         dt = max(0.0, now_s - t0)
         if action == 0:
             reward = -dt / self.tau_s
-        return obs, action, reward, next_obs, done, float(semi_mdp_discount(gamma, dt, self.tau_s))
+        discount = float(semi_mdp_discount(gamma, dt, self.tau_s))
+        return obs, action, reward, next_obs, done, discount, next_known
 
-    def _pack(
-        self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]
-    ) -> tuple[np.ndarray, ...] | None:
+    def _pack(self, batch: list[tuple[Any, ...]]) -> tuple[np.ndarray, ...] | None:
         """Transitions as the replay buffer's ``add`` arrays (``None`` for none)."""
         if not batch:
             return None
         k_max, n = self.training.max_next, len(batch)
         next_obs = np.zeros((n, k_max, self.obs_dim), dtype=np.float32)
         next_mask = np.zeros((n, k_max), dtype=bool)
-        for j, (_, _, _, nxt, _, _) in enumerate(batch):
+        next_known = np.zeros((n, k_max), dtype=np.float32) if self.training.q_residual else None
+        for j, (_, _, _, nxt, _, _, nxt_known) in enumerate(batch):
             next_obs[j, : len(nxt)] = nxt
             next_mask[j, : len(nxt)] = True
+            if next_known is not None and nxt_known is not None:
+                next_known[j, : len(nxt)] = nxt_known
+        extra = () if next_known is None else (next_known,)
         return (
             np.stack([b[0] for b in batch]).astype(np.float32, copy=False),
             np.array([b[1] for b in batch]),
@@ -671,9 +704,10 @@ class DQNLearner(BasePolicy):
             next_mask,
             np.array([b[4] for b in batch]),
             np.array([b[5] for b in batch]),
+            *extra,
         )
 
-    def _store(self, batch: list[tuple[np.ndarray, int, float, np.ndarray, bool, float]]) -> None:
+    def _store(self, batch: list[tuple[Any, ...]]) -> None:
         arrays = self._pack(batch)
         if arrays is not None:
             self.buffer.add(*arrays)
@@ -694,13 +728,19 @@ class DQNLearner(BasePolicy):
         offset = tensor(np.where(b.next_mask, np.float32(0), np.float32(-1e9)))
         factor = (~b.done & b.next_mask.any(axis=1)).astype(np.float32)
         factor *= b.discount
+        # an accept's known part is its reward (the time cost, exactly as paid); read before y reuses b.reward
+        known_s = np.where(b.action == 1, b.reward, np.float32(0)) if t.q_residual else None
         with torch.no_grad():
             q_next = self.target(tensor(b.next_obs))
+            if t.q_residual:  # Q(accept) of each next candidate = its known part + the network's
+                q_next[..., 1] += tensor(b.next_known)
             # work-conserving: the robot will accept one of its next candidates, so Q(accept) values it
             q_next = (q_next[..., 1] if t.work_conserving else q_next.amax(dim=-1)) + offset
             best = q_next.amax(dim=-1)  # max over s' candidates ~ a*(s'), see module docstring
             y = tensor(b.reward).addcmul_(tensor(factor), best)  # line 18, sign fixed
         q = self.online(tensor(b.obs)).gather(1, tensor(b.action)[:, None]).squeeze(1)
+        if known_s is not None:
+            q = q + tensor(known_s)
         td = y - q  # Eq. 13 delta
         loss = (tensor(b.weights) * td.pow(2)).mean()
         self.optimizer.zero_grad(set_to_none=True)
@@ -731,8 +771,11 @@ class DQNLearner(BasePolicy):
                 beta0=t.per_beta0,
                 eps=t.per_eps,
                 rng=self.rng,
+                known=t.q_residual,
             )
-        return UniformReplayBuffer(t.replay_size, self.obs_dim, max_next=t.max_next, rng=self.rng)
+        return UniformReplayBuffer(
+            t.replay_size, self.obs_dim, max_next=t.max_next, rng=self.rng, known=t.q_residual
+        )
 
     # ------------------------------------------------------------------------------ checkpoints
     def state_dict(self, include_replay: bool = True) -> dict[str, Any]:

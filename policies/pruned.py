@@ -96,6 +96,7 @@ def sparse_decision(
     cols: np.ndarray,
     utilitarian: bool,
     work_conserving: bool = False,
+    accept_known: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int]]]:
     """Q of the feasible pairs as one flat batch, and the greedy joint action.
 
@@ -107,6 +108,8 @@ def sparse_decision(
         utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
         work_conserving: Select on :func:`~policies.selection.work_conserving_scores` of ``Q(accept)``
             instead of the advantage (``training.work_conserving``).
+        accept_known: The known part of each pair's ``Q(accept)`` (``training.q_residual``), added to the
+            network's; None: none.
 
     Returns:
         ``Q(refuse)``, ``Q(accept)`` (float32) and the advantage (float64) as sparse ``(R, T)`` arrays
@@ -115,6 +118,9 @@ def sparse_decision(
         accepted pairs.
     """
     q = q_values(pair_observation(ctx, rows, cols))
+    if accept_known is not None:
+        q = q.copy()
+        q[:, 1] += accept_known
     pair_adv = (q[:, 1] - q[:, 0]).astype(np.float64)  # as the dense route rounds it
     shape = (ctx.n_robots, ctx.n_tasks)
 

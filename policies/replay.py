@@ -12,6 +12,9 @@ A transition in this project is not a plain ``(s, a, r, s')``: the next state of
 * ``discount``   float32                   the factor of the bootstrap term: ``gamma`` per decision (the
                                            paper's MDP) or ``gamma ** (dt / tau)`` over the seconds ``dt``
                                            to the next decision (the semi-MDP of ``objective = "time"``),
+* ``next_known`` float32 ``[K]``           only in a buffer made with ``known=True``
+                                           (``training.q_residual``): the known part of
+                                           ``Q(accept)`` of each next candidate, its own time cost,
 
 with ``K = max_next``. The learner builds the target ``y = r + discount * max Q_target(s', a)`` (the
 paper's pseudo-code line 18 has a sign typo) over the masked candidates.
@@ -242,6 +245,8 @@ class ReplaySample:
         discount: float32 ``[B]``, the bootstrap factor.
         weights: float32 ``[B]`` importance-sampling weights (all ones for uniform replay).
         indices: int64 ``[B]`` buffer slots, to pass back to ``update_priorities``.
+        next_known: float32 ``[B, K]``, the known part of the next candidates' ``Q(accept)`` (``None``
+            in a buffer without it).
     """
 
     obs: np.ndarray
@@ -253,6 +258,7 @@ class ReplaySample:
     discount: np.ndarray
     weights: np.ndarray
     indices: np.ndarray
+    next_known: np.ndarray | None = None
 
 
 _FIELDS = ("obs", "action", "reward", "next_obs", "next_mask", "done", "discount")
@@ -266,6 +272,7 @@ class UniformReplayBuffer:
         obs_dim: Length of one (robot, task) observation.
         max_next: ``K``, the most next-epoch candidates a transition can hold.
         rng: A numpy Generator (shared with the caller) or a seed; all sampling randomness comes from it.
+        known: Also store ``next_known`` per transition (``training.q_residual``).
     """
 
     def __init__(
@@ -275,6 +282,7 @@ class UniformReplayBuffer:
         *,
         max_next: int = 16,
         rng: np.random.Generator | int | None = None,
+        known: bool = False,
     ) -> None:
         if capacity < 1 or obs_dim < 1 or max_next < 1:
             raise ValueError("replay: capacity, obs_dim and max_next must be >= 1")
@@ -289,6 +297,8 @@ class UniformReplayBuffer:
         self.next_mask = np.zeros((capacity, max_next), dtype=bool)
         self.done = np.zeros(capacity, dtype=bool)
         self.discount = np.zeros(capacity, dtype=np.float32)
+        self.next_known = np.zeros((capacity, max_next), dtype=np.float32) if known else None
+        self._fields = (*_FIELDS, "next_known") if known else _FIELDS
         self.pos = 0  # next slot to write
         self.size = 0  # number of stored transitions
 
@@ -304,6 +314,7 @@ class UniformReplayBuffer:
         next_mask: np.ndarray,
         done: np.ndarray,
         discount: np.ndarray | float = 1.0,
+        next_known: np.ndarray | None = None,
     ) -> np.ndarray:
         """Store a batch of ``B`` transitions.
 
@@ -315,6 +326,7 @@ class UniformReplayBuffer:
             next_mask: ``[B, K']`` bool; padded with False.
             done: ``[B]`` bool.
             discount: ``[B]`` (or one number for all): the bootstrap factor of each transition.
+            next_known: ``[B, K']``, padded with zeros (a buffer made with ``known=True``; None: zeros).
 
         Returns:
             The int64 slots written. If ``B > capacity`` only the last ``capacity`` transitions are kept.
@@ -328,6 +340,12 @@ class UniformReplayBuffer:
         next_obs = np.asarray(next_obs, dtype=np.float32).reshape(batch, -1, self.obs_dim)
         next_mask = np.asarray(next_mask, dtype=bool).reshape(batch, -1)
         k = next_obs.shape[1]
+        if self.next_known is not None:
+            next_known = (
+                np.zeros((batch, k), dtype=np.float32)
+                if next_known is None
+                else np.asarray(next_known, dtype=np.float32).reshape(batch, k)
+            )
         if k > self.max_next or next_mask.shape[1] != k:
             raise ValueError(
                 f"replay: next_obs has {k} candidates and next_mask {next_mask.shape[1]}; "
@@ -341,6 +359,8 @@ class UniformReplayBuffer:
             obs, action, reward, done = obs[drop:], action[drop:], reward[drop:], done[drop:]
             discount = discount[drop:]
             next_obs, next_mask = next_obs[drop:], next_mask[drop:]
+            if self.next_known is not None:
+                next_known = next_known[drop:]
             batch = self.capacity
         slots = (self.pos + np.arange(batch, dtype=np.int64)) % self.capacity
         self.obs[slots] = obs
@@ -352,6 +372,9 @@ class UniformReplayBuffer:
         self.next_obs[slots, :k] = next_obs
         self.next_mask[slots] = False
         self.next_mask[slots, :k] = next_mask
+        if self.next_known is not None:
+            self.next_known[slots] = 0.0
+            self.next_known[slots, :k] = next_known
         self.pos = int((self.pos + batch) % self.capacity)
         self.size = min(self.size + batch, self.capacity)
         self._on_add(slots)
@@ -368,7 +391,7 @@ class UniformReplayBuffer:
 
     def state_dict(self) -> dict[str, Any]:
         """Return a deep copy of the buffer: arrays, counters and the generator's state."""
-        state: dict[str, Any] = {name: getattr(self, name).copy() for name in _FIELDS}
+        state: dict[str, Any] = {name: getattr(self, name).copy() for name in self._fields}
         state.update(
             capacity=self.capacity,
             obs_dim=self.obs_dim,
@@ -384,7 +407,7 @@ class UniformReplayBuffer:
         for key in ("capacity", "obs_dim", "max_next"):
             if int(state[key]) != getattr(self, key):
                 raise ValueError(f"replay: {key} mismatch ({state[key]} != {getattr(self, key)})")
-        for name in _FIELDS:
+        for name in self._fields:
             getattr(self, name)[:] = state[name]
         self.pos = int(state["pos"])
         self.size = int(state["size"])
@@ -410,6 +433,7 @@ class UniformReplayBuffer:
             discount=self.discount[indices],
             weights=weights,
             indices=indices,
+            next_known=None if self.next_known is None else self.next_known[indices],
         )
 
 
@@ -432,6 +456,7 @@ class PrioritizedReplayBuffer(UniformReplayBuffer):
         beta_steps: Number of :meth:`sample` calls over which ``beta`` reaches 1 (0: 1 at once).
         eps: Added to ``|delta|`` so no transition gets probability 0.
         rng: A numpy Generator or a seed.
+        known: Also store ``next_known`` per transition (``training.q_residual``).
     """
 
     def __init__(
@@ -445,8 +470,9 @@ class PrioritizedReplayBuffer(UniformReplayBuffer):
         beta_steps: int = 100_000,
         eps: float = 1e-6,
         rng: np.random.Generator | int | None = None,
+        known: bool = False,
     ) -> None:
-        super().__init__(capacity, obs_dim, max_next=max_next, rng=rng)
+        super().__init__(capacity, obs_dim, max_next=max_next, rng=rng, known=known)
         if alpha < 0 or not 0 <= beta0 <= 1 or beta_steps < 0 or eps <= 0:
             raise ValueError("replay: need alpha >= 0, 0 <= beta0 <= 1, beta_steps >= 0, eps > 0")
         self.alpha = float(alpha)

@@ -555,6 +555,13 @@ class TrainingConfig(_Strict):
         "(utilitarian matching or per-robot argmax) ranks tasks by Q(accept) alone and the target bootstraps "
         "from Q(accept) of the next state's candidates. False is the paper's accept/refuse choice.",
     )
+    q_residual: bool = Field(
+        False,
+        description="Beyond the paper, reward.objective = 'time' only: Q(accept) = the accept's own time "
+        "cost (its reward, -(empty drive + predicted wait) / tau_s, known in closed form) + what the "
+        "network learns, which is then only the discounted value of what follows. False: the network "
+        "learns all of Q.",
+    )
     updates_per_step: int = Field(
         1,
         gt=0,
@@ -665,6 +672,11 @@ class ScenarioConfig(_Strict):
                     f"faults.station_closures[{i}].station = {c.station}: there are "
                     f"{self.stations.n_stations} stations"
                 )
+        if self.training.q_residual and self.reward.objective != "time":
+            raise ValueError(
+                f"training.q_residual = true needs reward.objective = 'time' (the known part of Q(accept) is "
+                f"the time cost), got reward.objective = {self.reward.objective!r}"
+            )
         return self
 
     # ----------------------------------------------------------------------------------- I/O

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -297,3 +299,67 @@ def test_work_conserving_target_bootstraps_from_q_accept_only():
             last.bias[0] += 1e4  # Q_target(s', refuse) = +10,000
         losses[wc] = agent.update()
     assert losses[False] > 1e6 and losses[True] < 1e3, losses
+
+
+def with_queues(ctx: DecisionContext, rng: np.random.Generator, n_stations: int = 3) -> DecisionContext:
+    """``ctx`` with its tasks spread over stations that are busy for a while (so waits are predicted)."""
+    free = rng.uniform(0, 150, n_stations)
+    return dataclasses.replace(
+        ctx, task_station=rng.integers(0, n_stations, ctx.n_tasks), forecast=lambda: (free, free)
+    )
+
+
+def _time_objective(agent) -> None:
+    """Point a hand-driven learner at the time objective (what reset() reads off a scenario)."""
+    agent.objective, agent.tau_s = "time", 100.0
+
+
+def test_residual_q_accept_is_the_known_time_cost_plus_the_network():
+    agent = ImprovedDQNPolicy(
+        learning=True, training={**FAST, "work_conserving": True, "q_residual": True}, seed=0
+    )
+    _time_objective(agent)
+    ctx = with_queues(bandit_context(np.random.default_rng(13), n_r=4, n_t=6), np.random.default_rng(14))
+    assert ctx.wait_s.max() > 0
+    obs, _, q_accept = agent.q_matrices(ctx)
+    net = agent.online.numpy_q_values(obs.reshape(-1, obs.shape[-1])).reshape(4, 6, 2)[..., 1]
+    np.testing.assert_allclose(q_accept, net - (ctx.to_shelf_s + ctx.wait_s) / 100.0, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():  # a network that adds nothing: the work-conserving matching is queue_aware's
+        agent.online.net[-1].weight.zero_()
+        agent.online.net[-1].bias.zero_()
+    from policies.queue_aware import QueueAwarePolicy
+
+    rng = np.random.default_rng(15)
+    for _ in range(50):
+        ctx = with_queues(bandit_context(rng, n_r=int(rng.integers(1, 5)), n_t=int(rng.integers(1, 7))), rng)
+        mine = agent.act(ctx, explore=False).accepts
+        theirs = QueueAwarePolicy().decide(ctx).accepts
+        cost = ctx.to_shelf_s + ctx.wait_s
+        assert len(mine) == len(theirs)
+        assert sum(cost[p] for p in mine) == pytest.approx(sum(cost[p] for p in theirs))
+
+
+def test_residual_target_adds_the_next_candidates_known_parts():
+    """Zero network: y = r + discount * max_k known_k and Q = r (an accept), so TD = discount * max known."""
+    agent = ImprovedDQNPolicy(
+        learning=True,
+        training={**FAST, "work_conserving": True, "q_residual": True, "prioritized": False},
+        seed=0,
+    )
+    with torch.no_grad():
+        for net in (agent.online, agent.target):
+            net.net[-1].weight.zero_()
+            net.net[-1].bias.zero_()
+    n, d = 64, agent.obs_dim
+    known = np.tile(np.array([-0.7, -0.2, -0.5], dtype=np.float32), (n, 1))
+    agent.buffer.add(
+        np.zeros((n, d)),
+        np.ones(n),
+        np.full(n, -0.3),
+        np.zeros((n, 3, d)),
+        np.ones((n, 3), bool),
+        np.zeros(n, bool),
+        0.8,
+        known,
+    )
+    assert agent.update() == pytest.approx((0.8 * -0.2) ** 2, rel=1e-5)

@@ -110,8 +110,8 @@ def test_refusal_chains_close_at_the_robots_next_accept() -> None:
     closes: list[tuple[int, float, float, float]] = []
     close, observe = policy._close, policy.observe
 
-    def spy_close(pending, now_s, next_obs, done):
-        out = close(pending, now_s, next_obs, done)
+    def spy_close(pending, now_s, next_obs, done, next_known=None):
+        out = close(pending, now_s, next_obs, done, next_known)
         closes.append((pending[1], pending[3], now_s, out[2]))
         return out
 

@@ -343,3 +343,26 @@ def test_state_dict_is_a_copy():
     assert state["size"] == 4 and state["tree"]["tree"][buf.tree.leaf_offset] == 1.0
     with pytest.raises(ValueError):
         UniformReplayBuffer(32, OBS_DIM, max_next=MAX_NEXT).load_state_dict(state)
+
+
+@pytest.mark.parametrize("cls", [UniformReplayBuffer, PrioritizedReplayBuffer])
+def test_known_parts_of_next_q_are_stored_padded_sampled_and_restored(cls):
+    buf = cls(5, 3, max_next=4, rng=0, known=True)
+    nxt = np.ones((2, 3, 3), dtype=np.float32)
+    known = np.array([[-1.0, -2.0, -3.0], [-4.0, -5.0, -6.0]], dtype=np.float32)
+    slots = buf.add(
+        np.zeros((2, 3)), [1, 0], [0.5, -0.1], nxt, np.ones((2, 3), bool), [False, True], 0.9, known
+    )
+    np.testing.assert_array_equal(buf.next_known[slots], [[-1, -2, -3, 0], [-4, -5, -6, 0]])  # padded with 0
+    sample = buf.sample(16)
+    np.testing.assert_array_equal(sample.next_known, buf.next_known[sample.indices])
+    state = buf.state_dict()
+    other = cls(5, 3, max_next=4, rng=1, known=True)
+    other.load_state_dict(state)
+    np.testing.assert_array_equal(other.next_known, buf.next_known)
+    buf.add(np.zeros((6, 3)), [1] * 6, [0.0] * 6, np.ones((6, 2, 3)), np.ones((6, 2), bool), [False] * 6)
+    assert np.all(buf.next_known == 0)  # a wrap-around write without known parts stores zeros
+    plain = cls(5, 3, max_next=4, rng=0)  # without known parts nothing changes: no field, none sampled
+    plain.add(np.zeros((1, 3)), [1], [0.0], nxt[:1], np.ones((1, 3), bool), [False])
+    assert plain.next_known is None and "next_known" not in plain.state_dict()
+    assert plain.sample(2).next_known is None
