@@ -518,6 +518,7 @@ class DQNLearner(BasePolicy):
         k_max = self.training.max_next
         cost = priority_time_cost_s(ctx, self.priority_weight) if self.objective == "time" else None
         known = (-cost / self.tau_s).astype(np.float32) if self.training.q_residual else None
+        joint = self._greedy_joint(ctx, adv) if self.training.joint_target and self.utilitarian else {}
         batch: list[tuple[Any, ...]] = []
         for i in range(ctx.n_robots):
             cand = np.flatnonzero(ctx.feasible[i])
@@ -525,7 +526,9 @@ class DQNLearner(BasePolicy):
                 continue  # no choice this epoch: the robot keeps waiting for its s'
             rid = int(ctx.robot_ids[i])
             nxt = cand
-            if len(cand) > k_max:  # s' = the max_next candidates the selection values most
+            if i in joint:  # s' = the robot's pair in the greedy joint action a*(s') (training.joint_target)
+                nxt = np.array([joint[i]])
+            elif len(cand) > k_max:  # s' = the max_next candidates the selection values most
                 nxt = cand[np.argpartition(-adv[i, cand], k_max - 1)[:k_max]]
             nxt_known = None if known is None else known[i, nxt]
             if rid in self._pending:
@@ -546,6 +549,11 @@ class DQNLearner(BasePolicy):
             else:
                 self._pending[rid] = step
         self.learn_step(self._pack(batch))
+
+    def _greedy_joint(self, ctx: DecisionContext, sel: np.ndarray) -> dict[int, int]:
+        """The greedy (noise-free) work-conserving utilitarian joint action on ``sel``: robot row -> task."""
+        pairs = utilitarian_assignment(work_conserving_scores(sel, ctx.feasible), ctx.feasible)
+        return dict(pairs)
 
     def learn_step(self, arrays: tuple[np.ndarray, ...] | None) -> None:
         """One decision step's learning: store its transitions, count the step, train on schedule.

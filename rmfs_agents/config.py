@@ -555,6 +555,12 @@ class TrainingConfig(_Strict):
         "(utilitarian matching or per-robot argmax) ranks tasks by Q(accept) alone and the target bootstraps "
         "from Q(accept) of the next state's candidates. False is the paper's accept/refuse choice.",
     )
+    joint_target: bool = Field(
+        False,
+        description="Beyond the paper, with work_conserving: the improved DQN's target values the robot's "
+        "pair in the greedy utilitarian joint action of its next epoch (chosen by the online network, "
+        "valued by the target network) instead of the max over its stored next candidates.",
+    )
     q_residual: bool = Field(
         False,
         description="Beyond the paper, reward.objective = 'time' only: Q(accept) = the accept's own time "
@@ -606,6 +612,15 @@ class TrainingConfig(_Strict):
         if not v or any(h <= 0 for h in v):
             raise ValueError(f"hidden must be a non-empty list of positive sizes, got {v}")
         return v
+
+    @model_validator(mode="after")
+    def _joint_target(self) -> TrainingConfig:
+        if self.joint_target and not self.work_conserving:
+            raise ValueError(
+                "joint_target = true needs work_conserving = true (the joint action's value of a robot is "
+                "the Q(accept) of the pair it gets)"
+            )
+        return self
 
 
 class ScenarioConfig(_Strict):

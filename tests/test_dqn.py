@@ -10,6 +10,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
+from policies.selection import utilitarian_assignment, work_conserving_scores
 from rmfs_agents.decision import DecisionContext, DecisionRecord
 from rmfs_agents.mdp import OBS_FEATURES, eq7_reward
 
@@ -363,3 +364,26 @@ def test_residual_target_adds_the_next_candidates_known_parts():
         known,
     )
     assert agent.update() == pytest.approx((0.8 * -0.2) ** 2, rel=1e-5)
+
+
+def test_joint_target_stores_the_robots_pair_of_the_greedy_joint_next_action():
+    agent = ImprovedDQNPolicy(
+        learning=True,
+        training={**FAST, "work_conserving": True, "joint_target": True, "learning_starts": 10_000},
+        seed=0,
+    )
+    rng = np.random.default_rng(21)
+    first = bandit_context(rng, n_r=3, n_t=5)
+    agent.observe(execute(first, agent.decide(first)))
+    second = bandit_context(rng, n_r=3, n_t=5)
+    obs, _, q_accept = agent.q_matrices(second)
+    greedy = dict(utilitarian_assignment(work_conserving_scores(q_accept, second.feasible), second.feasible))
+    agent.observe(execute(second, agent.decide(second)))  # closes the first epoch's transitions
+    buf = agent.buffer
+    closed = [j for j in range(len(buf)) if buf.next_mask[j].any()]
+    assert len(closed) == len(greedy) > 0
+    for j, i in zip(closed, sorted(greedy), strict=True):  # robots close in row order
+        assert buf.next_mask[j].sum() == 1
+        np.testing.assert_array_equal(buf.next_obs[j, 0], obs[i, greedy[i]])
+    with pytest.raises(ValueError, match="joint_target = true needs work_conserving"):
+        ImprovedDQNPolicy(learning=True, training={"joint_target": True})
