@@ -26,18 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 # n_tasks first: rmfs compare sweeps it, and takes the rest (TINY[2:]).
-TINY = [
-    "--set",
-    "n_tasks=8",
-    "--set",
-    "n_robots=3",
-    "--set",
-    "block_rows=2",
-    "--set",
-    "block_cols=3",
-    "--set",
-    "n_stations=2",
-]
+TINY = ["--set", "n_tasks=8", "--set", "n_robots=3", "--set", "block_rows=2", "--set", "block_cols=3",
+        "--set", "n_stations=2"]
 
 BLOCK_TORCH = '''
 import sys
@@ -146,11 +136,7 @@ print(json.dumps({
 def test_everything_but_learning_works_without_torch(no_torch_env, tmp_path) -> None:
     res = subprocess.run(
         [sys.executable, "-c", NO_TORCH_SCRIPT, str(tmp_path), json.dumps(TINY)],
-        capture_output=True,
-        text=True,
-        env=no_torch_env,
-        timeout=300,
-        cwd=tmp_path,
+        capture_output=True, text=True, env=no_torch_env, timeout=300, cwd=tmp_path,
     )
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout.strip().splitlines()[-1])
@@ -174,11 +160,7 @@ def test_everything_but_learning_works_without_torch(no_torch_env, tmp_path) -> 
 def test_rmfs_run_default_without_torch_exits_2_with_the_install_command(no_torch_env, tmp_path) -> None:
     res = subprocess.run(
         [sys.executable, "-m", "rmfs_agents.cli", "run", *TINY],
-        capture_output=True,
-        text=True,
-        env=no_torch_env,
-        timeout=120,
-        cwd=tmp_path,
+        capture_output=True, text=True, env=no_torch_env, timeout=120, cwd=tmp_path,
     )
     assert res.returncode == 2 and res.stdout == ""
     err = res.stderr.strip()
