@@ -481,7 +481,7 @@ def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
     bound = [np.nanmax([r["bound_mean"] for r in summary if r["n_tasks"] == n] + [np.nan]) for n in ns]
     if np.isfinite(bound).any():
         ax.plot(ns, bound, color="black", linestyle="--", linewidth=1, label="lower bound")
-    ax.set_xlabel("order size (order lines per allocation cycle)")
+    ax.set_xlabel("order size (tasks per allocation cycle, orders.n_tasks)")
     ax.set_ylabel("time to complete all tasks (s)")
     ax.set_title("Task allocation time by order size (cf. paper Fig. 8)")
     ax.grid(alpha=0.3)
@@ -596,7 +596,7 @@ def run_compare(
 
     Args:
         policies: Registered policy names.
-        tasks: Order sizes (``n_tasks``: order lines per allocation cycle).
+        tasks: Order sizes (``n_tasks``: picking tasks per allocation cycle).
         seeds: Seeds; every policy runs every seed (paired design).
         out_dir: Folder for ``runs.csv``, ``summary.csv``, ``summary.md`` and ``figure8.png``
             (``None``: write nothing).

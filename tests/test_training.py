@@ -11,8 +11,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
+from scipy.optimize import linear_sum_assignment
 
 from policies.dqn import PRETRAINED_DIR, load_checkpoint, save_atomic
 from rmfs_agents.config import build_config
@@ -122,6 +124,17 @@ def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
     assert model.policy.checkpoint_path.endswith(file)
     summary = model.run()
     assert summary["complete"] and summary["invariant_violations"] == 0
+    # the shipped learners are work-conserving (rmfs_agents/data/README.md): none refuses a task it can get
+    assert model.policy.training.work_conserving
+    records = list(model.decisions)
+    assert records
+    for record in records:
+        feasible = record.context.feasible
+        if algo == "dqn":  # every robot with a feasible task accepts one
+            assert {i for i, _ in record.decision.accepts} == set(np.flatnonzero(feasible.any(axis=1)))
+        else:  # a largest matching of the feasible pairs
+            r, c = linear_sum_assignment(feasible.astype(float), maximize=True)
+            assert len(record.decision.accepts) == int(feasible[r, c].sum())
     model.close()
 
 
