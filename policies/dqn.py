@@ -374,13 +374,21 @@ class DQNLearner(BasePolicy):
             return obs, q[..., 0], q[..., 1] + self.known_q(ctx)
         return obs, q[..., 0], q[..., 1]
 
-    def known_q(self, ctx: DecisionContext) -> np.ndarray:
+    def known_q(self, ctx: DecisionContext, cost: np.ndarray | None = None) -> np.ndarray:
         """The known part of ``Q(accept)`` (``training.q_residual``): the accept's reward, ``(R, T)`` float32.
 
-        Under the time objective an accept earns ``-cost / tau_s`` at once (:func:`priority_time_cost_s`);
-        the network adds the discounted value of what follows.
+        Under the time objective an accept earns ``-cost / tau_s`` at once (:func:`priority_time_cost_s`;
+        pass ``cost`` where it is already computed); the network adds the discounted value of what follows.
         """
-        return (-priority_time_cost_s(ctx, self.priority_weight) / self.tau_s).astype(np.float32)
+        if cost is None:
+            cost = priority_time_cost_s(ctx, self.priority_weight)
+        return (-cost / self.tau_s).astype(np.float32)
+
+    def selection_values(self, q_refuse: np.ndarray, q_accept: np.ndarray) -> np.ndarray:
+        """What the selection ranks pairs by (float64): ``Q(accept)`` if work-conserving, else ``A``."""
+        if self.training.work_conserving:
+            return np.asarray(q_accept, dtype=np.float64)
+        return (q_accept - q_refuse).astype(np.float64)
 
     def _q_values(self, flat: np.ndarray) -> np.ndarray:
         """Q (refuse, accept) of a flat ``(P, D)`` batch of observations, shape (P, 2)."""
@@ -419,7 +427,7 @@ class DQNLearner(BasePolicy):
         else:
             obs, q_refuse, q_accept = self.q_matrices(ctx)
             adv = (q_accept - q_refuse).astype(np.float64)
-            sel = q_accept.astype(np.float64) if wc else adv  # what the selection ranks pairs by
+            sel = self.selection_values(q_refuse, q_accept)
         feas = ctx.feasible
         explored = np.zeros(ctx.n_robots, dtype=bool)
         if explore:
@@ -509,15 +517,14 @@ class DQNLearner(BasePolicy):
             _, obs, adv = self._cache  # what the selection ranked pairs by
         else:
             obs, q_refuse, q_accept = self.q_matrices(ctx)
-            adv = q_accept if self.training.work_conserving else q_accept - q_refuse
-            adv = adv.astype(np.float64)
+            adv = self.selection_values(q_refuse, q_accept)
         self._cache = None
         chosen = {}
         for i, k in record.decision.accepts:  # the robot's own choice (first accept of its row)
             chosen.setdefault(int(i), int(k))
         k_max = self.training.max_next
         cost = priority_time_cost_s(ctx, self.priority_weight) if self.objective == "time" else None
-        known = (-cost / self.tau_s).astype(np.float32) if self.training.q_residual else None
+        known = self.known_q(ctx, cost) if self.training.q_residual else None
         joint = self._greedy_joint(ctx, adv) if self.training.joint_target and self.utilitarian else {}
         batch: list[tuple[Any, ...]] = []
         for i in range(ctx.n_robots):
