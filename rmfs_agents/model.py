@@ -204,7 +204,8 @@ class RMFSModel(mesa.Model):
         self._prev_pos = self.info.pos.copy()
         self._prev_occ = np.full(self.layout.n_cells, -1, dtype=np.int64)
         cells = np.arange(self.layout.n_cells)
-        self._cell_xy = np.stack([cells % self.layout.width, cells // self.layout.width], axis=1)
+        self._cell_x, self._cell_y = cells % self.layout.width, cells // self.layout.width
+        self._rows = np.arange(len(self.robots))
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -355,16 +356,18 @@ class RMFSModel(mesa.Model):
         n = len(pos)
         if (len(set(pos.tolist())) if n < 256 else len(np.unique(pos))) != n:
             self.invariant_violation("two robots on one cell")
-        xy = self._cell_xy
-        jump = np.abs(xy[pos] - xy[prev]).sum(axis=1)
-        if jump.max(initial=0) > 1:
-            self.invariant_violation(f"robot {int(np.argmax(jump > 1))} moved more than one cell in a tick")
-        moved = np.flatnonzero(jump)
+        moved = np.flatnonzero(pos != prev)
         if len(moved):
+            a, b = pos[moved], prev[moved]
+            cx, cy = self._cell_x, self._cell_y
+            jump = np.abs(cx[a] - cx[b]) + np.abs(cy[a] - cy[b])
+            if jump.max() > 1:
+                robot = int(moved[np.argmax(jump > 1)])
+                self.invariant_violation(f"robot {robot} moved more than one cell in a tick")
             occ = self._prev_occ
-            occ[prev] = np.arange(n)
-            other = occ[pos[moved]]
-            swapped = (other >= 0) & (pos[np.maximum(other, 0)] == prev[moved])
+            occ[prev] = self._rows
+            other = occ[a]
+            swapped = (other >= 0) & (pos[np.maximum(other, 0)] == b)
             if swapped.any():
                 self.invariant_violation(
                     f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells"
