@@ -201,11 +201,7 @@ class RMFSModel(mesa.Model):
         for robot in self.robots:
             self.env.park(robot, robot.c)
             self.info.report_robot(robot)
-        self._prev_pos = self.info.pos.copy()
-        self._prev_occ = np.full(self.layout.n_cells, -1, dtype=np.int64)
-        cells = np.arange(self.layout.n_cells)
-        self._cell_x, self._cell_y = cells % self.layout.width, cells // self.layout.width
-        self._rows = np.arange(len(self.robots))
+        self._prev_pos: list[int] = self.info.pos.tolist()
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -346,34 +342,33 @@ class RMFSModel(mesa.Model):
         return self.summary()
 
     def check_invariants(self) -> None:
-        """Eq. 2-4 and the physics, checked every tick from the registry (cheap, vectorised).
+        """Eq. 2-4 and the physics, checked every tick from the registry (cheap: one pass over the moves).
 
         One robot per cell everywhere (stations, chargers and queue lanes included), no robot moved more
-        than one cell since the last tick, no two robots swapped cells, no battery below zero.
+        than one cell since the last tick, no two robots swapped cells, no battery below zero. Plain
+        Python on the registry's rows: for a fleet of ten, numpy's per-call overhead cost several times
+        more, and the pass stays linear for large fleets.
         """
-        pos = self.info.pos
-        prev = self._prev_pos
-        n = len(pos)
-        if (len(set(pos.tolist())) if n < 256 else len(np.unique(pos))) != n:
+        now, before = self.info.pos.tolist(), self._prev_pos
+        if len(set(now)) != len(now):
             self.invariant_violation("two robots on one cell")
-        moved = np.flatnonzero(pos != prev)
-        if len(moved):
-            a, b = pos[moved], prev[moved]
-            cx, cy = self._cell_x, self._cell_y
-            jump = np.abs(cx[a] - cx[b]) + np.abs(cy[a] - cy[b])
-            if jump.max() > 1:
-                robot = int(moved[np.argmax(jump > 1)])
-                self.invariant_violation(f"robot {robot} moved more than one cell in a tick")
-            occ = self._prev_occ
-            occ[prev] = self._rows
-            other = occ[a]
-            swapped = (other >= 0) & (pos[np.maximum(other, 0)] == b)
-            if swapped.any():
-                self.invariant_violation(
-                    f"robots {int(moved[swapped][0])} and {int(other[swapped][0])} swapped cells"
-                )
-            occ[prev] = -1
-            prev[:] = pos
+        if now != before:
+            w = self.layout.width
+            was = {c: i for i, c in enumerate(before)}
+            jumped = swapped = None
+            for i, (a, b) in enumerate(zip(now, before, strict=True)):
+                if a == b:
+                    continue
+                if jumped is None and abs(a % w - b % w) + abs(a // w - b // w) > 1:
+                    jumped = i
+                j = was.get(a)
+                if swapped is None and j is not None and now[j] == b:
+                    swapped = (i, j)
+            if jumped is not None:
+                self.invariant_violation(f"robot {jumped} moved more than one cell in a tick")
+            if swapped is not None:
+                self.invariant_violation(f"robots {swapped[0]} and {swapped[1]} swapped cells")
+            self._prev_pos = now
         if self.info.battery.min(initial=0.0) < 0:
             self.invariant_violation("battery below zero")
 

@@ -114,3 +114,41 @@ def test_faults_stop_robots_and_they_resume() -> None:
     s = model.summary()
     assert seen_fault and model.bus.history(topic=Topic.ROBOT_REPAIRED)
     assert s["complete"] and s["invariant_violations"] == 0
+
+
+def _free_neighbour(model: RMFSModel, c: int, skip: set[int]) -> int:
+    taken = set(model.info.pos.tolist()) | skip
+    return next(n for n in model.layout.neighbors[c] if n not in taken)
+
+
+@pytest.mark.parametrize("breach", ["shared", "jump", "swap", "battery"])
+def test_the_models_own_check_catches_each_breach(breach: str) -> None:
+    """``check_invariants`` names each kind of breach once (forced into the registry behind its back)."""
+    model = RMFSModel(seed=0, n_tasks=20, n_robots=4)
+    try:
+        for _ in range(5):
+            model.step()
+        assert model.violations == []
+        pos = model.info.pos
+        a, b = int(pos[0]), int(pos[1])
+        if breach in ("shared", "swap"):  # as if robot 1 had stood next to robot 0 at the last tick
+            pos[1] = b = _free_neighbour(model, a, set())
+            model._prev_pos = pos.tolist()
+        if breach == "shared":
+            pos[1] = a
+            expected = "two robots on one cell"
+        elif breach == "jump":
+            one = _free_neighbour(model, a, set())
+            pos[0] = _free_neighbour(model, one, {a})
+            expected = "robot 0 moved more than one cell"
+        elif breach == "swap":
+            pos[0], pos[1] = b, a
+            expected = "swapped cells"
+        else:
+            model.info.battery[2] = -0.5
+            expected = "battery below zero"
+        model.check_invariants()
+        assert len(model.violations) == 1, model.violations
+        assert expected in model.violations[0]
+    finally:
+        model.close()
