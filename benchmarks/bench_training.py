@@ -70,7 +70,7 @@ def bare_loop(agent, steps: int) -> float:
     """Updates/s of the same network, batch and optimizer settings on fixed tensors."""
     t = agent.training
     net, tgt = agent.online, agent.target
-    opt = torch.optim.Adam(net.parameters(), lr=t.learning_rate)
+    opt = torch.optim.Adam(net.parameters(), lr=t.learning_rate, foreach=True)  # as the learner's
     b, k, d = t.batch_size, t.max_next, agent.obs_dim
     obs, nobs = torch.rand(b, d), torch.rand(b, k, d)
     act, r = torch.randint(0, 2, (b, 1)), torch.rand(b)

@@ -336,7 +336,8 @@ class DQNLearner(BasePolicy):
         self.online.to(self.device)
         self.target.to(self.device)
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.learning_rate)
+        # foreach: one multi-tensor Adam step, not a loop over the six tensors (the same numbers, bit for bit)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.learning_rate, foreach=True)
         self.buffer = self._make_buffer()
         self.steps = 0
         self.updates = 0
@@ -863,6 +864,8 @@ class DQNLearner(BasePolicy):
                 raise CheckpointError(
                     f"{source}: optimizer state does not fit this learner ({exc})"
                 ) from None
+            for group in self.optimizer.param_groups:  # a checkpoint written before foreach keeps it fast
+                group["foreach"] = True
         if replay is not None:
             try:
                 self.buffer.load_state_dict(replay)
