@@ -14,8 +14,9 @@ same forward/backward/Adam step on fixed tensors, (c) gradient updates per wall 
 episodes of the paper scenario (simulation included), and the extrapolated wall time of 6000 episodes.
 
 ``actors`` runs the same ``--episodes`` training episodes of the paper scenario (improved DQN, default
-objective) once per actor count, one after the other in one run, and reports episodes/s, updates/s and
-the 6000-episode wall time each implies, with the ratio to ``--actors 0`` (the paper's in-process loop).
+objective, ``--set`` overrides, e.g. ``training.work_conserving=true`` for the shipped recipe) once per
+actor count, one after the other in one run, and reports episodes/s, updates/s and the 6000-episode wall
+time each implies, with the ratio to ``--actors 0`` (the paper's in-process loop).
 
 ``inference`` times the acting forward pass, numpy against torch, on the observation batches of real
 decision epochs (collected from one episode of the paper scenario).
@@ -198,9 +199,10 @@ def study(args) -> dict:
 def actors(args) -> dict:
     """Episodes/s of the paper's training for each actor count, side by side in one run."""
     torch.set_num_threads(1)
-    out: dict = {"episodes": args.episodes, "runs": {}}
+    overrides = {k: parse_value(v) for k, v in (s.split("=", 1) for s in args.sets)}
+    out: dict = {"episodes": args.episodes, "overrides": overrides, "runs": {}}
     for n in args.actors:
-        cfg = build_config(None, **{"training.actors": n})
+        cfg = build_config(None, **{**overrides, "training.actors": n})
         tmp = Path(args.out) / f"actors_{n}"
         if tmp.exists():
             import shutil
