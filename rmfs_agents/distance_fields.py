@@ -3,7 +3,9 @@
 A *field* is the distance (in cells) from every cell to one goal, for a loaded or an unloaded robot,
 along the moves the layout allows (:class:`rmfs_agents.layout.Layout` builds the move tables). It is
 computed once per goal by a BFS in C (``scipy.sparse.csgraph``) on the reversed move graph and cached:
-the fields to stations and chargers eagerly, all others in an LRU bounded by memory. Where the
+the fields to stations and chargers eagerly, all others in an LRU bounded by memory. The loaded distance
+*from* each station to every shelf (a task's way back) comes from one forward BFS per station, also eager,
+so that releasing a task needs no field of its own (at 2,000 robots that was one BFS per shelf). Where the
 Manhattan metric is exact (unloaded robots on a wall-free layout whose lanes, stations and chargers all
 lie on the outer border, going to an interior floor or shelf cell) no field is needed.
 
@@ -88,6 +90,17 @@ class DistanceFields:
             self._eager[(c, False)] = self._bfs(c, False)
         for c in grid.charger_cells:
             self._eager[(c, False)] = self._bfs(c, False)
+        # Cells a loaded robot can only end at, without a queue lane of their own (shelves): the goals of
+        # the forward fields, with their through-neighbours (padded with n_cells).
+        kinds = grid.flat_kinds
+        ends = ~grid.through_loaded & (kinds != WALL) & (kinds != QUEUE)
+        ends[list(grid.queue_cells)] = False
+        self._ends = np.flatnonzero(ends)
+        self._end_nbrs = np.full((len(self._ends), 4), grid.n_cells, dtype=np.int64)
+        for row, c in enumerate(self._ends.tolist()):
+            out = [n for n in grid.neighbors[c] if grid.through_loaded[n]]
+            self._end_nbrs[row, : len(out)] = out
+        self._from = {c: self._forward_bfs(c) for c in grid.station_cells}
 
     def _bfs(self, goal: int, loaded: bool) -> np.ndarray:
         """Distance (cells) from every cell to ``goal`` along allowed moves, in C via scipy.
@@ -118,6 +131,29 @@ class DistanceFields:
         for j, q in enumerate(chain):
             dist[q] = j + 1
         dist[goal] = 0
+        return dist
+
+    def _forward_bfs(self, start: int) -> np.ndarray:
+        """Loaded distance (cells) from the start-only cell ``start`` to every shelf-like end cell.
+
+        The same numbers as ``_bfs(goal, True)[start]`` for every goal in ``self._ends`` (tested): leave
+        ``start`` by one of its exits, drive through-cells to a through-neighbour of the goal, step onto
+        it, i.e. 2 + the forward BFS distance from the exits to the goal's nearest through-neighbour.
+        Other cells hold ``INF`` (use :meth:`field` for them).
+        """
+        from scipy.sparse.csgraph import dijkstra
+
+        through = self._through[True]
+        dist = np.full(self._grid.n_cells, INF, dtype=np.int32)
+        sources = [n for n in self._moves[True][start] if through[n]]
+        if not sources:
+            return dist
+        d = dijkstra(
+            self.reverse[True].T.tocsr(), directed=True, indices=sources, unweighted=True, min_only=True
+        )
+        reach = np.where(np.isfinite(d) & through, d, INF).astype(np.int64)
+        padded = np.append(reach, INF)
+        dist[self._ends] = np.minimum(padded[self._end_nbrs].min(axis=1) + 2, INF)
         return dist
 
     def field(self, goal: int, loaded: bool) -> np.ndarray:
@@ -160,6 +196,9 @@ class DistanceFields:
         """Shortest driving distance (cells) from ``start`` to ``goal``."""
         if start == goal:
             return 0
+        ahead = self._from.get(start) if loaded else None
+        if ahead is not None and ahead[goal] < INF:  # from a station to a shelf: no field of its own
+            return int(ahead[goal])
         return int(self.distances_to(goal, np.asarray([start]), loaded)[0])
 
     def path(self, start: int, goal: int, loaded: bool) -> list[int] | None:

@@ -226,3 +226,49 @@ def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_
         ready = [n for n in graph if n not in done and graph[n] <= set(done)]
         assert ready, f"import cycle among {set(graph) - set(done)}"
         done.extend(ready)
+
+
+_WALLED_MAP = "\n".join(
+    [
+        ".QP.....<<.",
+        ".#..SS.SS..",
+        ".#..SS.SS..",
+        "....#......",
+        ".SS.#..SS..",
+        ".....>>>>..",
+        "R.........C",
+    ]
+)
+
+
+@pytest.mark.parametrize("case", range(8))
+def test_the_way_back_from_each_station_matches_the_shelfs_own_field(case: int) -> None:
+    """The forward field from a station gives, for every shelf, exactly the loaded field-to-shelf distance.
+
+    Generated layouts of random sizes and queue lengths, and a hand-drawn map with walls and one-way
+    aisles; every station, every cell a loaded robot can only end at (shelves).
+    """
+    if case == 0:
+        layout = Layout.from_ascii(_WALLED_MAP)
+    else:
+        rng = np.random.default_rng(case)
+        layout = build_layout(
+            build_config(
+                block_rows=int(rng.integers(1, 5)),
+                block_cols=int(rng.integers(2, 6)),
+                n_stations=int(rng.integers(1, 4)),
+                **{
+                    "layout.aisle_width": int(rng.integers(1, 3)),
+                    "stations.queue_length": int(rng.integers(0, 3)),
+                },
+            )
+        )
+    fields = DistanceFields(layout, lru_bytes=0)
+    ends = fields._ends.tolist()
+    assert set(layout.shelf_cells.tolist()) <= set(ends)
+    for station in layout.station_cells:
+        ahead = fields._from[station]
+        for goal in ends:
+            own = int(fields._bfs(goal, True)[station])
+            assert int(ahead[goal]) == own, (station, goal)
+            assert fields.distance(station, goal, True) == own
