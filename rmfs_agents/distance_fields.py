@@ -156,6 +156,10 @@ class DistanceFields:
         dist[self._ends] = np.minimum(padded[self._end_nbrs].min(axis=1) + 2, INF)
         return dist
 
+    def from_station(self, station: int) -> np.ndarray:
+        """Loaded distance (cells) from the station cell ``station`` to every shelf (``INF`` elsewhere)."""
+        return self._from[int(station)]
+
     def field(self, goal: int, loaded: bool) -> np.ndarray:
         """The cached distance field to ``goal`` (cells; ``INF`` where unreachable)."""
         key = (int(goal), bool(loaded))

@@ -31,14 +31,15 @@ def loaded_legs(layout: Layout, shelves: np.ndarray) -> tuple[np.ndarray, np.nda
 
     Returns:
         ``(out, back)`` in cells, shape (U, S) each: ``out[u, s]`` shelf home -> station ``s``,
-        ``back[u, s]`` station ``s`` -> shelf home (one BFS per shelf, cached by the layout).
+        ``back[u, s]`` station ``s`` -> shelf home (the layout's fields to and from each station: no
+        BFS per shelf).
     """
     cells = layout.shelf_cells[np.asarray(shelves, dtype=np.int64)]
     st_cells = np.asarray(layout.station_cells, dtype=np.int64)
     if len(cells) == 0:
         return np.zeros((0, len(st_cells))), np.zeros((0, len(st_cells)))
     out = np.stack([layout.field(int(c), True)[cells] for c in st_cells], axis=1)
-    back = np.stack([layout.field(int(c), True)[st_cells] for c in cells])
+    back = np.stack([layout.fields.from_station(int(c))[cells] for c in st_cells], axis=1)
     return np.minimum(out, BIG).astype(np.float64), np.minimum(back, BIG).astype(np.float64)
 
 

@@ -267,7 +267,7 @@ def test_the_way_back_from_each_station_matches_the_shelfs_own_field(case: int) 
     ends = fields._ends.tolist()
     assert set(layout.shelf_cells.tolist()) <= set(ends)
     for station in layout.station_cells:
-        ahead = fields._from[station]
+        ahead = fields.from_station(station)
         for goal in ends:
             own = int(fields._bfs(goal, True)[station])
             assert int(ahead[goal]) == own, (station, goal)
