@@ -56,12 +56,15 @@ def eq7_reward(
         gain_scale: A factor on the gain term only (order priority: see :func:`priority_eq7_reward`);
             1 is Eq. 7 exactly.
     """
-    omega = np.broadcast_to(revenue, energy.shape)
-    r = (
-        omega * gain_scale * alpha
-        - np.divide(energy, omega, out=np.zeros_like(energy, dtype=np.float64), where=omega > 0) * beta
-    )
-    return np.where(feasible, r, 0.0)
+    revenue = np.asarray(revenue)
+    gain = revenue * gain_scale * alpha  # one row (the revenue's shape): broadcast below
+    r = np.divide(
+        energy, revenue, out=np.zeros(np.shape(energy), dtype=np.float64), where=revenue > 0
+    )  # G_k / omega_k, in place from here on (one robot x task matrix)
+    r *= beta
+    np.subtract(gain, r, out=r)
+    np.copyto(r, 0.0, where=~np.asarray(feasible, dtype=bool))
+    return r
 
 
 def time_cost_s(ctx: DecisionContext) -> np.ndarray:

@@ -234,28 +234,40 @@ class PickingAgent(Agent):
             )
         else:
             to_shelf = layout.manhattan(pos[:, None], shelf_cell[None, :]).astype(np.float64)
-        carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
-        lifts = np.full((n_r, n_t), 2.0)
         busy = np.isin(shelf, np.fromiter(self.busy_shelves, dtype=np.int64, count=len(self.busy_shelves)))
-        same = holding[:, None] == shelf[None, :]
+        feasible = np.broadcast_to(~busy, (n_r, n_t)).copy()
         holder_rows = np.flatnonzero(holding >= 0)
+        # carry and lifts stay one row (broadcast) unless a robot holds a shelf: the same numbers, fewer
+        # full robot x task matrices (a 1,000 x 5,000 epoch allocates each one at 40 MB).
+        carry_m: np.ndarray = carry
+        lifts: np.ndarray | float = 2.0
+        if len(holder_rows):
+            carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
+            lifts = np.full((n_r, n_t), 2.0)
         for i in holder_rows:  # a robot holding a shelf at a station: only tasks on that shelf
+            same = holding[i] == shelf
+            feasible[i] = same
             to_shelf[i] = 0.0
             lifts[i] = 1.0
-            for k in np.flatnonzero(same[i]):
+            for k in np.flatnonzero(same):
                 carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
-        feasible = np.where(holding[:, None] >= 0, same, ~busy[None, :])
         tick = cfg.tick_s
         lift_s = model.ticks(cfg.fleet.lift_s) * tick
-        travel = (
-            (to_shelf + carry_m + back) * tick
-            + lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s)
-            + pick_s
-        )
+        travel = to_shelf + carry_m  # (to_shelf + carry + back) * tick + lifts / 2 * (lift + set down) + pick
+        travel += back
+        travel *= tick
+        travel += lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s)
+        travel += pick_s
         e = cfg.energy
-        energy = to_shelf * e.move_pct + (carry_m + back) * e.move_loaded_pct + lifts * e.lift_pct
+        energy = to_shelf * e.move_pct  # + (carry + back) * loaded move + lifts * lift
+        work = carry_m + back
+        work *= e.move_loaded_pct
+        energy += work
+        energy += lifts * e.lift_pct
         # Eq. 4: B_i >= G_k, with a margin for detours and the reserve to reach a charger afterwards
-        feasible &= battery[:, None] >= e.energy_margin * (energy + reserve[None, :])
+        need = energy + reserve[None, :]
+        need *= e.energy_margin
+        feasible &= battery[:, None] >= need
         if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
             kth = cfg.max_candidates_per_robot
             masked = np.where(feasible, to_shelf, np.inf)  # nearest by empty drive (docs/benchmarks.md)
@@ -291,7 +303,7 @@ class PickingAgent(Agent):
             task_age_s=model.time_s - table["created"][ids],
             station_queue=info.station_bound[station].copy(),
             to_shelf_s=to_shelf * tick,
-            to_station_s=(to_shelf + carry_m) * tick + (lifts - 1) * lift_s,
+            to_station_s=_to_station_s(to_shelf, carry_m, tick, lifts, lift_s),
             travel_s=travel,
             energy=energy,
             reward=reward,
@@ -396,3 +408,13 @@ class PickingAgent(Agent):
             f"open={len(self.open_tasks)}, "
             f"epochs={self.epochs}, completed={self.completed}, conflicts={self.conflicts})"
         )
+
+
+def _to_station_s(
+    to_shelf: np.ndarray, carry: np.ndarray, tick: float, lifts: np.ndarray | float, lift_s: float
+) -> np.ndarray:
+    """``(to_shelf + carry) * tick + (lifts - 1) * lift_s``, computed in place (one robot x task matrix)."""
+    out = to_shelf + carry
+    out *= tick
+    out += (lifts - 1) * lift_s
+    return out
