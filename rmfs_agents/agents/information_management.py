@@ -52,7 +52,8 @@ class InformationManagementAgent(Agent):
         self.tasks: dict[int, Task] = {}
         self.orders: dict[int, Order] = {}
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
-        self._rows = np.arange(n_robots)
+        self._row_starts = np.arange(n_robots) * len(RobotState)  # flat index of each robot's row
+        self._tick_s = model.config.tick_s
         self._view: ScenarioView | None = None
         self._free_chargers: tuple[int, list[int]] = (-1, [])
         bus = model.bus
@@ -318,7 +319,7 @@ class InformationManagementAgent(Agent):
 
     def step(self) -> None:
         """Accumulate time by state (vectorised over the fleet)."""
-        self.state_time[self._rows, self.state] += self.model.config.tick_s
+        self.state_time.reshape(-1)[self._row_starts + self.state] += self._tick_s  # one flat index
 
     def __repr__(self) -> str:
         counts = np.bincount(self.state, minlength=len(RobotState))
