@@ -100,6 +100,7 @@ class DistanceFields:
         for row, c in enumerate(self._ends.tolist()):
             out = [n for n in grid.neighbors[c] if grid.through_loaded[n]]
             self._end_nbrs[row, : len(out)] = out
+        self._forward = self.reverse[True].T.tocsr()  # the loaded move graph itself (edges c -> n)
         self._from = {c: self._forward_bfs(c) for c in grid.station_cells}
 
     def _bfs(self, goal: int, loaded: bool) -> np.ndarray:
@@ -148,9 +149,7 @@ class DistanceFields:
         sources = [n for n in self._moves[True][start] if through[n]]
         if not sources:
             return dist
-        d = dijkstra(
-            self.reverse[True].T.tocsr(), directed=True, indices=sources, unweighted=True, min_only=True
-        )
+        d = dijkstra(self._forward, directed=True, indices=sources, unweighted=True, min_only=True)
         reach = np.where(np.isfinite(d) & through, d, INF).astype(np.int64)
         padded = np.append(reach, INF)
         dist[self._ends] = np.minimum(padded[self._end_nbrs].min(axis=1) + 2, INF)
