@@ -120,6 +120,9 @@ _RESUMABLE = {
     "training.device",
     "training.eval_every",
     "training.eval_seeds",
+    # Another actor count continues the run deterministically for (checkpoint, new count); the episodes in
+    # flight at the checkpoint that have no stored weights act with the checkpoint's.
+    "training.actors",
 }
 #: Training settings added after checkpoints were first written: a checkpoint without one is compatible
 #: with its default.
@@ -369,11 +372,13 @@ def _prepare(
                 f"train: episodes = {episodes} is fewer than the {start} episodes {source} already holds; "
                 f"ask for at least {start}"
             )
-        if config.training.actors and start < episodes:
+        saved_actors = int(((state.get("scenario") or {}).get("training") or {}).get("actors", 0))
+        if config.training.actors and start < episodes and saved_actors:
             if "actor_snapshots" not in state:
                 raise CheckpointError(f"{source} lacks actor_snapshots, which training.actors > 0 needs")
             snapshots = {int(e): (w, int(st)) for e, w, st in unpack(state["actor_snapshots"])}
-            lacking = sorted(set(range(start, start + config.training.actors + 1)) - set(snapshots))
+            window = min(saved_actors, config.training.actors) + 1  # the episodes the saved run had in flight
+            lacking = sorted(set(range(start, start + window)) - set(snapshots))
             if lacking:
                 raise CheckpointError(f"{source}: actor_snapshots lacks the weights of episode(s) {lacking}")
         learner.load_state_dict(state, source)
@@ -615,10 +620,11 @@ def _episodes_actors(
 
     n = config.training.actors
     window = n + 1
-    if start == 0:  # the first window acts with the initial weights (a resumed run has its snapshots)
-        initial = (learner.acting_weights(), learner.steps)
-        for e in range(window):
-            snapshots.setdefault(e, initial)
+    # The first window acts with the weights at the start; a run resumed with the same actor count has its
+    # snapshots, one resumed with more actors (or from an in-process run) lacks some: those act with these.
+    current = (learner.acting_weights(), learner.steps)
+    for e in range(start, start + window):
+        snapshots.setdefault(e, current)
     with ProcessPoolExecutor(
         n,
         mp_context=multiprocessing.get_context(_START_METHOD),

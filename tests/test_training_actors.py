@@ -48,16 +48,30 @@ def test_actors_same_seed_and_count_give_identical_runs_and_resume_matches(tmp_p
     train(cfg, "improved_dqn", 4, tmp_path / "split", resume=True, progress=False)
     assert same_weights(tmp_path / "one" / "checkpoint.pt", tmp_path / "split" / "checkpoint.pt")
     assert rows_without_wall(tmp_path / "split" / "history.csv") == history
-    # the actor count is part of the run: another one is refused on resume
-    with pytest.raises(ValueError, match=r"training\.actors: checkpoint 2 != now 1"):
-        train(
-            tiny_config(**{"training.actors": 1}),
-            "improved_dqn",
-            5,
-            tmp_path / "one",
-            resume=True,
-            progress=False,
-        )
+
+
+def test_a_run_resumes_with_another_actor_count_deterministically(tmp_path):
+    """In process -> 2 actors and 2 actors -> 1: the run continues, the same way every time."""
+    import shutil
+
+    serial = tiny_config()
+    two, one = tiny_config(**{"training.actors": 2}), tiny_config(**{"training.actors": 1})
+    train(serial, "improved_dqn", 2, tmp_path / "base", progress=False)
+    histories, checkpoints = [], []
+    for copy in ("a", "b"):
+        shutil.copytree(tmp_path / "base", tmp_path / copy)
+        train(two, "improved_dqn", 4, tmp_path / copy, resume=True, progress=False)  # in process -> 2 actors
+        assert len(load_checkpoint(tmp_path / copy / "checkpoint.pt")["actor_snapshots"]) == 3
+        train(one, "improved_dqn", 5, tmp_path / copy, resume=True, progress=False)  # 2 actors -> 1
+        histories.append(rows_without_wall(tmp_path / copy / "history.csv"))
+        checkpoints.append(tmp_path / copy / "checkpoint.pt")
+    assert [int(r["episode"]) for r in histories[0]] == list(range(5))
+    assert histories[0][:2] == rows_without_wall(tmp_path / "base" / "history.csv")
+    assert histories[0] == histories[1]
+    assert same_weights(*checkpoints)
+    assert int(load_checkpoint(checkpoints[0])["counters"]["updates"]) > int(
+        load_checkpoint(tmp_path / "base" / "checkpoint.pt")["counters"]["updates"]
+    )
 
 
 def test_heldout_seeds_never_equal_a_training_episode_seed(monkeypatch):
