@@ -145,20 +145,23 @@ def test_hand_drawn_map_runs() -> None:
     assert s["complete"] and s["invariant_violations"] == 0
 
 
+#: Walls and one-way aisles: no Manhattan shortcut.
+_WALLED_MAP = "\n".join(
+    [
+        ".QP.....<<.",
+        ".#..SS.SS..",
+        ".#..SS.SS..",
+        "....#......",
+        ".SS.#..SS..",
+        ".....>>>>..",
+        "R.........C",
+    ]
+)
+
+
 def test_distance_fields_alone_match_plain_bfs_on_a_hand_drawn_grid() -> None:
     # walls and one-way aisles: no Manhattan shortcut; more goals than the LRU holds, so fields are evicted
-    text = "\n".join(
-        [
-            ".QP.....<<.",
-            ".#..SS.SS..",
-            ".#..SS.SS..",
-            "....#......",
-            ".SS.#..SS..",
-            ".....>>>>..",
-            "R.........C",
-        ]
-    )
-    layout = Layout.from_ascii(text)
+    layout = Layout.from_ascii(_WALLED_MAP)
     assert not layout.fields.manhattan_exact
     fields = DistanceFields(layout, lru_bytes=0)
     goals = [*np.flatnonzero(layout.through_unloaded).tolist(), *layout.facility_cells]
@@ -226,19 +229,6 @@ def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_
         ready = [n for n in graph if n not in done and graph[n] <= set(done)]
         assert ready, f"import cycle among {set(graph) - set(done)}"
         done.extend(ready)
-
-
-_WALLED_MAP = "\n".join(
-    [
-        ".QP.....<<.",
-        ".#..SS.SS..",
-        ".#..SS.SS..",
-        "....#......",
-        ".SS.#..SS..",
-        ".....>>>>..",
-        "R.........C",
-    ]
-)
 
 
 @pytest.mark.parametrize("case", range(8))
