@@ -96,10 +96,7 @@ class DistanceFields:
         ends = ~grid.through_loaded & (kinds != WALL) & (kinds != QUEUE)
         ends[list(grid.queue_cells)] = False
         self._ends = np.flatnonzero(ends)
-        self._end_nbrs = np.full((len(self._ends), 4), grid.n_cells, dtype=np.int64)
-        for row, c in enumerate(self._ends.tolist()):
-            out = [n for n in grid.neighbors[c] if grid.through_loaded[n]]
-            self._end_nbrs[row, : len(out)] = out
+        self._end_nbrs = _padded_table(self._ends, grid.neighbors, grid.through_loaded, grid.n_cells)
         self._forward = self.reverse[True].T.tocsr()  # the loaded move graph itself (edges c -> n)
         self._from = {c: self._forward_bfs(c) for c in grid.station_cells}
 
@@ -242,12 +239,17 @@ def _reverse_graph(n_cells: int, moves: list[list[int]], through: np.ndarray):
 def _exit_table(grid: MoveGrid, moves: list[list[int]], through: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start-only cells (shelves, stations, chargers, closed floor) and their exits.
 
-    Both are padded with ``n_cells``.
+    The exits are padded with ``n_cells``.
     """
     kinds = grid.flat_kinds
-    cells = np.flatnonzero(~through & (kinds != WALL) & (kinds != QUEUE)).tolist()
-    exits = np.full((len(cells), 4), grid.n_cells, dtype=np.int64)
-    for row, c in enumerate(cells):
-        out = [n for n in moves[c] if through[n]]
-        exits[row, : len(out)] = out
-    return np.asarray(cells, dtype=np.int64), exits
+    cells = np.flatnonzero(~through & (kinds != WALL) & (kinds != QUEUE))
+    return cells.astype(np.int64), _padded_table(cells, moves, through, grid.n_cells)
+
+
+def _padded_table(cells: np.ndarray, adjacent: list[list[int]], through: np.ndarray, pad: int) -> np.ndarray:
+    """Each of ``cells``' ``adjacent`` through-cells, one row per cell, padded with ``pad``."""
+    table = np.full((len(cells), 4), pad, dtype=np.int64)
+    for row, c in enumerate(cells.tolist()):
+        out = [n for n in adjacent[c] if through[n]]
+        table[row, : len(out)] = out
+    return table
