@@ -54,8 +54,9 @@ DEFAULTS: dict[str, Any] = {
 
 #: Milliseconds between steps while playing (Mesa's default is 100). It must stay above the time a render
 #: pass takes: Mesa's play thread changes state after every step, and a click that re-renders while that
-#: happens during every pass ends in reacton's "Too many renders triggered".
-PLAY_INTERVAL_MS = 50
+#: happens during every pass ends in reacton's "Too many renders triggered". A pass took 36-53 ms on a quiet
+#: machine and 74-150 ms on a loaded one (docs/benchmarks.md); 50 ms failed there once, so 150 ms.
+PLAY_INTERVAL_MS = 150
 
 
 class VizModel(RMFSModel):
