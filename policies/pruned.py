@@ -49,21 +49,21 @@ def pair_observation(ctx: DecisionContext, rows: np.ndarray, cols: np.ndarray) -
     scale = float(ctx.info.get("time_scale_s", 100.0))
     revenue_max = float(ctx.info.get("revenue_max", max(1.0, float(ctx.task_revenue.max(initial=1.0)))))
     energy_scale = float(ctx.info.get("energy_scale", 1.0))
-    energy = ctx.energy[rows, cols]
+    energy = ctx.at("energy", rows, cols)
     battery = ctx.robot_battery[rows]
     free = ctx.station_free_s[ctx.task_station[cols]]
     obs = np.empty((len(rows), len(PAIR_FEATURES)), dtype=np.float32)
     obs[:, 0] = ctx.robot_free[rows]
     obs[:, 1] = battery / 100.0
-    obs[:, 2] = ctx.to_shelf_s[rows, cols] / scale
-    obs[:, 3] = ctx.travel_s[rows, cols] / scale
+    obs[:, 2] = ctx.at("to_shelf_s", rows, cols) / scale
+    obs[:, 3] = ctx.at("travel_s", rows, cols) / scale
     obs[:, 4] = energy / energy_scale
     obs[:, 5] = ctx.task_revenue[cols] / revenue_max
     obs[:, 6] = ctx.station_queue[cols] / 10.0
     obs[:, 7] = ctx.task_age_s[cols] / scale
     obs[:, 8] = ctx.robot_shelf[rows] == ctx.task_shelf[cols]
     obs[:, 9] = (battery - energy) / 100.0
-    obs[:, 10] = np.maximum(0.0, free - ctx.to_station_s[rows, cols]) / scale
+    obs[:, 10] = np.maximum(0.0, free - ctx.at("to_station_s", rows, cols)) / scale
     obs[:, 11] = free / scale
     return obs
 
@@ -84,8 +84,11 @@ def sparse_pairs(
     size = ctx.n_robots * ctx.n_tasks
     if size == 0 or size < min_pairs or tuple(OBS_FEATURES) != PAIR_FEATURES:
         return None
-    if np.count_nonzero(ctx.feasible) > max_share * size:
+    cand = ctx.candidates  # a context built from its candidate pairs: they are the feasible pairs
+    if (len(cand) if cand is not None else np.count_nonzero(ctx.feasible)) > max_share * size:
         return None
+    if cand is not None:
+        return cand.rows, cand.cols
     return np.divmod(np.flatnonzero(ctx.feasible), ctx.n_tasks)
 
 

@@ -8,6 +8,11 @@ mask (``B_i >= G_k``, Eq. 4). A policy answers with a :class:`Decision`: the (ro
 Eq. 2-4 on whatever the policy answers, so a policy cannot break the constraints.
 
 All arrays are indexed by position in ``robot_ids`` (rows, ``i``) and ``task_ids`` (columns, ``k``).
+
+A large pruned epoch (``max_candidates_per_robot``) is built from its candidate pairs
+(:class:`CandidatePairs`, ``ctx.candidates``): its robot x task matrices (:data:`PAIR_MATRICES`) are
+computed the first time a policy reads one, with the same numbers a dense build gives; read the pairs'
+values with :meth:`DecisionContext.at` to avoid that.
 """
 
 from __future__ import annotations
@@ -20,6 +25,41 @@ import numpy as np
 
 if TYPE_CHECKING:
     from rmfs_agents.fleet import FleetSnapshot
+
+
+#: The robot x task matrices of a context that one built from candidate pairs computes only when read.
+PAIR_MATRICES: tuple[str, ...] = ("to_shelf_s", "to_station_s", "travel_s", "energy", "reward")
+
+
+@dataclass
+class CandidatePairs:
+    """The feasible pairs of a pruned epoch and their values, without robot x task matrices.
+
+    Attributes:
+        rows: Robot index ``i`` of each pair, shape (P,), ordered by row, then column.
+        cols: Task index ``k`` of each pair, shape (P,).
+        values: Each of :data:`PAIR_MATRICES` at the pairs, shape (P,) each.
+        n_tasks: Columns of the context (T).
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    values: dict[str, np.ndarray]
+    n_tasks: int
+
+    def __post_init__(self) -> None:
+        self._keys = self.rows * self.n_tasks + self.cols  # sorted: row-major order
+
+    def find(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Position of each pair ``(rows[j], cols[j])`` among the candidates, -1 where it is none."""
+        keys = np.asarray(rows, dtype=np.int64) * self.n_tasks + np.asarray(cols, dtype=np.int64)
+        if len(self._keys) == 0:
+            return np.full(np.shape(keys), -1)
+        pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+        return np.where(self._keys[pos] == keys, pos, -1)
+
+    def __len__(self) -> int:
+        return len(self.rows)
 
 
 @dataclass
@@ -63,6 +103,10 @@ class DecisionContext:
         task_pos: Grid cell (x, y) of each task's shelf, shape (T, 2) (``None`` in a hand-made context).
         battery_threshold_pct: The charging threshold: below it a robot takes no task (% of battery).
         fleet_size: Robots in the fleet, free or not (0 in a hand-made context).
+        candidates: The feasible pairs with their values, for a context built from them (None: a
+            dense context). Such a context is given ``None`` for each of :data:`PAIR_MATRICES`.
+        matrices: Builds the dense :data:`PAIR_MATRICES` of a context built from candidate pairs, on
+            first read of one of them.
     """
 
     step: int
@@ -101,12 +145,41 @@ class DecisionContext:
     task_pos: np.ndarray | None = None
     battery_threshold_pct: float = 0.0
     fleet_size: int = 0
+    candidates: CandidatePairs | None = field(default=None, repr=False, compare=False)
+    matrices: Callable[[], dict[str, np.ndarray]] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        lazy = [name for name in PAIR_MATRICES if self.__dict__[name] is None]
+        if lazy and self.matrices is None:
+            raise ValueError(
+                f"DecisionContext: {', '.join(lazy)} are None and nothing builds them (matrices)"
+            )
+        for name in lazy:  # computed on first read (__getattr__)
+            del self.__dict__[name]
         if self.task_priority is None:  # order priority off, or a hand-made context
             self.task_priority = np.ones(len(self.task_ids))
         if self.task_due_s is None:
             self.task_due_s = np.full(len(self.task_ids), np.inf)
+
+    def __getattr__(self, name: str) -> Any:
+        # Reached only when an attribute is missing: a matrix of a context built from candidate pairs.
+        build = self.__dict__.get("matrices") if name in PAIR_MATRICES else None
+        if build is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.__dict__.update(build())
+        return self.__dict__[name]
+
+    def at(self, name: str, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """One of :data:`PAIR_MATRICES` at the pairs ``(rows[j], cols[j])``, without building the matrix.
+
+        A context built from candidate pairs reads its pairs' values (the matrix is built only for a
+        pair that is not a candidate); a dense context indexes the matrix.
+        """
+        if self.candidates is not None and name not in self.__dict__:
+            pos = self.candidates.find(rows, cols)
+            if (pos >= 0).all():
+                return self.candidates.values[name][pos]
+        return getattr(self, name)[rows, cols]
 
     def _station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
         if self._forecast is None:

@@ -15,7 +15,8 @@ import numpy as np
 from mesa import Agent
 
 from rmfs_agents.bus import Message, Topic
-from rmfs_agents.decision import Decision, DecisionContext, DecisionRecord
+from rmfs_agents.candidates import nearest_mask, nearest_pairs
+from rmfs_agents.decision import PAIR_MATRICES, CandidatePairs, Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Task, TaskState
 from rmfs_agents.mdp import eq7_reward, priority_eq7_reward
 
@@ -207,108 +208,61 @@ class PickingAgent(Agent):
             self.policy.observe(record)
         return record
 
+    #: A pruned epoch (``max_candidates_per_robot``) of at least this many robot x task pairs, on a map
+    #: without walls, is built from its candidate pairs only (:func:`rmfs_agents.candidates.nearest_pairs`).
+    sparse_min_pairs = 100_000
+
     def build_context(self, rows: np.ndarray) -> DecisionContext | None:
-        """The decision epoch for the free robots ``rows`` and all open tasks (vectorised)."""
+        """The decision epoch for the free robots ``rows`` and all open tasks (vectorised).
+
+        A large pruned epoch on a map without walls is built from its candidate pairs
+        (``ctx.candidates``); its robot x task matrices are computed only if a policy reads them.
+        """
         model = self.model
         cfg = model.config
         layout = model.layout
         info = model.info
         robots = [model.robots[i] for i in rows]
-        holding = np.array([r.shelf for r in robots], dtype=np.int64)
-        n_r, n_t = len(robots), len(self.open_tasks)
+        n_t = len(self.open_tasks)
         ids = np.fromiter(self.open_tasks, dtype=np.int64, count=n_t)  # creation order
-        table = self.table
-        pos = info.pos[rows]
-        battery = info.battery[rows]
-        shelf = table["shelf"][ids]
-        station = table["station"][ids]
-        shelf_cell = layout.shelf_cells[shelf]
-        carry = table["carry"][ids]
-        back = table["back"][ids]
-        reserve = table["reserve"][ids]
-        pick_s = table["pick_s"][ids]
-        # Travel of an unloaded robot to each task's shelf (Manhattan is exact without walls).
-        if layout.has_walls:
-            to_shelf = np.stack([layout.field(int(c), False)[pos] for c in shelf_cell], axis=1).astype(
-                np.float64
-            )
+        busy_ids = np.fromiter(self.busy_shelves, dtype=np.int64, count=len(self.busy_shelves))
+        holding = np.array([r.shelf for r in robots], dtype=np.int64)
+        epoch = _Epoch(model, self.table, info.pos[rows], info.battery[rows], holding, ids, busy_ids)
+        k = cfg.max_candidates_per_robot
+        k = k if k and n_t > k else None
+        candidates = None
+        if k and not layout.has_walls and len(rows) * n_t >= self.sparse_min_pairs:
+            candidates = epoch.candidates(k)
+            feasible = np.zeros((len(rows), n_t), dtype=bool)
+            feasible[candidates.rows, candidates.cols] = True
+            matrices: dict[str, np.ndarray | None] = dict.fromkeys(PAIR_MATRICES)
         else:
-            to_shelf = layout.manhattan(pos[:, None], shelf_cell[None, :]).astype(np.float64)
-        busy = np.isin(shelf, np.fromiter(self.busy_shelves, dtype=np.int64, count=len(self.busy_shelves)))
-        feasible = np.broadcast_to(~busy, (n_r, n_t)).copy()
-        holder_rows = np.flatnonzero(holding >= 0)
-        # carry and lifts stay one row (broadcast) unless a robot holds a shelf: the same numbers, fewer
-        # full robot x task matrices (a 1,000 x 5,000 epoch allocates each one at 40 MB).
-        carry_m: np.ndarray = carry
-        lifts: np.ndarray | float = 2.0
-        if len(holder_rows):
-            carry_m = np.broadcast_to(carry, (n_r, n_t)).copy()
-            lifts = np.full((n_r, n_t), 2.0)
-        for i in holder_rows:  # a robot holding a shelf at a station: only tasks on that shelf
-            same = holding[i] == shelf
-            feasible[i] = same
-            to_shelf[i] = 0.0
-            lifts[i] = 1.0
-            for k in np.flatnonzero(same):
-                carry_m[i, k] = layout.distance(int(pos[i]), layout.station_cells[int(station[k])], True)
-        tick = cfg.tick_s
-        lift_s = model.ticks(cfg.fleet.lift_s) * tick
-        travel = to_shelf + carry_m  # (to_shelf + carry + back) * tick + lifts / 2 * (lift + set down) + pick
-        travel += back
-        travel *= tick
-        travel += lifts / 2 * (cfg.fleet.lift_s + cfg.fleet.set_down_s)
-        travel += pick_s
-        e = cfg.energy
-        energy = to_shelf * e.move_pct  # + (carry + back) * loaded move + lifts * lift
-        work = carry_m + back
-        work *= e.move_loaded_pct
-        energy += work
-        energy += lifts * e.lift_pct
-        # Eq. 4: B_i >= G_k, with a margin for detours and the reserve to reach a charger afterwards
-        need = energy + reserve[None, :]
-        need *= e.energy_margin
-        feasible &= battery[:, None] >= need
-        if cfg.max_candidates_per_robot and n_t > cfg.max_candidates_per_robot:
-            kth = cfg.max_candidates_per_robot
-            masked = np.where(feasible, to_shelf, np.inf)  # nearest by empty drive (docs/benchmarks.md)
-            nearest = np.argpartition(masked, kth - 1, axis=1)[:, :kth]
-            keep = np.zeros_like(feasible)
-            np.put_along_axis(keep, nearest, True, axis=1)
-            feasible &= keep
+            matrices, feasible = epoch.matrices(k)
         if not feasible.any():
             return None
-        revenue = table["revenue"][ids]
-        reward = eq7_reward(revenue[None, :], energy, feasible, cfg.reward.alpha, cfg.reward.beta)
-        priority = table["priority"][ids]
-        if cfg.reward.priority_weight and cfg.reward.objective == "paper":  # Eq. 7 weighted by priority
-            rw = cfg.reward
-            reward = priority_eq7_reward(
-                revenue[None, :], energy, feasible, rw.alpha, rw.beta, priority[None, :], rw.priority_weight
-            )
+        table = self.table
+        shelf_cell = epoch.shelf_cell
+        pos = epoch.pos
+        station = epoch.station
         return DecisionContext(
             step=model.steps,
             time_s=model.time_s,
             robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
             robot_rows=rows,
             robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
-            robot_battery=battery.copy(),
-            robot_free=np.ones(n_r, dtype=np.int8),
-            robot_shelf=holding,
+            robot_battery=epoch.battery.copy(),
+            robot_free=np.ones(len(rows), dtype=np.int8),
+            robot_shelf=epoch.holding,
             task_ids=ids,
-            task_revenue=revenue,
+            task_revenue=epoch.revenue,
             task_station=station,
-            task_shelf=shelf,
+            task_shelf=epoch.shelf,
             task_items=table["items"][ids],
-            task_pick_s=pick_s,
+            task_pick_s=epoch.pick_s,
             task_age_s=model.time_s - table["created"][ids],
             station_queue=info.station_bound[station].copy(),
-            to_shelf_s=to_shelf * tick,
-            to_station_s=_to_station_s(to_shelf, carry_m, tick, lifts, lift_s),
-            travel_s=travel,
-            energy=energy,
-            reward=reward,
             feasible=feasible,
-            task_priority=priority,
+            task_priority=epoch.priority,
             task_due_s=table["due"][ids],
             info={
                 "n_stations": len(model.stations),
@@ -320,8 +274,11 @@ class PickingAgent(Agent):
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,
             task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
-            battery_threshold_pct=e.threshold_pct,
+            battery_threshold_pct=cfg.energy.threshold_pct,
             fleet_size=len(model.robots),
+            candidates=candidates,
+            matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
+            **matrices,
         )
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
@@ -368,16 +325,20 @@ class PickingAgent(Agent):
                 int(ctx.robot_ids[i]),
                 tasks=ctx.task_ids[offered].tolist(),
             )
-        for i, k in assigned:
+        a_rows = np.array([i for i, _ in assigned], dtype=np.int64)
+        a_cols = np.array([k for _, k in assigned], dtype=np.int64)
+        a_reward = ctx.at("reward", a_rows, a_cols)  # Eq. 7
+        a_energy = ctx.at("energy", a_rows, a_cols)
+        for j, (i, k) in enumerate(assigned):
             task = self.open_tasks.pop(int(ctx.task_ids[k]))
             self._open_by_shelf[task.shelf].discard(task.id)
             self.busy_shelves.add(task.shelf)
             rid = int(ctx.robot_ids[i])
-            rewards[i, k] = ctx.reward[i, k]  # Eq. 7
+            rewards[i, k] = a_reward[j]
             task.robot = rid
             task.assigned_s = model.time_s
-            task.reward = float(ctx.reward[i, k])
-            task.energy = float(ctx.energy[i, k])
+            task.reward = float(a_reward[j])
+            task.energy = float(a_energy[j])
             task.mark(TaskState.ASSIGNED, model.time_s)
             bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
             bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.robot_rows[i]))
@@ -410,11 +371,181 @@ class PickingAgent(Agent):
         )
 
 
-def _to_station_s(
-    to_shelf: np.ndarray, carry: np.ndarray, tick: float, lifts: np.ndarray | float, lift_s: float
-) -> np.ndarray:
-    """``(to_shelf + carry) * tick + (lifts - 1) * lift_s``, computed in place (one robot x task matrix)."""
-    out = to_shelf + carry
-    out *= tick
-    out += (lifts - 1) * lift_s
-    return out
+class _Epoch:
+    """One epoch's free robots and open tasks, and the pair formulas on them: travel, G_k, Eq. 4, Eq. 7.
+
+    The formulas broadcast: the same code fills dense robot x task matrices (:meth:`dense`) and flat
+    lists of pairs (:meth:`pair_costs`), so both give the same numbers, bit for bit.
+    """
+
+    def __init__(
+        self,
+        model: Warehouse,
+        table: dict[str, np.ndarray],
+        pos: np.ndarray,
+        battery: np.ndarray,
+        holding: np.ndarray,
+        ids: np.ndarray,
+        busy_shelves: np.ndarray,
+    ) -> None:
+        cfg = model.config
+        self.layout = layout = model.layout
+        self.pos, self.battery, self.holding = pos, battery, holding
+        self.shelf = table["shelf"][ids]
+        self.station = table["station"][ids]
+        self.shelf_cell = layout.shelf_cells[self.shelf]
+        self.carry = table["carry"][ids]
+        self.back = table["back"][ids]
+        self.reserve = table["reserve"][ids]
+        self.pick_s = table["pick_s"][ids]
+        self.revenue = table["revenue"][ids]
+        self.priority = table["priority"][ids]
+        self.busy = np.isin(self.shelf, busy_shelves)
+        self.tick = cfg.tick_s
+        self.lift_s = model.ticks(cfg.fleet.lift_s) * self.tick
+        self.handling_s = cfg.fleet.lift_s + cfg.fleet.set_down_s
+        self.energy_cfg = cfg.energy
+        self.reward_cfg = cfg.reward
+
+    def costs(
+        self, to_shelf: np.ndarray, carry: np.ndarray, back: np.ndarray, pick_s: np.ndarray, lifts
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Travel seconds, energy G_k (%) and seconds to the station of pairs (broadcastable arrays).
+
+        ``to_shelf``, ``carry``, ``back`` are cells; ``lifts`` is 2 (lift and set down) or 1 (the robot
+        holds the shelf already).
+        """
+        travel = to_shelf + carry  # (to_shelf + carry + back) * tick + lifts / 2 * (lift + set down) + pick
+        travel += back
+        travel *= self.tick
+        travel += lifts / 2 * self.handling_s
+        travel += pick_s
+        e = self.energy_cfg
+        energy = to_shelf * e.move_pct  # + (carry + back) * loaded move + lifts * lift
+        work = carry + back
+        work *= e.move_loaded_pct
+        energy += work
+        energy += lifts * e.lift_pct
+        to_station = to_shelf + carry  # (to_shelf + carry) * tick + (lifts - 1) * lift
+        to_station *= self.tick
+        to_station += (lifts - 1) * self.lift_s
+        return travel, energy, to_station
+
+    def fits(self, battery: np.ndarray, energy: np.ndarray, reserve: np.ndarray) -> np.ndarray:
+        """Eq. 4: B_i >= G_k, with a margin for detours and the reserve to reach a charger afterwards."""
+        need = energy + reserve
+        need *= self.energy_cfg.energy_margin
+        return battery >= need
+
+    def reward(self, energy: np.ndarray, feasible: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
+        """Eq. 7 of pairs (of the columns ``cols`` for a list of pairs; every task for dense matrices)."""
+        revenue = self.revenue if cols is None else self.revenue[cols]
+        rw = self.reward_cfg
+        if rw.priority_weight and rw.objective == "paper":  # Eq. 7 weighted by priority
+            priority = self.priority if cols is None else self.priority[cols]
+            return priority_eq7_reward(
+                revenue, energy, feasible, rw.alpha, rw.beta, priority, rw.priority_weight
+            )
+        return eq7_reward(revenue, energy, feasible, rw.alpha, rw.beta)
+
+    def _held_carry(self, i: int, cols: np.ndarray) -> np.ndarray:
+        """Cells from robot ``i``'s cell (at a station, holding a shelf) to the stations of tasks ``cols``."""
+        layout, cell = self.layout, int(self.pos[i])
+        return np.array(
+            [layout.distance(cell, layout.station_cells[int(self.station[k])], True) for k in cols],
+            dtype=np.float64,
+        )
+
+    def dense(self) -> tuple[np.ndarray, ...]:
+        """Robot x task matrices: empty drive (cells), travel s, G_k, seconds to the station, Eq. 4 fits."""
+        layout, pos = self.layout, self.pos
+        n_r, n_t = len(pos), len(self.shelf)
+        if layout.has_walls:  # the unloaded drive to each task's shelf (Manhattan is exact without walls)
+            to_shelf = np.stack([layout.field(int(c), False)[pos] for c in self.shelf_cell], axis=1).astype(
+                np.float64
+            )
+        else:
+            to_shelf = layout.manhattan(pos[:, None], self.shelf_cell[None, :]).astype(np.float64)
+        fits = np.broadcast_to(~self.busy, (n_r, n_t)).copy()
+        holder_rows = np.flatnonzero(self.holding >= 0)
+        # carry and lifts stay one row (broadcast) unless a robot holds a shelf: the same numbers, fewer
+        # full robot x task matrices (a 1,000 x 5,000 epoch allocates each one at 40 MB).
+        carry: np.ndarray = self.carry
+        lifts: np.ndarray | float = 2.0
+        if len(holder_rows):
+            carry = np.broadcast_to(self.carry, (n_r, n_t)).copy()
+            lifts = np.full((n_r, n_t), 2.0)
+        for i in holder_rows:  # a robot holding a shelf at a station: only tasks on that shelf
+            same = self.holding[i] == self.shelf
+            fits[i] = same
+            to_shelf[i] = 0.0
+            lifts[i] = 1.0
+            carry[i, same] = self._held_carry(i, np.flatnonzero(same))
+        travel, energy, to_station = self.costs(to_shelf, carry, self.back, self.pick_s, lifts)
+        fits &= self.fits(self.battery[:, None], energy, self.reserve)
+        return to_shelf, travel, energy, to_station, fits
+
+    def matrices(
+        self, k: int | None = None, feasible: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The context's robot x task matrices and its feasible mask (pruned to ``k``, or as given)."""
+        to_shelf, travel, energy, to_station, fits = self.dense()
+        if feasible is None:
+            feasible = nearest_mask(to_shelf, fits, k) if k else fits  # nearest by empty drive
+        return self._named(to_shelf, travel, energy, to_station, self.reward(energy, feasible)), feasible
+
+    def _named(self, to_shelf, travel, energy, to_station, reward) -> dict[str, np.ndarray]:  # noqa: ANN001
+        """The context's pair values by name (:data:`~rmfs_agents.decision.PAIR_MATRICES`)."""
+        return {
+            "to_shelf_s": to_shelf * self.tick,
+            "to_station_s": to_station,
+            "travel_s": travel,
+            "energy": energy,
+            "reward": reward,
+        }
+
+    def pair_costs(self, rows: np.ndarray, cols: np.ndarray, drive: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`dense`'s numbers at the pairs ``(rows[j], cols[j])``: drive, travel s, G_k, to station s.
+
+        ``drive`` is the empty drive in cells (ignored for a robot that holds the pair's shelf).
+        """
+        to_shelf = drive.astype(np.float64)
+        carry = self.carry[cols]
+        lifts = np.full(len(rows), 2.0)
+        held = self.holding[rows] >= 0
+        to_shelf[held] = 0.0
+        lifts[held] = 1.0
+        for j in np.flatnonzero(held & (self.holding[rows] == self.shelf[cols])):
+            carry[j] = self._held_carry(int(rows[j]), cols[j : j + 1])[0]
+        travel, energy, to_station = self.costs(to_shelf, carry, self.back[cols], self.pick_s[cols], lifts)
+        return to_shelf, travel, energy, to_station
+
+    def candidates(self, k: int) -> CandidatePairs:
+        """The pruned epoch's pairs (each robot's ``k`` fitting tasks nearest by empty drive), no matrices.
+
+        Only for maps without walls: the empty drive is the Manhattan distance.
+        """
+        w = self.layout.width
+        robot_xy = np.stack([self.pos % w, self.pos // w], axis=1)
+        task_xy = np.stack([self.shelf_cell % w, self.shelf_cell // w], axis=1)
+        others = np.flatnonzero(self.holding < 0)
+
+        def fits(r: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+            rows = others[r]
+            energy = self.pair_costs(rows, c, d)[2]
+            return self.fits(self.battery[rows], energy, self.reserve[c])
+
+        r, c, d = nearest_pairs(robot_xy[others], task_xy, np.flatnonzero(~self.busy), k, fits)
+        parts = [(others[r], c, d)]
+        for i in np.flatnonzero(self.holding >= 0):  # a robot holding a shelf: only tasks on that shelf
+            same = np.flatnonzero(self.shelf == self.holding[i])  # drive 0: the first k that fit, by column
+            ri, di = np.full(len(same), i), np.zeros(len(same), dtype=np.int64)
+            ok = self.fits(self.battery[ri], self.pair_costs(ri, same, di)[2], self.reserve[same])
+            parts.append((ri[ok][:k], same[ok][:k], di[ok][:k]))
+        rows, cols, drive = (np.concatenate(p).astype(np.int64) for p in zip(*parts, strict=True))
+        order = np.lexsort((cols, rows))
+        rows, cols, drive = rows[order], cols[order], drive[order]
+        to_shelf, travel, energy, to_station = self.pair_costs(rows, cols, drive)
+        reward = self.reward(energy, np.ones(len(rows), dtype=bool), cols)
+        values = self._named(to_shelf, travel, energy, to_station, reward)
+        return CandidatePairs(rows, cols, values, len(self.shelf))
