@@ -12,7 +12,10 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
 * ``epoch``: one decision epoch with 1,000 free robots x 5,000 open tasks (the model's first epoch, every
   robot free), decided by the improved DQN (shipped checkpoint) on the full matrix and with k-nearest
   pruning (k = 8, 16, 32) on the sparse route (Q of the kept pairs only, sparse matching:
-  ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too. Pruning
+  ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too: the
+  picking agent's build from candidate pairs (``rmfs_agents/candidates.py``) beside the dense build of the
+  same epoch (checked to give the same pairs), then build and decision together, and the scheduling
+  layer's ``execute`` of one answer (once: it assigns). Pruning
   rules: ``picking`` (``max_candidates_per_robot``, built by the picking agent: shortest empty drive since
   2026-12-16), ``travel`` (the rule before: shortest whole task time), ``to_shelf`` (shortest empty
   drive) and ``to_shelf+task`` (also each task's k nearest robots), the last three applied to the full
@@ -279,9 +282,21 @@ def epoch_bench(
         }
     )
     variants = []  # (pruning rule, k, context, build ms)
+    built: dict[int, dict] = {}  # the picking agent's rule: its build from pairs, dense, and the whole epoch
     for k in ks:
         cfg.max_candidates_per_robot = k
         build_ms, ctx = _timed(lambda: picking.build_context(rows), repeats)
+        picking.sparse_min_pairs = 10**12  # the same epoch built on dense matrices, side by side
+        dense_ms, dense = _timed(lambda: picking.build_context(rows), 1)
+        picking.sparse_min_pairs = type(picking).sparse_min_pairs
+        epoch_ms, _ = _timed(lambda: decide(picking.build_context(rows)), repeats)
+        built[k] = {
+            "from_pairs": ctx.candidates is not None,
+            "same_pairs": bool(np.array_equal(ctx.feasible, dense.feasible)),
+            "dense_build_ms": dense_ms,
+            "epoch_ms": epoch_ms,
+        }
+        del dense
         variants.append(("picking", k, ctx, build_ms))
     for k in ks:  # other rules, applied to the full context's feasibility (not built by the picking agent)
         by_travel = _k_nearest(full.travel_s, full.feasible, k, axis=1)
@@ -319,9 +334,17 @@ def epoch_bench(
                     "q_max_diff": float(np.abs(_dense(dec.info["advantage"])[r, c] - adv[r, c]).max()),
                     **q,
                     "objective_vs_full": q["objective"] / base["objective"] if base["objective"] else 0.0,
+                    **(built[k] if rule == "picking" and route == "sparse" else {}),
                 }
             )
         policy.sparse_min_pairs = ImprovedDQNPolicy.sparse_min_pairs
+    k = min(ks)  # the scheduling layer's part of the epoch: Eq. 2-4 on the answer, assign, publish
+    cfg.max_candidates_per_robot = k
+    ctx = picking.build_context(rows)
+    dec = decide(ctx)
+    t0 = time.perf_counter()
+    record = picking.execute(ctx, dec, 0.0)
+    out["execute"] = {"k": k, "ms": (time.perf_counter() - t0) * 1000, "assigned": len(record.assigned)}
     model.close()
     out["peak_rss_mb"] = peak_rss_mb()
     return out
@@ -483,6 +506,11 @@ def main() -> None:
         )
         for r in ep["runs"]:
             build = "" if r["build_ms"] is None else f"build {r['build_ms']:6.0f} ms, "
+            if "epoch_ms" in r:
+                build += (
+                    f"(dense build {r['dense_build_ms']:.0f} ms, same pairs {r['same_pairs']}), "
+                    f"build + decide {r['epoch_ms']:.1f} ms, "
+                )
             print(
                 f"  {r['rule']:>13} k={r['k']!s:>4} {r['route']:6s}: {build}decide {r['decide_ms']:8.1f} ms, "
                 f"{r['feasible_pairs']} pairs on {r['tasks_offered']} tasks, {r['assigned']} assigned, "
@@ -490,6 +518,8 @@ def main() -> None:
                 f"empty travel mean {r['empty_travel_mean_s']:.1f} s",
                 flush=True,
             )
+        ex = ep["execute"]
+        print(f"  execute (k={ex['k']}): {ex['ms']:.1f} ms, {ex['assigned']} assigned", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
 
