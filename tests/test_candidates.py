@@ -51,6 +51,17 @@ def test_nearest_pairs_match_the_dense_rule(case: int) -> None:
         assert (want.sum(axis=1)[~full] == fits_dense.sum(axis=1)[~full]).all()
 
 
+#: A small pruned warehouse with long orders (tasks chain on one shelf: robots holding it get offers).
+_BASE = {
+    "policy": "greedy",
+    "block_rows": 3,
+    "block_cols": 6,
+    "n_stations": 3,
+    "max_candidates_per_robot": 3,
+    "orders.lines_per_order_max": 8,
+}
+
+
 class _Twin:
     """Builds each epoch both ways, checks they agree, and hands the policy the one built from pairs."""
 
@@ -110,17 +121,7 @@ def test_contexts_from_pairs_equal_dense_ones_on_random_warehouses(case: int) ->
 
 def test_some_random_run_has_robots_holding_a_shelf() -> None:
     """The equality above covers the chained-task rows: robots at a station holding a shelf get offers."""
-    model = RMFSModel(
-        policy="greedy",
-        n_robots=12,
-        n_tasks=150,
-        block_rows=3,
-        block_cols=4,
-        n_stations=2,
-        max_candidates_per_robot=3,
-        seed=7,
-        **{"orders.lines_per_order_max": 8},
-    )
+    model = RMFSModel(**{**_BASE, "n_robots": 12, "n_tasks": 150, "n_stations": 2, "block_cols": 4}, seed=7)
     twin = _Twin(model)
     for _ in range(600):
         model.step()
@@ -140,52 +141,20 @@ def _run(params: dict, sparse: bool) -> dict:
 
 @pytest.mark.parametrize("policy", ["greedy", "queue_aware", "improved_dqn"])
 def test_a_run_on_contexts_from_pairs_is_the_dense_run(policy: str) -> None:
-    params = {
-        "policy": policy,
-        "n_robots": 16,
-        "n_tasks": 60,
-        "block_rows": 3,
-        "block_cols": 5,
-        "n_stations": 3,
-        "max_candidates_per_robot": 4,
-        "seed": 11,
-    }
+    params = {**_BASE, "policy": policy, "n_robots": 16, "n_tasks": 60, "block_cols": 5, "seed": 11}
     sparse, dense = _run(params, True), _run(params, False)
     assert sparse["complete"] and sparse == dense
 
 
-class _Hold:
-    """An external policy: the tick pauses with the epoch left in ``model.picking.pending``."""
-
-    name = "hold"
-    external = True
-    learning = False
-
-    def reset(self, scenario: object) -> None:
-        pass
-
-
-def _first_epoch() -> tuple[RMFSModel, np.ndarray]:
+def _first_epoch(first_epoch) -> tuple[RMFSModel, np.ndarray]:  # noqa: ANN001
     """A 40-robot model paused at its first epoch, built from candidate pairs, and the free robots' rows."""
-    model = RMFSModel(
-        policy="greedy",
-        n_robots=40,
-        n_tasks=200,
-        block_rows=6,
-        block_cols=8,
-        n_stations=6,
-        max_candidates_per_robot=4,
-        seed=3,
-    )
+    model = RMFSModel(**{**_BASE, "n_robots": 40, "n_tasks": 200, "block_rows": 6, "block_cols": 8}, seed=3)
     model.picking.sparse_min_pairs = 0
-    model.picking.policy = _Hold()
-    while model.picking.pending is None:
-        model.step()
-    return model, model.picking.pending.robot_rows
+    return model, first_epoch(model)
 
 
-def test_the_sparse_route_reads_no_matrix_of_a_context_from_pairs() -> None:
-    model, rows = _first_epoch()
+def test_the_sparse_route_reads_no_matrix_of_a_context_from_pairs(first_epoch) -> None:  # noqa: ANN001
+    model, rows = _first_epoch(first_epoch)
     ctx = model.picking.build_context(rows)
     policy = ImprovedDQNPolicy()
     policy.reset(model.info.scenario_view())
@@ -199,8 +168,8 @@ def test_the_sparse_route_reads_no_matrix_of_a_context_from_pairs() -> None:
     model.close()
 
 
-def test_a_context_without_matrices_needs_a_builder() -> None:
-    model, rows = _first_epoch()
+def test_a_context_without_matrices_needs_a_builder(first_epoch) -> None:  # noqa: ANN001
+    model, rows = _first_epoch(first_epoch)
     ctx = model.picking.build_context(rows)
     spec = ctx.__dataclass_fields__
     fields = {name: getattr(ctx, name) for name, f in spec.items() if f.init and name != "matrices"}

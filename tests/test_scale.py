@@ -12,27 +12,13 @@ from rmfs_agents.mdp import observation
 from rmfs_agents.model import RMFSModel
 
 
-class _Hold:
-    """An external policy: the tick pauses with the epoch left in ``model.picking.pending``."""
-
-    name = "hold"
-    external = True
-    learning = False
-
-    def reset(self, scenario: object) -> None:
-        pass
-
-
 @pytest.fixture(scope="module")
-def epoch() -> tuple[RMFSModel, np.ndarray]:
+def epoch(first_epoch) -> tuple[RMFSModel, np.ndarray]:  # noqa: ANN001
     """The first epoch of a 60-robot, 400-task model (every robot free), and the free robots' rows."""
     model = RMFSModel(
         policy="greedy", n_robots=60, n_tasks=400, block_rows=10, block_cols=12, n_stations=8, seed=3
     )
-    model.picking.policy = _Hold()
-    while model.picking.pending is None:
-        model.step()
-    return model, model.picking.pending.robot_rows
+    return model, first_epoch(model)
 
 
 def _context(epoch: tuple[RMFSModel, np.ndarray], k: int | None):  # noqa: ANN202
