@@ -106,7 +106,7 @@ def sparse_decision(
     Args:
         q_values: The network's forward pass, ``(P, D)`` observations to ``(P, 2)`` Q (refuse, accept).
         ctx: The decision epoch.
-        rows: Robot index of each feasible pair.
+        rows: Robot index of each feasible pair, ordered by row, then column (as :func:`sparse_pairs`).
         cols: Task index of each feasible pair.
         utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
         work_conserving: Select on :func:`~policies.selection.work_conserving_scores` of ``Q(accept)``
@@ -126,9 +126,10 @@ def sparse_decision(
         q[:, 1] += accept_known
     pair_adv = (q[:, 1] - q[:, 0]).astype(np.float64)  # as the dense route rounds it
     shape = (ctx.n_robots, ctx.n_tasks)
+    indptr = np.searchsorted(rows, np.arange(ctx.n_robots + 1))  # the pairs are row-major already
 
     def sparse(values: np.ndarray) -> csr_array:
-        return csr_array((values, (rows, cols)), shape=shape)
+        return csr_array((values, cols, indptr), shape=shape)
 
     q_refuse, q_accept, adv = sparse(q[:, 0]), sparse(q[:, 1]), sparse(pair_adv)
     pair_sel = work_conserving_scores(q[:, 1]) if work_conserving else pair_adv
