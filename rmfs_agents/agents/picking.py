@@ -293,16 +293,18 @@ class PickingAgent(Agent):
         n_infeasible = len(infeasible) + len(bad)
         accepts = [p for p in accepts if ctx.feasible[p]]
 
-        def rank(p: tuple[int, int]) -> tuple[float, int, int]:
-            s = float(scores[p]) if scores is not None else 0.0
-            return (-s, p[0], p[1])
+        score = np.zeros(len(accepts))  # what conflicts are resolved by: highest first, then lowest index
+        if scores is not None and accepts:
+            rows_a, cols_a = np.array(accepts, dtype=np.int64).T
+            score = np.asarray(scores[rows_a, cols_a], dtype=np.float64).ravel()  # dense or sparse
+        rank = dict(zip(accepts, (-score).tolist(), strict=True))
 
         robot_taken: set[int] = set()
         task_taken: set[int] = set()
         shelf_taken: set[int] = set()
         assigned: list[tuple[int, int]] = []
         conflicts = 0
-        for i, k in sorted(accepts, key=rank):
+        for i, k in sorted(accepts, key=lambda p: (rank[p], p[0], p[1])):
             sh = int(ctx.task_shelf[k])
             if i in robot_taken or k in task_taken:  # Eq. 2 and Eq. 3
                 conflicts += 1
