@@ -18,14 +18,20 @@ default) adds an earliest-due-first pull weighted by priority::
 
 ``w_k`` is ``ctx.task_priority``, ``due_k`` is ``ctx.task_due_s`` and ``H`` the largest finite slack of the
 epoch (a task without a due time counts as ``H``, the least urgent; a late task as 0, the most urgent).
+
+On a context built from candidate pairs (a large pruned epoch, ``ctx.candidates``) the same matching is
+solved on the pairs only, as a sparse assignment (as many robots matched as possible, then the least
+total cost: the dense assignment's optimum), without building any robot x task matrix.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_array
 
 from policies.base import BasePolicy, register_policy
+from policies.selection import sparse_utilitarian_assignment
 from rmfs_agents.decision import Decision, DecisionContext
 
 
@@ -54,18 +60,47 @@ class QueueAwarePolicy(BasePolicy):
         """The cost of each pair in seconds, shape (R, T); infinite where the pair is infeasible."""
         cost = ctx.to_shelf_s + self.wait_weight * ctx.wait_s
         if self.due_weight:  # earliest due first, weighted by priority (module docstring)
-            slack = np.maximum(0.0, ctx.task_due_s - ctx.time_s)
-            finite = np.isfinite(slack)
-            horizon = float(slack[finite].max(initial=0.0))
-            slack = np.where(finite, np.minimum(slack, horizon), horizon)
-            cost = cost + self.due_weight * (slack / ctx.task_priority)[None, :]
+            cost = cost + self._due_cost(ctx)[None, :]
         return np.where(ctx.feasible, cost, np.inf)
+
+    def _due_cost(self, ctx: DecisionContext) -> np.ndarray:
+        """``due_weight * slack_k / w_k`` of each task, shape (T,) (module docstring)."""
+        slack = np.maximum(0.0, ctx.task_due_s - ctx.time_s)
+        finite = np.isfinite(slack)
+        horizon = float(slack[finite].max(initial=0.0))
+        slack = np.where(finite, np.minimum(slack, horizon), horizon)
+        return self.due_weight * (slack / ctx.task_priority)
+
+    def pair_costs(self, ctx: DecisionContext, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """:meth:`costs` at the pairs ``(rows[j], cols[j])`` only, shape (P,), without any matrix."""
+        free = ctx.station_free_s[ctx.task_station[cols]]
+        wait = np.maximum(0.0, free - ctx.at("to_station_s", rows, cols))  # ctx.wait_s at the pairs
+        cost = ctx.at("to_shelf_s", rows, cols) + self.wait_weight * wait
+        if self.due_weight:
+            cost = cost + self._due_cost(ctx)[cols]
+        return cost
 
     def decide(self, ctx: DecisionContext) -> Decision:
         """Solve the rectangular assignment on :meth:`costs`; every matched feasible pair is accepted."""
+        if ctx.candidates is not None:  # a large pruned epoch: the pairs only
+            return self._decide_pairs(ctx)
         cost = self.costs(ctx)
         finite = np.isfinite(cost)
         big = float(cost[finite].max(initial=0.0)) * 10 + 1e6
         rows, cols = linear_sum_assignment(np.where(finite, cost, big))
         accepts = [(int(i), int(k)) for i, k in zip(rows, cols, strict=True) if finite[i, k]]
         return Decision(accepts, scores=np.where(finite, -cost, -big))
+
+    def _decide_pairs(self, ctx: DecisionContext) -> Decision:
+        """The assignment of :meth:`decide` on the candidate pairs, as a sparse matching.
+
+        A gain ``C - cost`` with ``C`` above the cost of any whole assignment makes the maximum-gain
+        matching match as many robots as it can first, then minimise the total cost, as the dense
+        assignment does with its large cost for infeasible pairs.
+        """
+        rows, cols = ctx.candidates.rows, ctx.candidates.cols
+        cost = self.pair_costs(ctx, rows, cols)
+        big = (float(cost.max(initial=0.0)) + 1.0) * (ctx.n_robots + 1)
+        accepts = sparse_utilitarian_assignment(rows, cols, big - cost)
+        scores = csr_array((-cost, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks))
+        return Decision(accepts, scores=scores)

@@ -179,3 +179,31 @@ def test_a_context_without_matrices_needs_a_builder(first_epoch) -> None:  # noq
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         _ = ctx.nothing
     model.close()
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_queue_aware_on_pairs_is_the_dense_assignments_optimum(seed: int, first_epoch) -> None:  # noqa: ANN001
+    """The sparse matching on the candidate pairs matches as many robots at the same total cost."""
+    from dataclasses import replace
+
+    from policies.queue_aware import QueueAwarePolicy
+
+    model = RMFSModel(
+        **{**_BASE, "n_robots": 40, "n_tasks": 200, "block_rows": 6, "block_cols": 8}, seed=seed
+    )
+    model.picking.sparse_min_pairs = 0
+    ctx = model.picking.build_context(first_epoch(model))
+    policy = QueueAwarePolicy(wait_weight=1.5)
+    sparse = policy.decide(ctx)
+    assert not set(PAIR_MATRICES) & set(vars(ctx)), "the pairs route built a matrix"
+    dense = policy.decide(replace(ctx, candidates=None))  # the same epoch, every matrix built
+    cost = policy.costs(ctx)
+    for accepts in (sparse.accepts, dense.accepts):
+        robots, tasks = zip(*accepts, strict=True)
+        assert len(set(robots)) == len(robots) and len(set(tasks)) == len(tasks)
+        assert all(ctx.feasible[p] for p in accepts)
+    assert len(sparse.accepts) == len(dense.accepts) > 0
+    assert sum(cost[p] for p in sparse.accepts) == pytest.approx(
+        sum(cost[p] for p in dense.accepts), rel=1e-9
+    )
+    model.close()
