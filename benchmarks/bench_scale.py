@@ -14,8 +14,9 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
   pruning (k = 8, 16, 32) on the sparse route (Q of the kept pairs only, sparse matching:
   ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too: the
   picking agent's build from candidate pairs (``rmfs_agents/candidates.py``) beside the dense build of the
-  same epoch (checked to give the same pairs), then build and decision together, and the scheduling
-  layer's ``execute`` of one answer (once: it assigns). Pruning
+  same epoch (checked to give the same pairs), then build and decision together, ``queue_aware``'s build
+  and decision on the same epochs (its sparse matching on the pairs), and the scheduling layer's
+  ``execute`` of one answer (once: it assigns). Pruning
   rules: ``picking`` (``max_candidates_per_robot``, built by the picking agent: shortest empty drive since
   2026-12-16), ``travel`` (the rule before: shortest whole task time), ``to_shelf`` (shortest empty
   drive) and ``to_shelf+task`` (also each task's k nearest robots), the last three applied to the full
@@ -338,6 +339,24 @@ def epoch_bench(
                 }
             )
         policy.sparse_min_pairs = ImprovedDQNPolicy.sparse_min_pairs
+    from policies.queue_aware import QueueAwarePolicy
+
+    qa = QueueAwarePolicy()  # the strongest heuristic, on the same epochs (its pairs route)
+    out["queue_aware"] = []
+    for k in ks:
+        cfg.max_candidates_per_robot = k
+
+        def qa_epoch():  # noqa: ANN202
+            ctx = picking.build_context(rows)
+            ctx._forecast = None
+            return ctx, qa.decide(ctx)
+
+        ms, (ctx, dec) = _timed(qa_epoch, repeats)
+        cost = qa.pair_costs(ctx, ctx.candidates.rows, ctx.candidates.cols)
+        pos = ctx.candidates.find(*np.asarray(dec.accepts, dtype=np.int64).T)
+        out["queue_aware"].append(
+            {"k": k, "epoch_ms": ms, "assigned": len(dec.accepts), "cost_s": float(cost[pos].sum())}
+        )
     k = min(ks)  # the scheduling layer's part of the epoch: Eq. 2-4 on the answer, assign, publish
     cfg.max_candidates_per_robot = k
     ctx = picking.build_context(rows)
@@ -516,6 +535,12 @@ def main() -> None:
                 f"{r['feasible_pairs']} pairs on {r['tasks_offered']} tasks, {r['assigned']} assigned, "
                 f"objective {r['objective']:.3f} ({r.get('objective_vs_full', 1.0):.3f} of full), "
                 f"empty travel mean {r['empty_travel_mean_s']:.1f} s",
+                flush=True,
+            )
+        for r in ep["queue_aware"]:
+            print(
+                f"  queue_aware k={r['k']:>4}: build + decide {r['epoch_ms']:.1f} ms, "
+                f"{r['assigned']} assigned, cost {r['cost_s']:.1f} s",
                 flush=True,
             )
         ex = ep["execute"]
