@@ -4,6 +4,9 @@
 * ``greedy``: tasks in creation order (FIFO) each take the nearest free robot that may do them.
 * ``hungarian``: the optimal one-task-per-robot matching of each epoch on total task time
   (``scipy.optimize.linear_sum_assignment``): no robot idles while a feasible task is open.
+
+``greedy`` and ``hungarian`` decide a context built from candidate pairs (a large pruned epoch) on the
+pairs only, with the same rule, without building a robot x task matrix.
 """
 
 from __future__ import annotations
@@ -12,8 +15,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_array
 
 from policies.base import BasePolicy, register_policy
+from policies.selection import sparse_min_cost_assignment
 from rmfs_agents.decision import Decision, DecisionContext
 
 if TYPE_CHECKING:
@@ -52,6 +57,8 @@ class GreedyPolicy(BasePolicy):
 
     def decide(self, ctx: DecisionContext) -> Decision:
         """Walk tasks oldest first; give each the nearest robot not yet used."""
+        if ctx.candidates is not None:  # a large pruned epoch: the same walk over the pairs only
+            return self._decide_pairs(ctx)
         cost = np.where(ctx.feasible, ctx.to_shelf_s, np.inf)
         used = np.zeros(ctx.n_robots, dtype=bool)
         accepts = []
@@ -65,6 +72,23 @@ class GreedyPolicy(BasePolicy):
                     break
         return Decision(accepts, scores=-ctx.to_shelf_s)
 
+    def _decide_pairs(self, ctx: DecisionContext) -> Decision:
+        rows, cols = ctx.candidates.rows, ctx.candidates.cols
+        drive = ctx.at("to_shelf_s", rows, cols)
+        order = np.lexsort((rows, drive, cols))  # oldest task first, then nearest robot, then lowest row
+        used = np.zeros(ctx.n_robots, dtype=bool)
+        accepts, last, n_used = [], -1, 0
+        for i, k in zip(rows[order].tolist(), cols[order].tolist(), strict=True):
+            if k == last or used[i]:  # the task is given, or the robot is used
+                continue
+            used[i] = True
+            accepts.append((i, k))
+            last, n_used = k, n_used + 1
+            if n_used == ctx.n_robots:
+                break
+        accepts.sort(key=lambda p: p[1])  # in task order, as the dense walk appends them
+        return Decision(accepts, scores=csr_array((-drive, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks)))
+
 
 @register_policy("hungarian")
 class HungarianPolicy(BasePolicy):
@@ -72,6 +96,12 @@ class HungarianPolicy(BasePolicy):
 
     def decide(self, ctx: DecisionContext) -> Decision:
         """Solve the rectangular assignment on ``travel_s`` with infeasible pairs forbidden."""
+        if ctx.candidates is not None:  # a large pruned epoch: the same assignment on the pairs only
+            rows, cols = ctx.candidates.rows, ctx.candidates.cols
+            travel = ctx.at("travel_s", rows, cols)
+            accepts = sparse_min_cost_assignment(rows, cols, travel, ctx.n_robots)
+            scores = csr_array((-travel, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks))
+            return Decision(accepts, scores=scores)
         big = float(ctx.travel_s.max(initial=0.0)) * 10 + 1e6
         cost = np.where(ctx.feasible, ctx.travel_s, big)
         rows, cols = linear_sum_assignment(cost)

@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_array
 
 from policies.base import BasePolicy, register_policy
-from policies.selection import sparse_utilitarian_assignment
+from policies.selection import sparse_min_cost_assignment
 from rmfs_agents.decision import Decision, DecisionContext
 
 
@@ -92,15 +92,8 @@ class QueueAwarePolicy(BasePolicy):
         return Decision(accepts, scores=np.where(finite, -cost, -big))
 
     def _decide_pairs(self, ctx: DecisionContext) -> Decision:
-        """The assignment of :meth:`decide` on the candidate pairs, as a sparse matching.
-
-        A gain ``C - cost`` with ``C`` above the cost of any whole assignment makes the maximum-gain
-        matching match as many robots as it can first, then minimise the total cost, as the dense
-        assignment does with its large cost for infeasible pairs.
-        """
+        """The assignment of :meth:`decide` on the candidate pairs, as a sparse matching."""
         rows, cols = ctx.candidates.rows, ctx.candidates.cols
         cost = self.pair_costs(ctx, rows, cols)
-        big = (float(cost.max(initial=0.0)) + 1.0) * (ctx.n_robots + 1)
-        accepts = sparse_utilitarian_assignment(rows, cols, big - cost)
-        scores = csr_array((-cost, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks))
-        return Decision(accepts, scores=scores)
+        accepts = sparse_min_cost_assignment(rows, cols, cost, ctx.n_robots)
+        return Decision(accepts, scores=csr_array((-cost, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks)))

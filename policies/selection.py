@@ -166,6 +166,30 @@ def sparse_utilitarian_assignment(
     return sorted((int(i), int(k)) for i, k in pairs)
 
 
+def sparse_min_cost_assignment(
+    rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, n_robots: int
+) -> list[tuple[int, int]]:
+    """The rectangular assignment on candidate pairs: as many robots matched as possible, then least cost.
+
+    What ``scipy.optimize.linear_sum_assignment`` gives on the dense cost matrix with a prohibitive cost
+    for every other pair, solved on the pairs only: a gain ``C - cost`` with ``C`` above the cost of any
+    whole assignment makes :func:`sparse_utilitarian_assignment`'s maximum-gain matching match as many
+    robots as it can first, then minimise the total cost.
+
+    Args:
+        rows: Robot index of each candidate pair, shape (P,).
+        cols: Task index of each candidate pair, shape (P,); each (row, col) at most once.
+        cost: Finite cost of each pair, shape (P,).
+        n_robots: Robots of the epoch (bounds the number matched).
+
+    Returns:
+        The matched ``(robot, task)`` pairs, sorted by robot.
+    """
+    cost = np.asarray(cost, dtype=np.float64)
+    big = (float(np.abs(cost).max(initial=0.0)) + 1.0) * (n_robots + 1) * 2.0
+    return sparse_utilitarian_assignment(rows, cols, big - cost)
+
+
 def independent_argmax(
     q_accept: np.ndarray, q_refuse: np.ndarray, feasible: np.ndarray | None = None
 ) -> list[tuple[int, int]]:

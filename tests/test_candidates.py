@@ -139,7 +139,7 @@ def _run(params: dict, sparse: bool) -> dict:
     return {k: v for k, v in summary.items() if k not in ("wall_s", "decision_ms_per_epoch")}
 
 
-@pytest.mark.parametrize("policy", ["greedy", "queue_aware", "improved_dqn"])
+@pytest.mark.parametrize("policy", ["greedy", "hungarian", "queue_aware", "improved_dqn"])
 def test_a_run_on_contexts_from_pairs_is_the_dense_run(policy: str) -> None:
     params = {**_BASE, "policy": policy, "n_robots": 16, "n_tasks": 60, "block_cols": 5, "seed": 11}
     sparse, dense = _run(params, True), _run(params, False)
@@ -181,29 +181,34 @@ def test_a_context_without_matrices_needs_a_builder(first_epoch) -> None:  # noq
     model.close()
 
 
+@pytest.mark.parametrize("name", ["queue_aware", "hungarian", "greedy"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_queue_aware_on_pairs_is_the_dense_assignments_optimum(seed: int, first_epoch) -> None:  # noqa: ANN001
-    """The sparse matching on the candidate pairs matches as many robots at the same total cost."""
+def test_heuristics_on_pairs_decide_as_on_matrices(name: str, seed: int, first_epoch) -> None:  # noqa: ANN001
+    """On the pairs: greedy's very accepts; the matchings as many robots at the same total cost."""
     from dataclasses import replace
 
-    from policies.queue_aware import QueueAwarePolicy
+    from policies.base import make_policy
 
     model = RMFSModel(
         **{**_BASE, "n_robots": 40, "n_tasks": 200, "block_rows": 6, "block_cols": 8}, seed=seed
     )
     model.picking.sparse_min_pairs = 0
     ctx = model.picking.build_context(first_epoch(model))
-    policy = QueueAwarePolicy(wait_weight=1.5)
+    policy = make_policy(name, **({"wait_weight": 1.5} if name == "queue_aware" else {}))
     sparse = policy.decide(ctx)
     assert not set(PAIR_MATRICES) & set(vars(ctx)), "the pairs route built a matrix"
     dense = policy.decide(replace(ctx, candidates=None))  # the same epoch, every matrix built
-    cost = policy.costs(ctx)
     for accepts in (sparse.accepts, dense.accepts):
         robots, tasks = zip(*accepts, strict=True)
         assert len(set(robots)) == len(robots) and len(set(tasks)) == len(tasks)
         assert all(ctx.feasible[p] for p in accepts)
     assert len(sparse.accepts) == len(dense.accepts) > 0
-    assert sum(cost[p] for p in sparse.accepts) == pytest.approx(
-        sum(cost[p] for p in dense.accepts), rel=1e-9
-    )
+    if name == "greedy":
+        assert sparse.accepts == dense.accepts
+    else:
+        cost = policy.costs(ctx) if name == "queue_aware" else ctx.travel_s
+        total = [sum(cost[p] for p in d.accepts) for d in (sparse, dense)]
+        assert total[0] == pytest.approx(total[1], rel=1e-9)
+    r, c = np.nonzero(ctx.feasible)
+    assert np.array_equal(sparse.scores[r, c], np.asarray(dense.scores)[r, c])
     model.close()
