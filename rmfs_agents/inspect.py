@@ -223,9 +223,10 @@ def _decision_lines(rec: Any, names: AgentNames, verbose: bool, budget: int | No
         if i in assigned:
             k = assigned[i]
             why = f"score {rec.decision.scores[i, k]:.3f}, " if rec.decision.scores is not None else ""
+            travel, energy = float(ctx.at("travel_s", i, k)), float(ctx.at("energy", i, k))  # no matrix built
             robot_lines.append(
-                f"    {who} ACCEPTS task {int(ctx.task_ids[k])}: {why}travel {ctx.travel_s[i, k]:.0f}s, "
-                f"G_k {ctx.energy[i, k]:.2f}%, Eq.7 reward {rec.rewards[i, k]:.3f}"
+                f"    {who} ACCEPTS task {int(ctx.task_ids[k])}: {why}travel {travel:.0f}s, "
+                f"G_k {energy:.2f}%, Eq.7 reward {rec.rewards[i, k]:.3f}"
             )
         else:
             robot_lines.append(f"    {who} refuses all {int(ctx.feasible[i].sum())} feasible offers")
