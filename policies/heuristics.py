@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csr_array
 
 from policies.base import BasePolicy, register_policy
 from policies.selection import sparse_min_cost_assignment
@@ -87,7 +86,7 @@ class GreedyPolicy(BasePolicy):
             if n_used == ctx.n_robots:
                 break
         accepts.sort(key=lambda p: p[1])  # in task order, as the dense walk appends them
-        return Decision(accepts, scores=csr_array((-drive, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks)))
+        return Decision(accepts, scores=ctx.candidates.matrix(-drive, ctx.n_robots))
 
 
 @register_policy("hungarian")
@@ -100,8 +99,7 @@ class HungarianPolicy(BasePolicy):
             rows, cols = ctx.candidates.rows, ctx.candidates.cols
             travel = ctx.at("travel_s", rows, cols)
             accepts = sparse_min_cost_assignment(rows, cols, travel, ctx.n_robots)
-            scores = csr_array((-travel, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks))
-            return Decision(accepts, scores=scores)
+            return Decision(accepts, scores=ctx.candidates.matrix(-travel, ctx.n_robots))
         big = float(ctx.travel_s.max(initial=0.0)) * 10 + 1e6
         cost = np.where(ctx.feasible, ctx.travel_s, big)
         rows, cols = linear_sum_assignment(cost)

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csr_array
 
 from policies.base import BasePolicy, register_policy
 from policies.selection import sparse_min_cost_assignment
@@ -96,4 +95,4 @@ class QueueAwarePolicy(BasePolicy):
         rows, cols = ctx.candidates.rows, ctx.candidates.cols
         cost = self.pair_costs(ctx, rows, cols)
         accepts = sparse_min_cost_assignment(rows, cols, cost, ctx.n_robots)
-        return Decision(accepts, scores=csr_array((-cost, (rows, cols)), shape=(ctx.n_robots, ctx.n_tasks)))
+        return Decision(accepts, scores=ctx.candidates.matrix(-cost, ctx.n_robots))

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.sparse import csr_array
 
 if TYPE_CHECKING:
     from rmfs_agents.fleet import FleetSnapshot
@@ -57,6 +58,11 @@ class CandidatePairs:
             return np.full(np.shape(keys), -1)
         pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
         return np.where(self._keys[pos] == keys, pos, -1)
+
+    def matrix(self, values: np.ndarray, n_robots: int) -> csr_array:
+        """``values`` of the pairs as a sparse (R, T) matrix (0 elsewhere), e.g. a policy's scores."""
+        indptr = np.searchsorted(self.rows, np.arange(n_robots + 1))  # the pairs are row-major already
+        return csr_array((values, self.cols, indptr), shape=(n_robots, self.n_tasks))
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -175,10 +181,13 @@ class DecisionContext:
         A context built from candidate pairs reads its pairs' values (the matrix is built only for a
         pair that is not a candidate); a dense context indexes the matrix.
         """
-        if self.candidates is not None and name not in self.__dict__:
-            pos = self.candidates.find(rows, cols)
+        cand = self.candidates
+        if cand is not None and name not in self.__dict__:
+            if rows is cand.rows and cols is cand.cols:  # all the pairs, in their order: no lookup
+                return cand.values[name]
+            pos = cand.find(rows, cols)
             if (pos >= 0).all():
-                return self.candidates.values[name][pos]
+                return cand.values[name][pos]
         return getattr(self, name)[rows, cols]
 
     def _station_forecast(self) -> tuple[np.ndarray, np.ndarray]:
