@@ -11,7 +11,13 @@ the sweep's folders alone. Into ``DIR`` (or ``--figures DIR2``):
   over seeds of each episode's moving average, the band between the seeds' lowest and highest;
 * ``fig7_return.png``: the held-out greedy return (minus the makespan, top) and the training episodes'
   Eq. 7 revenue (bottom, Figure 7's quantity), every variant, mean over seeds with the seeds' band;
-* ``convergence.csv`` / ``convergence.md``: per variant, the episode of convergence and the final values.
+* ``convergence.csv`` / ``convergence.md``: per variant, the episode of convergence and the final values,
+  and how much faster than each baseline its final held-out makespan is (``vs_<policy>_pct``).
+
+**Baselines** (``--baselines``, default ``market,queue_aware``; ``""`` for none): each run's held-out seeds
+are also run once with each baseline policy (the run's scenario, read from its ``policy.pt``), cached in
+the run's ``eval_baselines.csv``. Figure 7 draws them as dashed lines (mean over the sweep's seeds), and the
+table compares each variant's final smoothed held-out makespan with them seed by seed, on the same cycles.
 
 **Converged** (the learning issue's rule, in the spirit of Figure 7): the mean over seeds of the held-out
 return, smoothed by a moving average over ``window`` evaluations, stays from that evaluation on within the
@@ -33,7 +39,15 @@ import numpy as np
 
 from rmfs_agents.overrides import UsageError
 
-__all__ = ["convergence_episode", "load_sweep", "main", "plot_protocol", "protocol_main"]
+__all__ = [
+    "DEFAULT_BASELINES",
+    "convergence_episode",
+    "load_sweep",
+    "main",
+    "plot_protocol",
+    "protocol_main",
+    "run_baselines",
+]
 
 _RUN = re.compile(r"^(?P<variant>.+)_s(?P<seed>\d+)$")
 CONVERGENCE_FIELDS = (
@@ -47,6 +61,11 @@ CONVERGENCE_FIELDS = (
     "final_makespan_s",
     "final_revenue",
 )
+#: The policies run on every run's held-out seeds as references (``--baselines``).
+DEFAULT_BASELINES = ("market", "queue_aware")
+#: The per-run cache of the baselines' held-out results.
+BASELINE_FILE = "eval_baselines.csv"
+BASELINE_FIELDS = ("policy", "seed", "makespan_s", "total_revenue", "complete")
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:
@@ -83,6 +102,85 @@ def load_sweep(sweep_dir: str | Path) -> dict[str, dict[int, dict[str, dict[str,
     if not runs:
         raise UsageError(f"figures: {str(root)!r} holds no training runs (<variant>_s<seed>/history.csv)")
     return runs
+
+
+def run_baselines(
+    run_dir: str | Path, policies: tuple[str, ...] | list[str], _memo: dict | None = None
+) -> dict[str, float]:
+    """Mean makespan of each baseline policy on the held-out seeds of one training run.
+
+    The seeds are those of the run's greedy evaluations (:func:`rmfs_agents.training.heldout_seeds` of
+    the scenario stored in the run's ``policy.pt``, or ``checkpoint.pt``); an incomplete cycle counts with
+    its elapsed time, as in ``eval.csv``. Results are cached in ``run_dir/eval_baselines.csv``: a policy
+    and seed found there is not run again.
+
+    Args:
+        run_dir: A training run's folder (``rmfs train --set training.eval_every=...``).
+        policies: Registered policy names (or ``package.module:Class``).
+        _memo: Shared between runs of one sweep: runs whose scenario differs only in its training
+            settings have the same baseline cycles.
+
+    Returns:
+        ``{policy: mean makespan in s}``; empty if the run has no evaluations or no stored scenario.
+
+    Raises:
+        UsageError: A policy is not known (named with its value).
+    """
+    from policies.checkpoint import load_checkpoint
+    from rmfs_agents.config import build_config
+    from rmfs_agents.model import RMFSModel
+    from rmfs_agents.training import heldout_seeds
+
+    run = Path(run_dir)
+    stored = next((run / f for f in ("policy.pt", "checkpoint.pt") if (run / f).is_file()), None)
+    if not policies or stored is None or not (run / "eval.csv").is_file():
+        return {}
+    for name in policies:
+        _check_baseline(name)
+    scenario = load_checkpoint(stored)["scenario"]
+    config = build_config(scenario)
+    t = config.training
+    seeds = heldout_seeds(config.seed, t.eval_seeds, t.episodes)
+    cache = run / BASELINE_FILE
+    rows: dict[tuple[str, int], dict[str, Any]] = {}
+    if cache.is_file():
+        with cache.open(newline="") as fh:
+            rows = {(r["policy"], int(r["seed"])): r for r in csv.DictReader(fh)}
+    memo = {} if _memo is None else _memo
+    cycles = repr({k: v for k, v in sorted(scenario.items()) if k not in ("training", "policy")})
+    fresh = False
+    for name in policies:
+        for s in seeds:
+            if (name, s) in rows:
+                continue
+            memo_key = (cycles, name, s)
+            if memo_key not in memo:
+                summary = RMFSModel(config, policy=name, policy_kwargs={}, seed=s).run()
+                memo[memo_key] = {
+                    "policy": name,
+                    "seed": s,
+                    "makespan_s": summary["makespan_s"] if summary["complete"] else summary["elapsed_s"],
+                    "total_revenue": summary["total_revenue"],
+                    "complete": bool(summary["complete"]),
+                }
+            rows[(name, s)] = memo[memo_key]
+            fresh = True
+    if fresh:
+        with cache.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=BASELINE_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows[k] for k in sorted(rows, key=lambda k: (k[0], k[1])))
+    return {name: float(np.mean([float(rows[(name, s)]["makespan_s"]) for s in seeds])) for name in policies}
+
+
+def _check_baseline(name: str) -> None:
+    """Refuse a baseline that is not a policy this install can build (UsageError naming it)."""
+    from policies.base import make_policy
+
+    try:
+        make_policy(name)
+    except (ValueError, ImportError) as exc:
+        raise UsageError(f"--baselines: {name!r} is not a policy that can run here ({exc})") from None
 
 
 def _smooth(y: np.ndarray, window: int) -> np.ndarray:
@@ -141,7 +239,10 @@ def _curve(runs: dict[int, dict[str, dict[str, np.ndarray]]]) -> tuple[str, np.n
 
 
 def plot_protocol(
-    sweep_dir: str | Path, out_dir: str | Path | None = None, window: int = 100
+    sweep_dir: str | Path,
+    out_dir: str | Path | None = None,
+    window: int = 100,
+    baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
 ) -> dict[str, Any]:
     """Draw Figures 5-7 and write the convergence table of a sweep folder (see the module docstring).
 
@@ -151,10 +252,13 @@ def plot_protocol(
         out_dir: Where the figures go (default: ``sweep_dir``).
         window: Episodes of the loss and revenue moving averages; the return's moving average spans
             ``max(1, window // eval_every)`` evaluations (at least 1, at most a third of them).
+        baselines: Policies run on each run's held-out seeds (:func:`run_baselines`); their columns
+            and lines appear when every run has evaluations and a stored scenario.
 
     Returns:
-        ``{"files": [paths], "convergence": [rows], "points": {figure: {variant: finite points drawn}}}``
-        (``fig7_revenue`` is the lower panel of ``fig7_return.png``).
+        ``{"files": [paths], "convergence": [rows], "points": {figure: {variant: finite points drawn}},
+        "baselines": {policy: mean held-out makespan over the sweep's seeds}}`` (``fig7_revenue`` is
+        the lower panel of ``fig7_return.png``).
     """
     import matplotlib
 
@@ -162,6 +266,15 @@ def plot_protocol(
     import matplotlib.pyplot as plt
 
     runs = load_sweep(sweep_dir)
+    memo: dict = {}
+    per_run = {
+        v: {seed: run_baselines(Path(sweep_dir) / f"{v}_s{seed}", tuple(baselines), memo) for seed in seeds}
+        for v, seeds in runs.items()
+    }
+    names = [b for b in baselines if all(b in d for sd in per_run.values() for d in sd.values())]
+    by_seed = {seed: d for sd in per_run.values() for seed, d in sd.items()}  # same cycles per seed
+    reference = {b: float(np.mean([d[b] for d in by_seed.values()])) for b in names}
+    fields = CONVERGENCE_FIELDS + tuple(f"vs_{b}_pct" for b in names)
     out = Path(out_dir or sweep_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
@@ -214,6 +327,14 @@ def plot_protocol(
         w = max(1, min(int(round(window / step)) if basis == "held-out" else window, max(1, len(x) // 3)))
         band_plot(ax_r, x, curves, v, w, "fig7_return.png")
         at, final, band = convergence_episode(curves, x, w)
+        ends = [-_smooth(c, w)[-1] for c in curves]  # each seed's final smoothed makespan
+        versus = {}
+        for b in names:
+            gain = [
+                (per_run[v][seed][b] - m) / per_run[v][seed][b] * 100
+                for seed, m in zip(seeds, ends, strict=True)
+            ]
+            versus[f"vs_{b}_pct"] = round(float(np.mean(gain)), 2)
         hist = [r["history"] for r in seeds.values()]
         hx = max((h["episode"] for h in hist), key=len) + 1
         band_plot(ax_v, hx, _stack([h["total_revenue"] for h in hist]), v, window, "fig7_revenue")
@@ -230,8 +351,11 @@ def plot_protocol(
                 "band": round(band, 3),
                 "final_makespan_s": round(float(np.mean([np.nanmean(m) for m in last])), 1),
                 "final_revenue": round(float(np.mean([np.nanmean(r) for r in rev])), 3),
+                **versus,
             }
         )
+    for b, color in zip(names, ("black", "dimgray", "tab:brown", "tab:pink"), strict=False):
+        ax_r.axhline(-reference[b], color=color, ls="--", lw=1, label=f"{b} (same held-out seeds)")
     ax_r.set_ylabel("greedy return = -makespan (s)")
     ax_r.set_title("Figure 7: held-out greedy return and training revenue")
     ax_r.legend(fontsize=8)
@@ -243,17 +367,14 @@ def plot_protocol(
     files.append(out / "fig7_return.png")
 
     with (out / "convergence.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CONVERGENCE_FIELDS)
+        writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    md = ["| " + " | ".join(CONVERGENCE_FIELDS) + " |", "|" + "---|" * len(CONVERGENCE_FIELDS)]
-    md += [
-        "| " + " | ".join(str(r[f]) if r[f] != "" else "not yet" for f in CONVERGENCE_FIELDS) + " |"
-        for r in rows
-    ]
+    md = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
+    md += ["| " + " | ".join(str(r[f]) if r[f] != "" else "not yet" for f in fields) + " |" for r in rows]
     (out / "convergence.md").write_text("\n".join(md) + "\n")
     files += [out / "convergence.csv", out / "convergence.md"]
-    return {"files": [str(p) for p in files], "convergence": rows, "points": points}
+    return {"files": [str(p) for p in files], "convergence": rows, "points": points, "baselines": reference}
 
 
 # ------------------------------------------------------------------------------------------------ CLI
@@ -281,7 +402,17 @@ def _parser(prog: str, protocol: bool) -> argparse.ArgumentParser:
         p.add_argument("sweep", metavar="DIR", help="a folder of <variant>_s<seed>/ training runs")
     p.add_argument("--figures", default=None, metavar="DIR", help="where the figures go (default: the sweep)")
     p.add_argument("--window", type=positive_int, default=100, help="moving-average episodes (default 100)")
+    p.add_argument(
+        "--baselines",
+        default=",".join(DEFAULT_BASELINES),
+        help="policies run on each run's held-out seeds as references, comma-separated "
+        f"(default {','.join(DEFAULT_BASELINES)}; '' for none)",
+    )
     return p
+
+
+def _baselines(text: str) -> tuple[str, ...]:
+    return tuple(b.strip() for b in text.split(",") if b.strip())
 
 
 def _report(result: dict[str, Any]) -> None:
@@ -301,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
     Bad input raises ``ValueError`` (the CLI prints one paragraph and exits with status 2).
     """
     args = _parser("rmfs figures", protocol=False).parse_args(argv)
-    _report(plot_protocol(args.sweep, args.figures, args.window))
+    _report(plot_protocol(args.sweep, args.figures, args.window, _baselines(args.baselines)))
     return 0
 
 
@@ -318,10 +449,13 @@ def protocol_main(argv: list[str] | None = None) -> int:
     overrides = parse_overrides(args.set)
     overrides.setdefault("training.eval_every", args.eval_every)
     variants = [v for v in args.algos.split(",") if v.strip()]
+    baselines = _baselines(args.baselines)
+    for name in baselines:  # checked before hours of training, not after
+        _check_baseline(name)
     jobs = sweep_jobs(variants, seeds, args.episodes, args.out, overrides)  # every run checked first
     with make_backend(args.backend, args.address, args.jobs) as backend:
         run_sweep(jobs, backend)
-    _report(plot_protocol(args.out, args.figures, args.window))
+    _report(plot_protocol(args.out, args.figures, args.window, baselines))
     return 0
 
 

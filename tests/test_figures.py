@@ -9,6 +9,8 @@ import pytest
 
 from rmfs_agents.cli import main
 from rmfs_agents.figures import convergence_episode, load_sweep, plot_protocol
+from rmfs_agents.model import RMFSModel
+from rmfs_agents.training import heldout_seeds
 
 TINY = [
     "--set", "n_robots=3", "--set", "n_tasks=12", "--set", "block_rows=2", "--set", "block_cols=3",
@@ -51,6 +53,7 @@ def test_protocol_trains_evaluates_draws_and_resumes(tmp_path, capsys) -> None:
         finals = [runs[variant][s]["eval"]["return"][-1] for s in (0, 1)]
         assert row["basis"] == "held-out" and int(row["seeds"]) == 2 and int(row["episodes"]) == 4
         assert float(row["final_return"]) == pytest.approx(np.mean(finals), abs=1e-3)
+    _check_baselines(out, runs, rows)
     first = capsys.readouterr().out
     assert "converged at" in first
     before = {p: p.stat().st_mtime_ns for p in out.glob("*_s*/policy.pt")}
@@ -59,10 +62,30 @@ def test_protocol_trains_evaluates_draws_and_resumes(tmp_path, capsys) -> None:
     figs = tmp_path / "figs"
     assert main(["figures", str(out), "--figures", str(figs), "--window", "2"]) == 0
     assert (figs / "fig7_return.png").stat().st_size > 5_000
+    bare = plot_protocol(out, tmp_path / "bare", window=2, baselines=())
+    assert not bare["baselines"] and "vs_market_pct" not in bare["convergence"][0]
     drawn = plot_protocol(out, tmp_path / "again", window=2)["points"]
     assert drawn["fig7_return.png"] == {"improved_dqn": 2, "dqn": 2}  # two evaluations each
     assert drawn["fig7_revenue"] == {"improved_dqn": 4, "dqn": 4}  # four episodes each
     assert drawn["fig5_dqn_loss.png"]["dqn"] > 0 and drawn["fig6_improved_dqn_loss.png"]["improved_dqn"] > 0
+
+
+def _check_baselines(out, runs, rows) -> None:
+    """Each run's held-out cycles were run by market and queue_aware; the table compares on them."""
+    overrides = {a.split("=")[0]: int(a.split("=")[1]) for a in TINY[1::2] if not a.startswith("training.")}
+    for variant, seeds in runs.items():
+        gains = {"market": [], "queue_aware": []}
+        for seed, run in seeds.items():
+            with (out / f"{variant}_s{seed}" / "eval_baselines.csv").open() as fh:
+                base = {(r["policy"], int(r["seed"])): float(r["makespan_s"]) for r in csv.DictReader(fh)}
+            held = heldout_seeds(seed, 1, 4)
+            assert set(base) == {(p, s) for p in gains for s in held}
+            for p in gains:
+                made = RMFSModel(policy=p, seed=held[0], **overrides).run()["makespan_s"]
+                assert base[(p, held[0])] == made  # the same cycle as a run of its own
+                gains[p].append((made + run["eval"]["return"][-1]) / made * 100)  # window 1: last eval
+        for p, g in gains.items():
+            assert float(rows[variant][f"vs_{p}_pct"]) == pytest.approx(np.mean(g), abs=0.01)
 
 
 @pytest.mark.parametrize(
@@ -72,6 +95,7 @@ def test_protocol_trains_evaluates_draws_and_resumes(tmp_path, capsys) -> None:
         (["protocol", "--out", "x", "--seeds", "a,b"], ["--seeds", "a,b"]),
         (["protocol", "--out", "x", "--algos", "ppo"], ["ppo"]),
         (["protocol", "--out", "x", "--episodes", "0"], ["--episodes", "0"]),
+        (["protocol", "--out", "x", "--baselines", "market,nosuch"], ["--baselines", "nosuch"]),
     ],
 )
 def test_bad_input_exits_2_with_one_paragraph(argv, words, capsys, tmp_path, monkeypatch) -> None:
