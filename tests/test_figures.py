@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rmfs_agents.cli import main
-from rmfs_agents.figures import convergence_episode, load_sweep, plot_protocol
+from rmfs_agents.figures import convergence_episode, load_sweep, plot_protocol, run_baselines
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.training import heldout_seeds
 
@@ -86,6 +86,14 @@ def _check_baselines(out, runs, rows) -> None:
                 gains[p].append((made + run["eval"]["return"][-1]) / made * 100)  # window 1: last eval
         for p, g in gains.items():
             assert float(rows[variant][f"vs_{p}_pct"]) == pytest.approx(np.mean(g), abs=0.01)
+    run = out / "dqn_s0"  # the cache is read, not rerun; without it the same cycles are run again
+    cache = run / "eval_baselines.csv"
+    text = cache.read_text()
+    first = run_baselines(run, ("market",))["market"]
+    cache.write_text(text.replace(f",{first},", f",{first + 1000},", 1))
+    assert run_baselines(run, ("market",))["market"] == first + 1000
+    cache.unlink()
+    assert run_baselines(run, ("market",))["market"] == first
 
 
 @pytest.mark.parametrize(
