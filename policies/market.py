@@ -9,7 +9,8 @@ Systems", Mathematical Problems in Engineering, 6308950. This module holds the r
 * :mod:`policies.balanced_auction`: the four stages of ref [14] (:func:`balanced_auction`);
 * :mod:`policies.planner`: the simulation side, shared with :mod:`policies.ssi`
   (:class:`SequencePlanner`, :class:`PlanningInstance`);
-* :mod:`policies.model_snapshot`: everything the planners read from the model.
+* :mod:`rmfs_agents.fleet`: everything the planners read of the fleet, the read-only snapshot
+  ``ctx.fleet`` (:class:`~rmfs_agents.fleet.FleetSnapshot`) of the decision context.
 
 The names users imported from here before the split (``follow_costs``, ``sequence_costs``,
 ``ssi_auction``, ``balanced_auction``, ``PlanningInstance``, ``SequencePlanner``) are re-exported.
