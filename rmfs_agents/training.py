@@ -109,7 +109,16 @@ _RENAMED_COLUMNS = {"epsilon": "greedy_prob"}
 #: The lock file a training holds in its output folder.
 LOCK_NAME = ".rmfs-train.lock"
 #: Files of a run that a new training (one without a checkpoint to resume) would overwrite.
-RESULT_FILES = ("history.csv", "policy.pt", "loss.png", "revenue.png", "eval.csv", "eval.png")
+#: (``eval_baselines.csv``: the baselines ``rmfs figures`` ran on this run's held-out seeds, a cache.)
+RESULT_FILES = (
+    "history.csv",
+    "policy.pt",
+    "loss.png",
+    "revenue.png",
+    "eval.csv",
+    "eval.png",
+    "eval_baselines.csv",
+)
 #: Fields a checkpoint needs to be resumed (a slim ``policy.pt`` lacks them).
 _TRAINING_STATE = ("episode", "rng_states", "optimizer", "replay")
 #: Config keys that may differ between a checkpoint and the run resuming it.

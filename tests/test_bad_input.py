@@ -193,6 +193,9 @@ def _prepare(d: Path, prep: list[str], assets: Path) -> None:
             (d / "res").mkdir()
             shutil.copy(assets / "run" / "history.csv", d / "res" / "history.csv")
             shutil.copy(assets / "run" / "loss.png", d / "res" / "loss.png")
+        elif kind == "baselines":  # only the baselines rmfs figures cached for another run
+            (d / "bl").mkdir()
+            (d / "bl" / "eval_baselines.csv").write_text("policy,seed,makespan_s,total_revenue,complete\n")
         elif kind == "ckpt":
             _make_checkpoint(name, d / f"{name}.pt", assets)
         elif kind == "run":
@@ -328,6 +331,12 @@ CLI_CASES: list[tuple[str, list[str], list[str], list[str]]] = [
         ["results"],
         [*TRAIN, "--out", "{d}/res"],
         ["res", "history.csv", "loss.png", "no checkpoint.pt"],
+    ),
+    (
+        "train-baselines-without-checkpoint",
+        ["baselines"],
+        [*TRAIN, "--out", "{d}/bl"],
+        ["bl", "eval_baselines.csv", "no checkpoint.pt"],
     ),
     (
         "train-results-without-checkpoint-resume",
