@@ -169,7 +169,7 @@ def run_baselines(
         with cache.open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=BASELINE_FIELDS)
             writer.writeheader()
-            writer.writerows(rows[k] for k in sorted(rows, key=lambda k: (k[0], k[1])))
+            writer.writerows(rows[k] for k in sorted(rows))
     return {name: float(np.mean([float(rows[(name, s)]["makespan_s"]) for s in seeds])) for name in policies}
 
 
