@@ -13,7 +13,8 @@ Run: ``.venv/bin/python benchmarks/bench_scale.py [--part fleet,epoch,rware] [--
   robot free), decided by the improved DQN (shipped checkpoint) on the full matrix and with k-nearest
   pruning (k = 8, 16, 32) on the sparse route (Q of the kept pairs only, sparse matching:
   ``policies/pruned.py``; the largest k also on the dense route); the context build is timed too: the
-  picking agent's build from candidate pairs (``rmfs_agents/candidates.py``) beside the dense build of the
+  picking agent's build from candidate pairs (``rmfs_agents/warehouse/candidates.py``) beside the dense build
+  of the
   same epoch (checked to give the same pairs), then build and decision together, ``queue_aware``'s build
   and decision on the same epochs (its sparse matching on the pairs), and the scheduling layer's
   ``execute`` of one answer (once: it assigns). Pruning
@@ -239,7 +240,7 @@ def epoch_bench(
     repeats: int = 5,
 ) -> dict:
     """Time ``ImprovedDQNPolicy.decide`` on one big epoch, full and pruned, and measure what pruning loses."""
-    from policies.dqn import ImprovedDQNPolicy
+    from policies.learning.dqn import ImprovedDQNPolicy
 
     t0 = time.perf_counter()
     model, rows = _epoch_context(n_robots, n_tasks, seed)

@@ -39,10 +39,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from policies.dqn import DQNPolicy, ImprovedDQNPolicy
-from policies.networks import limit_blas_threads
+from policies.learning.dqn import DQNPolicy, ImprovedDQNPolicy
+from policies.learning.networks import limit_blas_threads
 from rmfs_agents.config import build_config, parse_value
-from rmfs_agents.training import episode_seed, train
+from rmfs_agents.experiments.training import episode_seed, train
 
 VARIANTS = {
     "dqn": ("dqn", {}),

@@ -26,10 +26,10 @@ import numpy as np
 
 from policies.base import registered_policies
 from rmfs_agents.config import ConfigError, build_config
-from rmfs_agents.layout import LayoutError
-from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.model import RMFSModel
-from rmfs_agents.observe import physics_breaches
+from rmfs_agents.warehouse.layout import LayoutError
+from rmfs_agents.warehouse.layout_generator import build_layout
+from rmfs_agents.warehouse.physics_check import physics_breaches
 
 MAX_TICKS = 20_000
 SAFETY: dict[str, Any] = {"max_ticks": MAX_TICKS, "traffic.stall_s": 3000}

@@ -1,7 +1,8 @@
 """Execution layer (paper Section 2, layer 3): picking stations, charging stations, shelves, robots.
 
 Stations step first (they finish picks and grant charger bays), then robots in id order; then the
-environment agent moves the whole fleet one tick (PIBT, :mod:`rmfs_agents.traffic`). Shelves react to
+environment agent moves the whole fleet one tick (PIBT, :mod:`rmfs_agents.warehouse.traffic`). Shelves react
+to
 bus messages and need no step of their own.
 """
 

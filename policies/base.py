@@ -90,7 +90,7 @@ _SPECS: dict[str, type] = {}
 ENTRY_POINT_GROUP = "rmfs_agents.policies"
 #: The policies that need torch (an extra), and the module that registers them.
 LEARNING_POLICIES = ("dqn", "improved_dqn")
-_LEARNING_MODULE = "policies.dqn"
+_LEARNING_MODULE = "policies.learning.dqn"
 #: How to install torch, the CPU build (a plain ``pip install torch`` on Linux pulls CUDA packages).
 TORCH_INSTALL = (
     "pip install -e '.[learn]' --extra-index-url https://download.pytorch.org/whl/cpu "
@@ -361,7 +361,7 @@ def _load_builtin(learning: bool = False) -> None:
     """
     import importlib
 
-    mods = ("policies.heuristics", "policies.queue_aware", "policies.market", "policies.ssi")
+    mods = ("policies.heuristics", "policies.queue_aware", "policies.market.market", "policies.ssi")
     for mod in (*mods, _LEARNING_MODULE) if learning else mods:
         try:
             importlib.import_module(mod)

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from policies.base import BasePolicy, register_policy
-from policies.selection import sparse_min_cost_assignment
+from policies.learning.selection import sparse_min_cost_assignment
 from rmfs_agents.decision import Decision, DecisionContext
 
 if TYPE_CHECKING:

@@ -5,7 +5,8 @@ tasks, but the context's matrices stay dense ``(R, T)``. For 1,000 robots x 5,00
 pass would push 5 million observations through the Q-network and the dense assignment would solve a
 1,000 x 5,000 problem; here only the ``R * k`` feasible pairs are gathered into one flat float32 batch
 (:func:`pair_observation`), and the improved DQN's utilitarian selection is solved as a sparse matching
-(:func:`policies.selection.sparse_utilitarian_assignment`). ``DQNLearner.act`` takes this route when it
+(:func:`policies.learning.selection.sparse_utilitarian_assignment`). ``DQNLearner.act`` takes this route when
+it
 acts greedily on an epoch with at least ``sparse_min_pairs`` pairs of which at most ``sparse_max_share``
 are feasible; ``Decision.scores`` and the Q matrices in ``Decision.info`` are then sparse arrays holding the
 feasible pairs only (every choice is among those).
@@ -18,7 +19,11 @@ from collections.abc import Callable
 import numpy as np
 from scipy.sparse import csr_array
 
-from policies.selection import independent_argmax, sparse_utilitarian_assignment, work_conserving_scores
+from policies.learning.selection import (
+    independent_argmax,
+    sparse_utilitarian_assignment,
+    work_conserving_scores,
+)
 from rmfs_agents.decision import DecisionContext
 from rmfs_agents.mdp import OBS_FEATURES
 
@@ -109,7 +114,8 @@ def sparse_decision(
         rows: Robot index of each feasible pair, ordered by row, then column (as :func:`sparse_pairs`).
         cols: Task index of each feasible pair.
         utilitarian: Improved DQN (sparse utilitarian matching) or DQN (independent argmax per robot).
-        work_conserving: Select on :func:`~policies.selection.work_conserving_scores` of ``Q(accept)``
+        work_conserving: Select on :func:`~policies.learning.selection.work_conserving_scores` of
+        ``Q(accept)``
             instead of the advantage (``training.work_conserving``).
         accept_known: The known part of each pair's ``Q(accept)`` (``training.q_residual``), added to the
             network's; None: none.

@@ -7,17 +7,19 @@ single-item auctions for agent coordination", AAAI 2006). Two bid rules:
 * ``minisum``: bid = the added time cost of the task after the robot's sequence (minimises total work);
 * ``minimax``: bid = the robot's finish time with the task (minimises the makespan).
 
-Costs come from the same correlated time-cost model as ``market`` (:func:`policies.market.follow_costs`),
-so the two differ only in the mechanism; re-planning works as in :class:`policies.market.SequencePlanner`.
+Costs come from the same correlated time-cost model as ``market``
+(:func:`policies.market.market.follow_costs`),
+so the two differ only in the mechanism; re-planning works as in
+:class:`policies.market.market.SequencePlanner`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from policies.auction import ssi_auction
 from policies.base import register_policy
-from policies.planner import PlanningInstance, SequencePlanner
+from policies.market.auction import ssi_auction
+from policies.market.planner import PlanningInstance, SequencePlanner
 
 
 @register_policy("ssi")
@@ -26,7 +28,7 @@ class SSIPolicy(SequencePlanner):
 
     Args:
         rule: ``minisum`` or ``minimax``.
-        **kwargs: :class:`~policies.market.SequencePlanner` options (``replan_on_idle``,
+        **kwargs: :class:`~policies.market.market.SequencePlanner` options (``replan_on_idle``,
             ``chain_overhead_s``, ``task_overhead_s``).
     """
 
@@ -37,5 +39,5 @@ class SSIPolicy(SequencePlanner):
         self.rule = rule
 
     def plan(self, inst: PlanningInstance) -> list[list[int]]:
-        """Run :func:`policies.market.ssi_auction` on the instance."""
+        """Run :func:`policies.market.market.ssi_auction` on the instance."""
         return ssi_auction(inst.avail, inst.first, inst.follow, self.rule)

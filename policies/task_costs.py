@@ -4,7 +4,8 @@ A task's cost includes bringing its shelf home, so a robot's plan is a chain of 
 gives the cost of every task done right after a previous node (a task, or a robot's state before its first
 task). A task on the shelf the robot already carries costs only the legs actually driven; everything else
 pays the full unloaded drive, lift, carry, pick, return and set-down. The function is pure (arrays in,
-seconds out); :class:`policies.planner.SequencePlanner` fills the arrays from the simulation's timing model.
+seconds out); :class:`policies.market.planner.SequencePlanner` fills the arrays from the simulation's timing
+model.
 See ``docs/market.md`` for the rules.
 """
 

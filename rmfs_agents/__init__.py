@@ -12,6 +12,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from rmfs_agents import _moved
+
 #: Public name -> the module that defines it.
 _PUBLIC = {
     "RMFSModel": "rmfs_agents.model",
@@ -29,6 +31,8 @@ _PUBLIC = {
 }
 
 __all__ = sorted(_PUBLIC)
+
+_moved.install()  # the module paths of release 0.1 import for one more release, with a warning
 
 
 def __getattr__(name: str) -> Any:

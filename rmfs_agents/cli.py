@@ -22,7 +22,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rmfs_agents.overrides import UsageError, check_output_file, parse_overrides
+from rmfs_agents.overrides import (
+    CLIError,
+    CommandParser,
+    check_output_file,
+    paragraph,
+    parse_overrides,
+    positive_int,
+)
 
 EXIT_USAGE = 2
 EXIT_INCOMPLETE = 3
@@ -38,52 +45,33 @@ RUN_DEFAULT_POLICY = "improved_dqn"
 
 #: Commands with their own argument parser: name -> (module, entry point taking argv).
 DELEGATES: dict[str, tuple[str, str, str]] = {
-    "train": ("rmfs_agents.training", "train_main", "train dqn / improved_dqn inside the simulation"),
+    "train": (
+        "rmfs_agents.experiments.training",
+        "train_main",
+        "train dqn / improved_dqn inside the simulation",
+    ),
     "compare": (
-        "rmfs_agents.compare",
+        "rmfs_agents.experiments.compare",
         "compare_main",
         "compare policies over order sizes and seeds (Fig. 8)",
     ),
-    "viz": ("rmfs_agents.viz", "viz_main", "start the SolaraViz teaching app in the browser"),
-    "train-sweep": ("rmfs_agents.distributed", "sweep_main", "train variants x seeds, locally or on Ray"),
+    "viz": ("rmfs_agents.viz.launcher", "viz_main", "start the SolaraViz teaching app in the browser"),
+    "train-sweep": (
+        "rmfs_agents.experiments.backends",
+        "sweep_main",
+        "train variants x seeds, locally or on Ray",
+    ),
     "protocol": (
-        "rmfs_agents.figures",
+        "rmfs_agents.experiments.figures",
         "protocol_main",
         "the training protocol: every variant x seed with held-out evaluations, then Figures 5-7",
     ),
-    "figures": ("rmfs_agents.figures", "main", "Figures 5-7 and the convergence table of a training sweep"),
+    "figures": (
+        "rmfs_agents.experiments.figures",
+        "main",
+        "Figures 5-7 and the convergence table of a training sweep",
+    ),
 }
-
-
-class CLIError(UsageError):
-    """A user error: printed as one paragraph, exit status 2 (a ``ValueError``)."""
-
-
-class CommandParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one paragraph (:class:`CLIError`), not usage plus exit.
-
-    ``rmfs`` and the commands it delegates to (``rmfs train``, ``rmfs compare``) all use it.
-    """
-
-    def error(self, message: str) -> None:  # type: ignore[override]  # argparse's default prints usage too
-        """Raise :class:`CLIError` with argparse's message (exit status 2 in :func:`main`)."""
-        raise CLIError(f"{self.prog}: {message}. See '{self.prog} --help'.")
-
-
-def positive_int(text: str) -> int:
-    """An argparse ``type``: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
-def paragraph(text: str) -> str:
-    """``text`` on one line (an error message is printed as one paragraph)."""
-    return " ".join(str(text).split())
 
 
 def build_scenario(args: argparse.Namespace):
@@ -219,7 +207,7 @@ def incomplete_paragraph(summary: dict[str, Any]) -> str:
     """One paragraph saying in words what an incomplete cycle left undone (for stderr).
 
     Args:
-        summary: A KPI summary (:func:`rmfs_agents.metrics.compute_summary`) with ``complete`` false.
+        summary: A KPI summary (:func:`rmfs_agents.measures.metrics.compute_summary`) with ``complete`` false.
 
     Returns:
         E.g. ``"incomplete cycle: 44 of 180 tasks done, 136 open, 12 orders open; stalled: no task
@@ -281,7 +269,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.refresh()
 
     if args.animate:
-        from rmfs_agents.animate import animate
+        from rmfs_agents.viz.animate import animate
 
         animate(model, args.animate, fps=args.fps, max_frames=args.frames, every=args.every)
         summary = model.run(progress=progress)  # the animation may stop early: finish the cycle
@@ -349,9 +337,9 @@ def cmd_config(args: argparse.Namespace) -> int:
 def cmd_layout(args: argparse.Namespace) -> int:
     """``rmfs layout``: print the scenario's ASCII map."""
     from rmfs_agents.config import ConfigError
-    from rmfs_agents.layout import LayoutError
-    from rmfs_agents.layout_ascii import LEGEND
-    from rmfs_agents.layout_generator import build_layout
+    from rmfs_agents.warehouse.layout import LayoutError
+    from rmfs_agents.warehouse.layout_ascii import LEGEND
+    from rmfs_agents.warehouse.layout_generator import build_layout
 
     if args.out:
         check_output_file(args.out, "--out")

@@ -100,8 +100,8 @@ class LayoutConfig(_Strict):
     ascii_map: str | None = Field(
         None,
         description="A hand-drawn map instead of the generator ('S' shelf, 'P' station, 'C' charger, "
-        "'R' robot, '#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.layout); unset: the "
-        "block generator.",
+        "'R' robot, '#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.warehouse.layout); "
+        "unset: the block generator.",
     )
 
     def grid_size(self) -> tuple[int, int]:
@@ -361,7 +361,7 @@ class OrderConfig(_Strict):
 
 
 class TrafficConfig(_Strict):
-    """The motion layer (see ``rmfs_agents/traffic.py`` and ``docs/architecture.md``).
+    """The motion layer (see ``rmfs_agents/warehouse/traffic.py`` and ``docs/architecture.md``).
 
     Attributes:
         watchdog_s: A moving robot that has not come closer to its goal for this long, and is not
@@ -862,7 +862,7 @@ def setting_paths(model: type[BaseModel] = ScenarioConfig, prefix: str = "") -> 
 
 _PATHS = setting_paths()
 #: Settings renamed since earlier versions, old name -> new name: a config or checkpoint with an old name is
-#: refused (configs, naming the new one) or migrated (checkpoints, :mod:`policies.checkpoint`).
+#: refused (configs, naming the new one) or migrated (checkpoints, :mod:`policies.learning.checkpoint`).
 RENAMED_KEYS: dict[str, str] = {
     "epsilon_start": "greedy_prob_start",
     "epsilon_end": "greedy_prob_end",

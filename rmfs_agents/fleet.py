@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from rmfs_agents.config import ScenarioConfig
-    from rmfs_agents.layout import Layout
+    from rmfs_agents.warehouse.layout import Layout
 
 
 @dataclass(frozen=True)

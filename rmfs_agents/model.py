@@ -30,13 +30,13 @@ from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
 from policies.base import Policy, is_policy_spec, make_policy, policy_parameters, registered_policies
-from rmfs_agents.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
 from rmfs_agents.decision import Decision, DecisionRecord
-from rmfs_agents.layout import LayoutError
-from rmfs_agents.layout_generator import build_layout
-from rmfs_agents.metrics import KPICollector, compute_summary
+from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
+from rmfs_agents.measures.metrics import KPICollector, compute_summary
+from rmfs_agents.warehouse.layout import LayoutError
+from rmfs_agents.warehouse.layout_generator import build_layout
 
 
 def _whole_seed(seed: Any) -> int:
@@ -96,7 +96,7 @@ class RMFSModel(mesa.Model):
         ConfigError: ``config``, ``policy``, ``seed`` or ``checkpoint`` is of the wrong kind (``seed=1.7``,
             ``policy=42``), a setting is invalid, or a checkpoint is given to a policy that takes none.
         ValueError: The policy refuses its ``policy_kwargs``, or the checkpoint is unusable
-            (:class:`policies.checkpoint.CheckpointError`).
+            (:class:`policies.learning.checkpoint.CheckpointError`).
     """
 
     def __init__(
@@ -373,7 +373,7 @@ class RMFSModel(mesa.Model):
             self.invariant_violation("battery below zero")
 
     def summary(self) -> dict[str, Any]:
-        """KPIs of the run (see :mod:`rmfs_agents.metrics`)."""
+        """KPIs of the run (see :mod:`rmfs_agents.measures.metrics`)."""
         return compute_summary(self)
 
     def explain(self, verbose: bool = False) -> str:
@@ -382,7 +382,7 @@ class RMFSModel(mesa.Model):
         Args:
             verbose: Every message with its payload and every robot, instead of a short summary.
         """
-        from rmfs_agents.inspect import explain
+        from rmfs_agents.measures.explain import explain
 
         return explain(self, verbose=verbose)
 

@@ -1,4 +1,8 @@
-"""User input shared by every ``rmfs`` command: the ``--set KEY=VALUE`` parser and output-path checks.
+"""User input shared by every ``rmfs`` command: argument parsing, ``--set KEY=VALUE`` and output paths.
+
+The argument helpers (:class:`CommandParser`, :class:`CLIError`, :func:`positive_int`, :func:`paragraph`)
+live here, below the CLI, so that the commands with their own parser (``rmfs train``, ``compare``,
+``protocol``, ``train-sweep``) use them without importing :mod:`rmfs_agents.cli`: nothing imports the CLI.
 
 ``rmfs run``, ``rmfs config``, ``rmfs layout``, ``rmfs train`` and ``rmfs compare`` all read ``--set``
 with :func:`parse_overrides`, so one rule holds everywhere: ``KEY=VALUE``, split at the first ``=``,
@@ -16,18 +20,23 @@ them as one paragraph and exits with status 2.
 
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "CLIError",
+    "CommandParser",
     "OverrideError",
     "UsageError",
     "check_output_dir",
     "check_output_file",
     "parse_override",
+    "paragraph",
     "parse_overrides",
+    "positive_int",
 ]
 
 
@@ -40,6 +49,37 @@ class UsageError(ValueError):
 
 class OverrideError(UsageError):
     """A malformed ``--set KEY=VALUE`` pair."""
+
+
+class CLIError(UsageError):
+    """A user error: printed as one paragraph, exit status 2 (a ``ValueError``)."""
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one paragraph (:class:`CLIError`), not usage plus exit.
+
+    ``rmfs`` and the commands it delegates to (``rmfs train``, ``rmfs compare``) all use it.
+    """
+
+    def error(self, message: str) -> None:  # type: ignore[override]  # argparse's default prints usage too
+        """Raise :class:`CLIError` with argparse's message (exit status 2 in :func:`main`)."""
+        raise CLIError(f"{self.prog}: {message}. See '{self.prog} --help'.")
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def paragraph(text: str) -> str:
+    """``text`` on one line (an error message is printed as one paragraph)."""
+    return " ".join(str(text).split())
 
 
 def parse_override(pair: str, option: str = "--set") -> tuple[str, Any]:

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from rmfs_agents.bus import MessageBus
     from rmfs_agents.config import ScenarioConfig
     from rmfs_agents.entities import Task
-    from rmfs_agents.layout import Layout
+    from rmfs_agents.warehouse.layout import Layout
 
 
 class Warehouse(Protocol):

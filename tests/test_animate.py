@@ -1,4 +1,4 @@
-"""GIF export (rmfs_agents.animate)."""
+"""GIF export (rmfs_agents.viz.animate)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 from matplotlib.colors import to_rgb
 from PIL import Image
 
-from rmfs_agents.animate import AnimationResult, animate
-from rmfs_agents.layout import SHELF
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import KIND_COLOURS
+from rmfs_agents.viz.animate import AnimationResult, animate
+from rmfs_agents.warehouse.layout import SHELF
 
 
 def _frames(path: Path) -> list[np.ndarray]:

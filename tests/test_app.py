@@ -20,8 +20,8 @@ import numpy as np
 from browser_util import launch_browser, solara_server, wait_for_solara_app, watch_requests
 from PIL import Image
 
-from rmfs_agents.app import DEFAULTS, VizModel
 from rmfs_agents.viz import GridRenderer
+from rmfs_agents.viz.app import DEFAULTS, VizModel
 
 ROOT = Path(__file__).resolve().parents[1]
 APP = ROOT / "examples" / "app.py"

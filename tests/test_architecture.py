@@ -28,14 +28,36 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _imports(path: Path, known: set[str]) -> set[str]:
-    """Project modules imported by ``path`` anywhere in the file."""
+def _package_of(module: str, path: Path) -> str:
+    return module if path.name == "__init__.py" else module.rpartition(".")[0]
+
+
+def _imports(path: Path, known: set[str], module: str = "") -> set[str]:
+    """Project modules imported by ``path`` anywhere in the file.
+
+    Absolute and relative imports count, and so does ``importlib.import_module`` / ``import_module``
+    called with a literal module name (a module loaded by name is imported all the same).
+    """
     found = set()
+    package = _package_of(module, path) if module else ""
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                anchor = ".".join(parts[: len(parts) - node.level + 1])
+                base = f"{anchor}.{base}" if base else anchor
+            names = [base] + [f"{base}.{a.name}" for a in node.names]
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", None)) == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
+            names = [node.args[0].value]
         else:
             continue
         found |= {n for n in names if n in known}
@@ -46,7 +68,7 @@ MODULES = _modules()
 GRAPH = nx.DiGraph()
 GRAPH.add_nodes_from(MODULES)
 for _mod, _path in MODULES.items():
-    GRAPH.add_edges_from((_mod, dep) for dep in _imports(_path, set(MODULES)) if dep != _mod)
+    GRAPH.add_edges_from((_mod, dep) for dep in _imports(_path, set(MODULES), _mod) if dep != _mod)
 
 
 def _tiers() -> list[tuple[str, list[str], list[str]]]:
@@ -79,7 +101,9 @@ def _tier_of(module: str) -> str:
 
 
 def test_the_table_was_read() -> None:
-    assert {"base", "agents", "policies", "layers", "model", "faces"} <= TIER_NAMES
+    expected = {"base", "warehouse", "view", "agents", "policies", "layers", "model"}
+    expected |= {"experiments", "viz", "cli"}
+    assert expected <= TIER_NAMES
     for name, _, allowed in TIERS:
         for a in allowed:
             assert a in TIER_NAMES or a in MODULES, f"tier {name}: {a!r} is neither a tier nor a module"
@@ -97,6 +121,38 @@ def test_the_finder_sees_type_checking_and_function_imports(tmp_path: Path) -> N
         "def f():\n    import layers\n"
     )
     assert _imports(src, set(MODULES)) == {"rmfs_agents.model", "layers"}
+
+
+def test_the_finder_sees_relative_imports_and_import_module_by_name(tmp_path: Path) -> None:
+    pkg = tmp_path / "rmfs_agents" / "experiments"
+    pkg.mkdir(parents=True)
+    src = pkg / "m.py"
+    src.write_text(
+        "import importlib\nfrom . import compare\nfrom ..viz import app\nfrom .. import cli\n"
+        "def f():\n    importlib.import_module('rmfs_agents.model')\n"
+    )
+    found = _imports(src, set(MODULES), "rmfs_agents.experiments.m")
+    assert found == {
+        "rmfs_agents.experiments.compare",
+        "rmfs_agents.viz.app",
+        "rmfs_agents.cli",
+        "rmfs_agents.model",
+        "rmfs_agents",
+        "rmfs_agents.experiments",
+        "rmfs_agents.viz",
+    }
+
+
+def test_nothing_imports_the_cli() -> None:
+    assert sorted(GRAPH.predecessors("rmfs_agents.cli")) == []
+
+
+def test_experiments_import_neither_the_app_nor_the_cli() -> None:
+    for module in MODULES:
+        if module.startswith("rmfs_agents.experiments"):
+            reached = nx.descendants(GRAPH, module)
+            bad = {d for d in reached if d.startswith(("rmfs_agents.viz", "rmfs_agents.cli"))}
+            assert bad == set(), f"{module} reaches {sorted(bad)}"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
@@ -117,10 +173,37 @@ def test_the_named_rules_of_issue_nine() -> None:
     for module in MODULES:
         deps = set(GRAPH.successors(module))
         tier = _tier_of(module)
-        if tier in ("base", "agents"):
+        if tier in ("base", "warehouse", "view", "agents"):
             assert not {d for d in deps if d.split(".")[0] in ("layers", "policies")}, module
         if tier == "policies":
             assert not {
                 d for d in deps if d.startswith(("rmfs_agents.model", "rmfs_agents.agents", "layers"))
             }
     assert "rmfs_agents.model" not in nx.descendants(GRAPH, "rmfs_agents.agents.picking")
+
+
+def test_no_package_top_holds_more_than_fifteen_modules() -> None:
+    tops: dict[str, int] = {}
+    for module, path in MODULES.items():
+        if path.name != "__init__.py":
+            tops[module.rpartition(".")[0]] = tops.get(module.rpartition(".")[0], 0) + 1
+    assert {pkg: n for pkg, n in tops.items() if n > 15} == {}
+
+
+def test_every_old_path_imports_the_new_module_with_a_warning() -> None:
+    import importlib
+    import sys
+
+    from rmfs_agents._moved import MOVED
+
+    for old, new in MOVED.items():
+        assert new in MODULES, f"{old} points to {new}, which is not a module"
+        assert old not in MODULES, f"{old} is a real module again"
+        sys.modules.pop(old, None)
+        with pytest.warns(DeprecationWarning, match=new.replace(".", r"\.")):
+            shim = importlib.import_module(old)
+        target = importlib.import_module(new)
+        public = [n for n in getattr(target, "__all__", dir(target)) if not n.startswith("_")]
+        assert public, new
+        for name in public[:3]:
+            assert getattr(shim, name) is getattr(target, name)

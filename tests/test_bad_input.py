@@ -25,7 +25,14 @@ import numpy as np
 import pytest
 import torch
 
-from policies.checkpoint import MAGIC, CheckpointError, load_checkpoint, pack, save_atomic, upgrade_legacy
+from policies.learning.checkpoint import (
+    MAGIC,
+    CheckpointError,
+    load_checkpoint,
+    pack,
+    save_atomic,
+    upgrade_legacy,
+)
 from rmfs_agents.cli import main
 
 torch.set_num_threads(1)
@@ -44,7 +51,7 @@ COMPARE = ["compare", "--no-progress", "--tasks", "5", "--seeds", "1", *CMP_SET]
 def assets(tmp_path_factory) -> Path:
     """One real 1-episode training (checkpoint.pt, policy.pt, history.csv, plots) to derive inputs from."""
     from rmfs_agents.config import build_config
-    from rmfs_agents.training import train
+    from rmfs_agents.experiments.training import train
 
     base = tmp_path_factory.mktemp("assets")
     train(build_config(None, **TINY, **FAST), "dqn", 1, base / "run", progress=False)
@@ -526,12 +533,12 @@ def test_cli_refuses_cleanly(prep, argv, words, tmp_path, assets, capsys) -> Non
 # ------------------------------------------------------------------------------------------ Python API corpus
 def _api_cases() -> list[tuple[str, list[str], Callable[[Path], Any], list[str]]]:
     from policies.base import make_policy
-    from policies.dqn import DQNLearner
     from policies.heuristics import GreedyPolicy
-    from rmfs_agents.compare import run_compare
+    from policies.learning.dqn import DQNLearner
+    from rmfs_agents.experiments.compare import run_compare
+    from rmfs_agents.experiments.training import train
     from rmfs_agents.model import RMFSModel
     from rmfs_agents.overrides import parse_overrides
-    from rmfs_agents.training import train
 
     def model(**kw):
         return lambda d: RMFSModel(**{**TINY, **kw})
@@ -694,7 +701,7 @@ def test_every_flipped_bit_is_refused(assets, tmp_path) -> None:
 
 
 def test_legacy_files_are_refused_until_upgraded_and_shipped_files_carry_a_checksum(assets, tmp_path) -> None:
-    from policies.dqn import PRETRAINED_DIR
+    from policies.learning.dqn import PRETRAINED_DIR
 
     for name in ("dqn_paper.pt", "improved_dqn_paper.pt"):
         assert (PRETRAINED_DIR / name).read_bytes().startswith(MAGIC)
@@ -709,7 +716,7 @@ def test_legacy_files_are_refused_until_upgraded_and_shipped_files_carry_a_check
 
 # ------------------------------------------------------------------------------------------ lock
 def test_stale_lock_of_a_dead_process_is_taken_over_and_released(assets, tmp_path) -> None:
-    from rmfs_agents.training import LOCK_NAME, train_main
+    from rmfs_agents.experiments.training import LOCK_NAME, train_main
 
     run = tmp_path / "run"
     _make_run("ok", run, assets)
@@ -770,8 +777,8 @@ def test_finished_models_are_freed_without_close() -> None:
 def test_plots_leave_the_matplotlib_backend_alone(assets, tmp_path) -> None:
     import matplotlib
 
-    from rmfs_agents.compare import plot_figure8
-    from rmfs_agents.training import plot_history
+    from rmfs_agents.experiments.compare import plot_figure8
+    from rmfs_agents.experiments.training import plot_history
 
     old = matplotlib.get_backend()
     matplotlib.use("svg")  # a notebook's backend stands in: any non-Agg one

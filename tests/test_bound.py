@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from policies.base import registered_policies
-from rmfs_agents.bound import bound_reporter
+from rmfs_agents.measures.bound import bound_reporter
 from rmfs_agents.model import RMFSModel, makespan_lower_bound
 
 LAYOUT = {"block_rows": 2, "block_cols": 3, "n_stations": 2}

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.dqn import ImprovedDQNPolicy
-from rmfs_agents.candidates import nearest_mask, nearest_pairs
+from policies.learning.dqn import ImprovedDQNPolicy
 from rmfs_agents.decision import PAIR_MATRICES
 from rmfs_agents.model import RMFSModel
+from rmfs_agents.warehouse.candidates import nearest_mask, nearest_pairs
 
 
 @pytest.mark.parametrize("case", range(40))

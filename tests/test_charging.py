@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-import rmfs_agents.bound as bound
+import rmfs_agents.measures.bound as bound
 from rmfs_agents.bus import Topic
 from rmfs_agents.config import ConfigError, build_config
 from rmfs_agents.entities import RobotState

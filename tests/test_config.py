@@ -15,8 +15,8 @@ from rmfs_agents.config import (
     ScenarioConfig,
     build_config,
 )
-from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.model import RMFSModel
+from rmfs_agents.warehouse.layout_generator import build_layout
 
 
 def test_defaults_are_the_papers_scenario() -> None:

@@ -1,4 +1,5 @@
-"""Backends (rmfs_agents.distributed): Ray gives the local backend's CSVs and weights; resume; clear errors.
+"""Backends (rmfs_agents.experiments.backends): Ray gives the local backend's CSVs and weights; resume; clear
+errors.
 
 One local Ray with 2 CPUs serves the whole module (starting one costs seconds) and is shut down at the end.
 """
@@ -12,8 +13,8 @@ import pytest
 import ray  # the 'distributed' extra (scripts/setup.sh installs it)
 
 from rmfs_agents.cli import main
-from rmfs_agents.compare import PARTIAL_NAME, RUN_COLUMNS, run_compare
-from rmfs_agents.distributed import LocalBackend, RayBackend, check_address, finished_run, sweep
+from rmfs_agents.experiments.backends import LocalBackend, RayBackend, check_address, finished_run, sweep
+from rmfs_agents.experiments.compare import PARTIAL_NAME, RUN_COLUMNS, run_compare
 from rmfs_agents.overrides import UsageError
 
 SMALL = {"n_robots": 3, "block_rows": 2, "block_cols": 3, "n_stations": 2}
@@ -94,7 +95,7 @@ def test_compare_on_ray_equals_local_and_resumes(ray_cluster, tmp_path):
 def test_sweep_on_ray_equals_local_and_skips_finished(ray_cluster, tmp_path):
     import torch
 
-    from policies.checkpoint import load_checkpoint
+    from policies.learning.checkpoint import load_checkpoint
 
     args = (["improved_dqn"], [0], 2)
     local = sweep(*args, tmp_path / "local", TINY_TRAINING)

@@ -9,8 +9,8 @@ import pytest
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from policies.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
-from policies.selection import utilitarian_assignment, work_conserving_scores
+from policies.learning.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
+from policies.learning.selection import utilitarian_assignment, work_conserving_scores
 from rmfs_agents.decision import DecisionContext, DecisionRecord
 from rmfs_agents.mdp import OBS_FEATURES, eq7_reward
 

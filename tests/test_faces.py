@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from rmfs_agents.bus import Topic
-from rmfs_agents.inspect import LINE_WIDTH, MAX_LINES, AgentNames, explain
-from rmfs_agents.metrics import MODEL_REPORTERS
+from rmfs_agents.measures.explain import LINE_WIDTH, MAX_LINES, AgentNames, explain
+from rmfs_agents.measures.metrics import MODEL_REPORTERS
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import KPI_PANELS, KpiPlotter, bus_html, decision_html, decision_rows
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from rmfs_agents.cli import main
-from rmfs_agents.figures import convergence_episode, load_sweep, plot_protocol, run_baselines
+from rmfs_agents.experiments.figures import convergence_episode, load_sweep, plot_protocol, run_baselines
+from rmfs_agents.experiments.training import heldout_seeds
 from rmfs_agents.model import RMFSModel
-from rmfs_agents.training import heldout_seeds
 
 TINY = [
     "--set", "n_robots=3", "--set", "n_tasks=12", "--set", "block_rows=2", "--set", "block_cols=3",

@@ -9,8 +9,8 @@ import math
 from mesa import batch_run
 
 from rmfs_agents.cli import EXIT_INCOMPLETE, main, make_parser, scenario_label
-from rmfs_agents.compare import incomplete_warning, run_compare, summarise
-from rmfs_agents.metrics import compute_summary
+from rmfs_agents.experiments.compare import incomplete_warning, run_compare, summarise
+from rmfs_agents.measures.metrics import compute_summary
 from rmfs_agents.model import RMFSModel
 
 SMALL = {"n_robots": 3, "block_rows": 2, "block_cols": 3, "n_stations": 2, "n_tasks": 12}

@@ -8,7 +8,6 @@ from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
 from rmfs_agents.entities import RobotState
-from rmfs_agents.layout import SHELF, STATION
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz import (
     BATTERY_CMAP,
@@ -25,6 +24,7 @@ from rmfs_agents.viz import (
     state_colour,
     viz_main,
 )
+from rmfs_agents.warehouse.layout import SHELF, STATION
 
 
 def _rgb255(colour) -> np.ndarray:

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from rmfs_agents.config import ScenarioConfig, build_config
-from rmfs_agents.distance_fields import DistanceFields
-from rmfs_agents.layout import FLOOR, INF, QUEUE, Layout, LayoutError
-from rmfs_agents.layout_ascii import LEGEND, format_ascii, parse_ascii
-from rmfs_agents.layout_generator import build_layout
+from rmfs_agents.warehouse.distance_fields import DistanceFields
+from rmfs_agents.warehouse.layout import FLOOR, INF, QUEUE, Layout, LayoutError
+from rmfs_agents.warehouse.layout_ascii import LEGEND, format_ascii, parse_ascii
+from rmfs_agents.warehouse.layout_generator import build_layout
 
 
 def _reference_distance(layout: Layout, start: int, goal: int, loaded: bool) -> int:

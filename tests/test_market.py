@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.auction import sequence_costs, ssi_auction
-from policies.balanced_auction import _balance, balanced_auction
 from policies.base import make_policy
+from policies.market.auction import sequence_costs, ssi_auction
+from policies.market.balanced_auction import _balance, balanced_auction
 from policies.task_costs import follow_costs
 from rmfs_agents.entities import TaskState
 from rmfs_agents.model import RMFSModel

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from policies.networks import ACCEPT, REFUSE, QNetwork, hard_update
+from policies.learning.networks import ACCEPT, REFUSE, QNetwork, hard_update
 
 
 def test_shapes_and_dtypes():
@@ -81,7 +81,7 @@ def test_numpy_q_values_match_torch_and_follow_weight_changes():
 def test_limit_blas_threads_sets_numpys_openblas():  # Linux (CI): it reads /proc/self/maps
     import ctypes
 
-    from policies.networks import limit_blas_threads
+    from policies.learning.networks import limit_blas_threads
 
     assert limit_blas_threads(1)
     maps = Path("/proc/self/maps").read_text().splitlines()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.dqn import ImprovedDQNPolicy
+from policies.learning.dqn import ImprovedDQNPolicy
 from rmfs_agents.config import ConfigError, build_config
 from rmfs_agents.mdp import semi_mdp_discount, time_cost_s
 from rmfs_agents.model import RMFSModel

@@ -21,7 +21,7 @@ from rmfs_agents.mdp import (
     priority_time_cost_s,
     time_cost_s,
 )
-from rmfs_agents.metrics import lateness_kpis
+from rmfs_agents.measures.metrics import lateness_kpis
 from rmfs_agents.model import RMFSModel
 
 SMALL = {"n_robots": 4, "n_tasks": 30, "block_rows": 3, "block_cols": 4, "n_stations": 3}

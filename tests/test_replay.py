@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.replay import PrioritizedReplayBuffer, SumTree, UniformReplayBuffer
+from policies.learning.replay import PrioritizedReplayBuffer, SumTree, UniformReplayBuffer
 
 OBS_DIM = 3
 MAX_NEXT = 4

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.dqn import ImprovedDQNPolicy
+from policies.learning.dqn import ImprovedDQNPolicy
+from policies.learning.selection import joint_value, sparse_utilitarian_assignment, utilitarian_assignment
 from policies.pruned import pair_observation, sparse_pairs
-from policies.selection import joint_value, sparse_utilitarian_assignment, utilitarian_assignment
 from rmfs_agents.mdp import observation
 from rmfs_agents.model import RMFSModel
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from policies.selection import (
+from policies.learning.selection import (
     independent_argmax,
     joint_value,
     sparse_utilitarian_assignment,

@@ -36,10 +36,10 @@ from hypothesis import strategies as st
 from policies.base import registered_policies
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.config import ConfigError, build_config
-from rmfs_agents.layout import LayoutError
-from rmfs_agents.layout_generator import build_layout
 from rmfs_agents.model import RMFSModel
-from rmfs_agents.observe import physics_breaches
+from rmfs_agents.warehouse.layout import LayoutError
+from rmfs_agents.warehouse.layout_generator import build_layout
+from rmfs_agents.warehouse.physics_check import physics_breaches
 
 #: Safety limits: a broken planner fails fast instead of hanging the suite.
 MAX_TICKS = 20_000

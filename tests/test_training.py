@@ -16,10 +16,10 @@ import pytest
 import torch
 from scipy.optimize import linear_sum_assignment
 
-from policies.dqn import PRETRAINED_DIR, load_checkpoint, save_atomic
+from policies.learning.dqn import PRETRAINED_DIR, load_checkpoint, save_atomic
 from rmfs_agents.config import build_config
+from rmfs_agents.experiments.training import CSV_FIELDS, train, train_main
 from rmfs_agents.model import RMFSModel
-from rmfs_agents.training import CSV_FIELDS, train, train_main
 
 torch.set_num_threads(1)
 
@@ -71,7 +71,7 @@ def test_resume_after_sigkill_matches_straight_run(tmp_path):
         args += ["--set", f"{k}={v}"]
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rmfs_agents.training", *args, "--out", str(killed)],
+        [sys.executable, "-m", "rmfs_agents.experiments.training", *args, "--out", str(killed)],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

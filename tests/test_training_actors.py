@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from policies.dqn import load_checkpoint
-from rmfs_agents import training as training_module
+from policies.learning.dqn import load_checkpoint
 from rmfs_agents.config import build_config
-from rmfs_agents.training import EVAL_FIELDS, episode_seed, heldout_seeds, train, train_main
+from rmfs_agents.experiments import training as training_module
+from rmfs_agents.experiments.training import EVAL_FIELDS, episode_seed, heldout_seeds, train, train_main
 
 torch.set_num_threads(1)
 

@@ -1,7 +1,8 @@
 """The environment agent (paper Section 2, scheduling layer): roads, locations, motion and congestion.
 
 It owns the one-robot-per-cell occupancy, the motion of the whole fleet (the PIBT planner of
-:mod:`rmfs_agents.traffic`), waits, congestion (published as ``CONGESTION_UPDATE`` when the hot spots
+:mod:`rmfs_agents.warehouse.traffic`), waits, congestion (published as ``CONGESTION_UPDATE`` when the hot
+spots
 change) and the livelock watchdog.
 """
 
@@ -13,8 +14,8 @@ import numpy as np
 from mesa import Agent
 
 from rmfs_agents.bus import Topic
-from rmfs_agents.layout import FLOOR, SHELF
-from rmfs_agents.traffic import TrafficPlanner, Watchdog
+from rmfs_agents.warehouse.layout import FLOOR, SHELF
+from rmfs_agents.warehouse.traffic import TrafficPlanner, Watchdog
 
 if TYPE_CHECKING:
     from rmfs_agents.agents.robot import RobotAgent
@@ -25,7 +26,8 @@ class EnvironmentAgent(Agent):
     """Roads, congestion and locations (the paper's environment agent).
 
     It owns the one-robot-per-cell occupancy and moves the whole fleet once per tick with the PIBT
-    planner (:mod:`rmfs_agents.traffic`): robots tell it where they want to go (:meth:`go`), that they
+    planner (:mod:`rmfs_agents.warehouse.traffic`): robots tell it where they want to go (:meth:`go`), that
+    they
     work where they stand (:meth:`hold`) or that they are idle (:meth:`park`), and it moves them one
     cell at a time, never two robots into one cell, never through each other. It publishes
     congestion (``CONGESTION_UPDATE``) when the hot spots change and runs the livelock watchdog.

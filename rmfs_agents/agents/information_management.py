@@ -14,7 +14,7 @@ from mesa import Agent
 from rmfs_agents.bus import Message, Topic
 from rmfs_agents.entities import FREE_STATES, Order, RobotState, Task, TaskState
 from rmfs_agents.fleet import FleetSnapshot, RobotStart, ScenarioView, TaskSnapshot
-from rmfs_agents.geometry import station_legs, ticks
+from rmfs_agents.warehouse.geometry import station_legs, ticks
 
 if TYPE_CHECKING:
     from rmfs_agents.agents.robot import RobotAgent

@@ -15,10 +15,10 @@ import numpy as np
 from mesa import Agent
 
 from rmfs_agents.bus import Message, Topic
-from rmfs_agents.candidates import nearest_mask, nearest_pairs
 from rmfs_agents.decision import PAIR_MATRICES, CandidatePairs, Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Task, TaskState
 from rmfs_agents.mdp import eq7_reward, priority_eq7_reward
+from rmfs_agents.warehouse.candidates import nearest_mask, nearest_pairs
 
 if TYPE_CHECKING:
     from rmfs_agents.world import Warehouse
@@ -209,7 +209,8 @@ class PickingAgent(Agent):
         return record
 
     #: A pruned epoch (``max_candidates_per_robot``) of at least this many robot x task pairs, on a map
-    #: without walls, is built from its candidate pairs only (:func:`rmfs_agents.candidates.nearest_pairs`).
+    #: without walls, is built from its candidate pairs only
+    #: (:func:`rmfs_agents.warehouse.candidates.nearest_pairs`).
     sparse_min_pairs = 100_000
 
     def build_context(self, rows: np.ndarray) -> DecisionContext | None:

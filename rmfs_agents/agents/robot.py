@@ -9,7 +9,7 @@ service (``CHARGING_DONE``).
 
 A robot writes only its own state; it reports that state to the information-management agent's
 registry (one row per robot) and tells the environment agent where it wants to go; the environment
-agent moves the whole fleet, one cell per robot and tick at most (:mod:`rmfs_agents.traffic`).
+agent moves the whole fleet, one cell per robot and tick at most (:mod:`rmfs_agents.warehouse.traffic`).
 """
 
 from __future__ import annotations
