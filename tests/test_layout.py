@@ -204,7 +204,7 @@ def test_ascii_round_trip_of_random_generated_layouts(seed: int) -> None:
 
 
 def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_cycle() -> None:
-    package = Path(__file__).resolve().parents[1] / "rmfs_agents"
+    package = Path(__file__).resolve().parents[1] / "rmfs_agents" / "warehouse"
     modules = ["layout_cells", "layout_ascii", "distance_fields", "layout", "layout_generator"]
     graph: dict[str, set[str]] = {}
     for name in modules:
@@ -216,7 +216,7 @@ def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_
             for mod in names:
                 top = mod.split(".")[0]
                 if top == "rmfs_agents":
-                    deps.add(mod.split(".", 1)[1])
+                    deps.add(mod.removeprefix("rmfs_agents.").removeprefix("warehouse."))
                 else:
                     assert top in {"numpy", "scipy", "collections", "typing", "json", "__future__"}, (
                         name,

@@ -369,3 +369,24 @@ def test_same_seed_same_position_trace() -> None:
         digests.append(hashlib.sha256(repr(trace).encode()).hexdigest())
     assert digests[0] == digests[1], "same seed, different position traces"
     assert summaries[0]["makespan_s"] == summaries[1]["makespan_s"]
+
+
+def test_a_capped_push_chain_still_moves_validly(monkeypatch: pytest.MonkeyPatch) -> None:
+    """PIBT's recursion guard: with no pushes allowed at all, every joint move is still valid (checked from
+    outside every tick) and robots still deliver; a capped chain waits instead of recursing."""
+    from rmfs_agents.warehouse import traffic
+
+    monkeypatch.setattr(traffic, "MAX_PUSH_DEPTH", 0)
+    calls = {"deep": 0}
+    original = traffic.TrafficPlanner._pibt
+
+    def counting(self, i, pushed, depth=0):  # noqa: ANN001
+        calls["deep"] = max(calls["deep"], depth)
+        return original(self, i, pushed, depth)
+
+    monkeypatch.setattr(traffic.TrafficPlanner, "_pibt", counting)
+    model = RMFSModel(policy="greedy", seed=4, n_robots=30, n_tasks=60)
+    summary = run_observed(model, max_ticks=600)
+    assert calls["deep"] == 1  # a push was attempted and stopped at the cap
+    assert summary["invariant_violations"] == 0
+    assert summary["completed_tasks"] > 0

@@ -162,7 +162,7 @@ class EnvironmentAgent(Agent):
             ww = self._window_waits
             for c in waited:
                 ww[c] = ww.get(c, 0) + 1
-        for report in self.watchdog.observe(model.steps, self._waits_for_work):
+        for report in self.watchdog.check(model.steps, self._waits_for_work):
             self.livelocks += 1
             self.planner.priority[report.robot] += 1e9  # resolved: it becomes the robot everyone yields to
             model.bus.publish(

@@ -203,11 +203,11 @@ def explain(model: Warehouse, verbose: bool = False, max_messages: int | None = 
             lines.append(f"    ... {len(msgs) - len(shown)} more")
     rec = model.decisions[-1] if model.decisions else None
     if rec is not None and rec.context.step == model.steps:
-        lines += _decision_lines(rec, names, verbose, budget=None if verbose else MAX_LINES - len(lines))
+        lines += _decision_lines(rec, budget=None if verbose else MAX_LINES - len(lines))
     return "\n".join(_clip(line, width) for line in lines)
 
 
-def _decision_lines(rec: Any, names: AgentNames, verbose: bool, budget: int | None) -> list[str]:
+def _decision_lines(rec: Any, budget: int | None) -> list[str]:
     """The decision part of :func:`explain`; at most ``budget`` lines when given."""
     ctx = rec.context
     rows = [int(r) for r in ctx.robot_rows]

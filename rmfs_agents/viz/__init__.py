@@ -22,8 +22,8 @@ For example::
         model.step()
     renderer.update(model).to_png()   # PNG bytes (``renderer`` alone displays in Jupyter)
 
-Importing this package needs only numpy and matplotlib (no Solara), so the GIF export works without the
-``viz`` extra.
+Importing this package needs numpy and matplotlib only (no Solara: the app imports it, the launcher only
+when it serves); the GIF export writes with Pillow, which matplotlib itself depends on.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """GIF export of a run: ``animate(model, "run.gif")`` (``rmfs run ... --animate out.gif --fps N --frames N``).
 
-Frames come from :class:`rmfs_agents.viz.GridRenderer` (the same picture as the interactive app), are
+Frames come from :class:`rmfs_agents.viz.render.GridRenderer` (the same picture as the interactive app), are
 quantised to one fixed palette (the warehouse, robot-state and battery colours plus a grey ramp for text),
 so colours do not flicker between frames, and are written with Pillow::
 

@@ -18,7 +18,11 @@ BIG = 10**9  # unreachable distances (the layout's INF) are clipped to this, so 
 
 
 def ticks(seconds: float | np.ndarray, tick_s: float) -> np.ndarray:
-    """Whole ticks that ``seconds`` take (rounded up), the simulation's rule, vectorised."""
+    """Whole ticks that ``seconds`` take (rounded up): the simulation's one rule, vectorised.
+
+    A duration within 1e-9 ticks above a whole number counts as that number (float noise of ``s / tick``).
+    ``RMFSModel.ticks`` is this rule for one duration.
+    """
     return np.ceil(np.asarray(seconds, dtype=np.float64) / tick_s - 1e-9)
 
 

@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from rmfs_agents.warehouse.layout import INF, Layout
 
 NOBODY = -1
+#: The longest chain of robots one robot may push in a tick (PIBT's recursion): a longer chain waits a tick.
+MAX_PUSH_DEPTH = 256
 
 
 @dataclass(slots=True)
@@ -236,30 +238,24 @@ class TrafficPlanner:
         opts = self._pl[pk] if self.loaded[k] else self._mu[pk]
         return all(n == c for n in opts)
 
-    def _pibt(self, i: int, pushed: bool) -> bool:
-        """PIBT(i): give robot ``i`` a cell for the next tick; False if it must stay (and was pushed)."""
+    def _pibt(self, i: int, pushed: bool, depth: int = 0) -> bool:
+        """PIBT(i) (Okumura et al. 2022, Alg. 1): give robot ``i`` a cell for the next tick.
+
+        In order of preference robot ``i`` reserves a cell; a robot standing there that has no cell yet
+        inherits the priority and must make room first (recursively); if it cannot, ``i`` backtracks to
+        its next choice. Two refinements order the choices (:meth:`_choices`): stepping aside from a
+        robot cornered in a dead end, and letting a head-on robot follow into the freed cell.
+
+        Returns:
+            False if the robot must stay where it is (it was pushed and found no room).
+        """
         pos, nxt, res, occ = self.pos, self._next, self._reserved, self.occupant
         c = pos[i]
-        cands = self._candidates(i, c, pushed)
-        v0 = cands[0]
-        k = occ[v0]
-        follower = NOBODY
-        if k != NOBODY and k != i and nxt[k] == NOBODY and v0 != c:
-            if self._cornered(k, c):
-                # Its best cell holds a robot whose only way out is through this robot's cell (a dead end,
-                # e.g. a loaded robot under the shelf it just lifted): step aside first, never wait there.
-                cands = [v for v in cands[1:] if v != c] + [c]
-            elif (
-                not pushed
-                and not self.parking[k]
-                and pos[k] != self.goal[k]
-                and self._candidates(k, pos[k], False)[0] == c
-            ):
-                # Head to head: the robot in its best cell wants this one. Step aside if it can, and the
-                # other moves into the freed cell in the same tick (reserved for it at once, so that no
-                # third robot takes it); else push it, else wait.
-                cands = [v for v in cands[1:] if v != c] + [v0, c]
-                follower = k
+        if depth > MAX_PUSH_DEPTH:  # recursion guard: a chain this long waits a tick instead
+            nxt[i] = c
+            res[c] = i
+            return False
+        cands, follower, v0 = self._choices(i, c, pushed)
         for v in cands:
             if res[v] != NOBODY:
                 continue
@@ -268,15 +264,47 @@ class TrafficPlanner:
                 continue  # no swaps
             nxt[i] = v
             res[v] = i
-            if k != NOBODY and k != i and nxt[k] == NOBODY and not self._pibt(k, True):
+            if k != NOBODY and k != i and nxt[k] == NOBODY and not self._pibt(k, True, depth + 1):
                 continue  # k could not make room: backtrack to the next choice
             if follower != NOBODY and v != v0 and v != c and nxt[follower] == NOBODY and res[c] == NOBODY:
-                nxt[follower] = c
+                nxt[follower] = c  # refinement 2: the head-on robot moves into the freed cell now
                 res[c] = follower
             return True
         nxt[i] = c
         res[c] = i
         return False
+
+    def _choices(self, i: int, c: int, pushed: bool) -> tuple[list[int], int, int]:
+        """Robot ``i``'s cells in order of preference, after the two refinements of plain PIBT.
+
+        Returns:
+            ``(cells, follower, best)``: the cells to try in order, the robot that follows into ``c``
+            if ``i`` steps aside (refinement 2; ``NOBODY`` if none), and ``i``'s first choice.
+        """
+        cands = self._candidates(i, c, pushed)
+        v0 = cands[0]
+        k = self.occupant[v0]
+        if k in (NOBODY, i) or self._next[k] != NOBODY or v0 == c:
+            return cands, NOBODY, v0
+        if self._cornered(k, c):
+            # Refinement 1, dead end: its best cell holds a robot whose only way out is through this
+            # robot's cell (e.g. a loaded robot under the shelf it just lifted): step aside, never wait.
+            return [v for v in cands[1:] if v != c] + [c], NOBODY, v0
+        if self._head_on(i, k, c, pushed):
+            # Refinement 2, head to head: the robot in its best cell wants this one. Step aside if it
+            # can, and the other moves into the freed cell in the same tick (reserved for it at once, so
+            # that no third robot takes it); else push it, else wait.
+            return [v for v in cands[1:] if v != c] + [v0, c], k, v0
+        return cands, NOBODY, v0
+
+    def _head_on(self, i: int, k: int, c: int, pushed: bool) -> bool:
+        """Whether robot ``k`` (in ``i``'s best cell, with work to do) wants ``i``'s cell ``c`` next."""
+        return (
+            not pushed
+            and not self.parking[k]
+            and self.pos[k] != self.goal[k]
+            and self._candidates(k, self.pos[k], False)[0] == c
+        )
 
 
 class Watchdog:
@@ -302,7 +330,7 @@ class Watchdog:
         self._last = [INF] * n
         self.reports: list[Livelock] = []
 
-    def observe(self, tick: int, waiting_ok) -> list[Livelock]:
+    def check(self, tick: int, waiting_ok) -> list[Livelock]:
         """Every ``every`` ticks: note each moving robot's distance to its goal.
 
         Those without progress are examined.
