@@ -25,30 +25,18 @@ from pathlib import Path
 from typing import Any
 
 import mesa
-import numpy as np
 from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
 from policies.base import Policy, is_policy_spec, make_policy, policy_parameters, registered_policies
 from rmfs_agents.bus import MessageBus, Topic
-from rmfs_agents.config import ConfigError, ScenarioConfig, build_config
+from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, whole_number
 from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.measures.metrics import KPICollector, compute_summary
+from rmfs_agents.warehouse.geometry import ticks
 from rmfs_agents.warehouse.layout import LayoutError
 from rmfs_agents.warehouse.layout_generator import build_layout
-
-
-def _whole_seed(seed: Any) -> int:
-    """``seed`` as an int: a whole number (``3``, ``np.int64(3)``, ``3.0``).
-
-    Bools, fractions, NaN, inf are refused.
-    """
-    if isinstance(seed, bool) or not isinstance(seed, int | float | np.integer | np.floating):
-        raise ConfigError(f"seed = {seed!r}: expected a whole number >= 0")
-    if isinstance(seed, float | np.floating) and not (math.isfinite(seed) and float(seed).is_integer()):
-        raise ConfigError(f"seed = {seed!r}: expected a whole number >= 0 (fractions are not truncated)")
-    return int(seed)
 
 
 def _forget_mesa_registry(model: mesa.Model) -> None:
@@ -132,7 +120,7 @@ class RMFSModel(mesa.Model):
                     f"(policy='improved_dqn' or 'dqn'), not for the policy object {policy!r}"
                 )
         if seed is not None:
-            overrides["seed"] = _whole_seed(seed)
+            overrides["seed"] = whole_number(seed, "seed")
         if isinstance(policy, str):
             overrides["policy"] = policy
         if isinstance(config, str | Path):
@@ -217,8 +205,8 @@ class RMFSModel(mesa.Model):
 
     # ----------------------------------------------------------------------------- helpers
     def ticks(self, seconds: float) -> int:
-        """Whole ticks that ``seconds`` take (rounded up)."""
-        return math.ceil(seconds / self.config.tick_s - 1e-9)
+        """Whole ticks that ``seconds`` take (rounded up; :func:`~rmfs_agents.warehouse.geometry.ticks`)."""
+        return int(ticks(seconds, self.config.tick_s))
 
     def pick_seconds(self, task) -> float:
         """Picker time for a task: set-up plus seconds per item."""
