@@ -49,6 +49,8 @@ MOVED: dict[str, str] = {
     "policies.balanced_auction": "policies.market.balanced_auction",
     "policies.planner": "policies.market.planner",
 }
+#: Old modules that were split in two: the names of the old path are looked up in these too, in order.
+ALSO: dict[str, tuple[str, ...]] = {"rmfs_agents.distributed": ("rmfs_agents.experiments.sweep",)}
 
 
 class _Forwarder(importlib.abc.Loader):
@@ -64,14 +66,19 @@ class _Forwarder(importlib.abc.Loader):
             DeprecationWarning,
             stacklevel=2,
         )
-        target = importlib.import_module(new)
+        targets = [importlib.import_module(m) for m in (new, *ALSO.get(module.__name__, ()))]
 
         def __getattr__(name: str) -> Any:  # noqa: N807 - the module-level hook of PEP 562
-            return getattr(target, name)
+            for target in targets:
+                if hasattr(target, name):
+                    return getattr(target, name)
+            raise AttributeError(f"module {module.__name__!r} (now {new}) has no attribute {name!r}")
 
         module.__getattr__ = __getattr__  # type: ignore[method-assign]
-        module.__dir__ = lambda: dir(target)  # type: ignore[method-assign]
-        module.__all__ = list(getattr(target, "__all__", [n for n in dir(target) if not n.startswith("_")]))
+        module.__dir__ = lambda: sorted({n for t in targets for n in dir(t)})  # type: ignore[method-assign]
+        module.__all__ = [
+            n for t in targets for n in getattr(t, "__all__", [n for n in dir(t) if not n.startswith("_")])
+        ]
 
 
 class _OldPaths(importlib.abc.MetaPathFinder):

@@ -57,7 +57,7 @@ DELEGATES: dict[str, tuple[str, str, str]] = {
     ),
     "viz": ("rmfs_agents.viz.launcher", "viz_main", "start the SolaraViz teaching app in the browser"),
     "train-sweep": (
-        "rmfs_agents.experiments.backends",
+        "rmfs_agents.experiments.sweep",
         "sweep_main",
         "train variants x seeds, locally or on Ray",
     ),

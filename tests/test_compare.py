@@ -6,7 +6,8 @@ import csv
 
 import pytest
 
-from rmfs_agents.experiments.compare import RUN_COLUMNS, compare_main, run_compare, summarise, t_interval
+from rmfs_agents.experiments.compare import RUN_COLUMNS, compare_main, run_compare
+from rmfs_agents.experiments.compare_stats import summarise, t_interval
 
 SMALL = {"n_robots": 3, "block_rows": 2, "block_cols": 3, "n_stations": 2}
 

@@ -13,8 +13,9 @@ import pytest
 import ray  # the 'distributed' extra (scripts/setup.sh installs it)
 
 from rmfs_agents.cli import main
-from rmfs_agents.experiments.backends import LocalBackend, RayBackend, check_address, finished_run, sweep
+from rmfs_agents.experiments.backends import LocalBackend, RayBackend, check_address
 from rmfs_agents.experiments.compare import PARTIAL_NAME, RUN_COLUMNS, run_compare
+from rmfs_agents.experiments.sweep import finished_run, sweep
 from rmfs_agents.overrides import UsageError
 
 SMALL = {"n_robots": 3, "block_rows": 2, "block_cols": 3, "n_stations": 2}

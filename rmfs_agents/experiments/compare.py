@@ -17,6 +17,9 @@ Outputs in ``out_dir``:
   paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI;
 * ``figure8.png``: completion time against order size, one line per policy, CI bands, the bound.
 
+This module runs the comparison and keeps its files; the numbers of the summary are
+:mod:`rmfs_agents.experiments.compare_stats`, the figure :mod:`rmfs_agents.experiments.compare_plots`.
+
 Incomplete runs (a cycle that hit ``max_ticks`` or stalled) have no makespan: ``runs.csv`` leaves
 their ``makespan_s`` and ``gap`` empty, and every per-cycle statistic of the summary (makespan, gap,
 throughput, revenue, utilisation, conflicts, the paired differences) is over the complete runs
@@ -46,14 +49,21 @@ import csv
 import hashlib
 import itertools
 import json
-import math
-import os
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from rmfs_agents.config import whole_number
+from rmfs_agents.experiments.compare_plots import plot_figure8
+from rmfs_agents.experiments.compare_stats import (
+    SUMMARY_COLUMNS,
+    incomplete_warning,
+    summarise,
+    summary_markdown,
+)
+from rmfs_agents.experiments.compare_stats import t_interval as t_interval  # re-exported: its old home
+from rmfs_agents.files import atomic_write, write_csv_atomic
 
 #: Columns of ``runs.csv``.
 RUN_COLUMNS = [
@@ -85,43 +95,6 @@ _BOOL_COLUMNS = {"complete", "stalled"}
 _STR_COLUMNS = {"policy", "incomplete_reason", "config_hash"}
 #: The file finished runs are appended to while a comparison runs (what ``resume`` reads besides runs.csv).
 PARTIAL_NAME = "runs.partial.csv"
-#: Columns of ``summary.csv``.
-SUMMARY_COLUMNS = [
-    "policy",
-    "n_tasks",
-    "n",
-    "incomplete",
-    "makespan_mean",
-    "makespan_ci95",
-    "bound_mean",
-    "gap_mean",
-    "gap_ci95",
-    "throughput_mean",
-    "revenue_mean",
-    "utilisation_mean",
-    "conflicts_mean",
-    "reference",
-    "diff_mean",
-    "diff_ci95",
-    "improvement_mean",
-    "improvement_ci95",
-    "improvement_of_means",
-]
-_DEFAULT_MAX_STEPS = 200_000
-
-
-def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
-    """Mean and half-width of the two-sided t confidence interval (half-width NaN for n < 2)."""
-    from scipy import stats
-
-    x = np.asarray([v for v in values if v == v], dtype=np.float64)  # drop NaN
-    if len(x) == 0:
-        return float("nan"), float("nan")
-    mean = float(x.mean())
-    if len(x) < 2:
-        return mean, float("nan")
-    half = float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
-    return mean, half
 
 
 def _grid(policies: Sequence[str], tasks: Sequence[int], seeds: Sequence[int], base: dict[str, Any]) -> dict:
@@ -314,205 +287,6 @@ def finished_runs(out_dir: str | Path, jobs: list[dict[str, Any]]) -> dict[int, 
     return found
 
 
-def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dict[str, Any]]:
-    """Per policy and order size: means, 95 % t-CIs, and the paired comparison with ``reference``.
-
-    The paired comparison matches runs by seed: ``diff = T_ref - T_policy`` and the paper's
-    picking-efficiency improvement ``(T_ref - T_policy) / T_ref``, each with its mean and CI over seeds;
-    ``improvement_of_means`` is ``(mean T_ref - mean T_policy) / mean T_ref``.
-
-    Incomplete runs (``complete`` false) have no makespan: they are counted in ``incomplete`` (``n``
-    counts every run) and left out of every per-cycle statistic; a seed enters the paired comparison
-    only when both its runs are complete. The lower bound, a property of the scenario, is over all runs.
-
-    Args:
-        runs: Tidy run rows (as in ``runs.csv``); rows without ``complete`` count as complete.
-        reference: The policy of the paired differences (the first policy if it is absent).
-
-    Returns:
-        One row per policy and order size, with the :data:`SUMMARY_COLUMNS`.
-    """
-    policies = list(dict.fromkeys(r["policy"] for r in runs))
-    if reference not in policies:
-        reference = policies[0] if policies else reference
-    cell: dict[tuple[str, int], dict[int, dict[str, Any]]] = {}
-    for r in runs:
-        cell.setdefault((r["policy"], r["n_tasks"]), {})[r["seed"]] = r
-    out = []
-    for n in sorted({r["n_tasks"] for r in runs}):
-        ref = cell.get((reference, n), {})
-        for p in policies:
-            rs = cell.get((p, n))
-            if not rs:
-                continue
-            every = list(rs.values())
-            vals = [v for v in every if _complete(v)]
-            m, mci = t_interval([v["makespan_s"] for v in vals])
-            g, gci = t_interval([_nan(v["gap"]) for v in vals])
-            seeds = sorted(s for s in set(rs) & set(ref) if _complete(rs[s]) and _complete(ref[s]))
-            diff = [ref[s]["makespan_s"] - rs[s]["makespan_s"] for s in seeds]
-            imp = [
-                d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0
-            ]
-            d, dci = t_interval(diff)
-            i, ici = t_interval(imp)
-            ref_mean = float(np.mean([ref[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
-            pol_mean = float(np.mean([rs[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
-            out.append(
-                {
-                    "policy": p,
-                    "n_tasks": n,
-                    "n": len(every),
-                    "incomplete": len(every) - len(vals),
-                    "makespan_mean": m,
-                    "makespan_ci95": mci,
-                    "bound_mean": t_interval([v["bound_s"] for v in every])[0],
-                    "gap_mean": g,
-                    "gap_ci95": gci,
-                    "throughput_mean": t_interval([v["throughput_tasks_per_h"] for v in vals])[0],
-                    "revenue_mean": t_interval([v["revenue"] for v in vals])[0],
-                    "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
-                    "conflicts_mean": t_interval([v["conflicts"] for v in vals])[0],
-                    "reference": reference,
-                    "diff_mean": d,
-                    "diff_ci95": dci,
-                    "improvement_mean": i,
-                    "improvement_ci95": ici,
-                    "improvement_of_means": (ref_mean - pol_mean) / ref_mean
-                    if ref_mean > 0
-                    else float("nan"),
-                }
-            )
-    return out
-
-
-def _complete(run: dict[str, Any]) -> bool:
-    return bool(run.get("complete", True)) and run.get("makespan_s") is not None
-
-
-def _nan(x: Any) -> float:
-    return float("nan") if x is None else float(x)
-
-
-def incomplete_warning(runs: list[dict[str, Any]]) -> str | None:
-    """A one-paragraph warning naming the incomplete runs per policy and order size (``None``: none).
-
-    Args:
-        runs: Tidy run rows (as in ``runs.csv``).
-
-    Returns:
-        E.g. ``"warning: 2 of 12 runs did not complete and are left out of the makespan statistics:
-        greedy, 300 tasks: 2 (seed 1: hit max_ticks = 200000; seed 4: ...)."``, or ``None``.
-    """
-    bad = [r for r in runs if not _complete(r)]
-    if not bad:
-        return None
-    cells: dict[tuple[str, int], list[dict[str, Any]]] = {}
-    for r in bad:
-        cells.setdefault((r["policy"], r["n_tasks"]), []).append(r)
-    parts = []
-    for (p, n), rs in cells.items():
-        why = "; ".join(f"seed {r['seed']}: {r.get('incomplete_reason') or 'incomplete'}" for r in rs)
-        parts.append(f"{p}, {n} tasks: {len(rs)} ({why})")
-    return (
-        f"warning: {len(bad)} of {len(runs)} runs did not complete and are left out of the makespan "
-        f"statistics (and of every other per-cycle mean): {'; '.join(parts)}."
-    )
-
-
-def _fmt(x: Any, digits: int = 1, pct: bool = False) -> str:
-    if x is None or (isinstance(x, float) and x != x):
-        return "-"
-    if pct:
-        return f"{100 * x:.{digits}f} %"
-    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
-
-
-def summary_markdown(summary: list[dict[str, Any]], warning: str | None = None) -> str:
-    """The summary as a markdown table (mean +- 95 % CI half-width).
-
-    Args:
-        summary: Rows of :func:`summarise`.
-        warning: A paragraph printed under the table (:func:`incomplete_warning`), if any.
-
-    Returns:
-        The markdown text.
-    """
-    ref = summary[0]["reference"] if summary else "market"
-    lines = [
-        f"| policy | tasks | n | incomplete | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
-        f"improvement vs {ref} (95 % CI) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for r in summary:
-        lines.append(
-            f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {r.get('incomplete', 0)} | "
-            f"{_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
-            f"{_fmt(r['bound_mean'])} | {_fmt(r['gap_mean'], pct=True)} | {_fmt(r['diff_mean'])} +- "
-            f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- "
-            f"{_fmt(r['improvement_ci95'], 2, True)} |"
-        )
-    if warning:
-        lines += ["", f"**{warning}**"]
-    return "\n".join(lines) + "\n"
-
-
-def plot_figure8(summary: list[dict[str, Any]], path: str | Path) -> Path:
-    """Figure-8-style PNG: mean completion time against order size per policy, 95 % CI bands, the bound.
-
-    Drawn on its own Agg canvas (``matplotlib.figure.Figure``), not through pyplot: matplotlib's global
-    backend, and so the plots of a notebook, are left alone.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4.5), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    policies = list(dict.fromkeys(r["policy"] for r in summary))
-    for p in policies:
-        rs = sorted((r for r in summary if r["policy"] == p), key=lambda r: r["n_tasks"])
-        x = np.array([r["n_tasks"] for r in rs], dtype=float)
-        y = np.array([r["makespan_mean"] for r in rs])
-        ci = np.nan_to_num(np.array([r["makespan_ci95"] for r in rs]))
-        (line,) = ax.plot(x, y, marker="o", label=p)
-        ax.fill_between(x, y - ci, y + ci, color=line.get_color(), alpha=0.2, linewidth=0)
-    ns = sorted({r["n_tasks"] for r in summary})
-    bound = [np.nanmax([r["bound_mean"] for r in summary if r["n_tasks"] == n] + [np.nan]) for n in ns]
-    if np.isfinite(bound).any():
-        ax.plot(ns, bound, color="black", linestyle="--", linewidth=1, label="lower bound")
-    ax.set_xlabel("order size (tasks per allocation cycle, orders.n_tasks)")
-    ax.set_ylabel("time to complete all tasks (s)")
-    ax.set_title("Task allocation time by order size (cf. paper Fig. 8)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    return path
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
-    """Write ``rows`` atomically (a temporary file, then ``os.replace``): a kill never leaves half a file."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
-
-
-def _whole(value: Any, name: str, minimum: int) -> int:
-    """``value`` as an int if it is a whole number >= ``minimum`` (bools and fractions are refused)."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer | float | np.floating):
-        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum}")
-    if isinstance(value, float | np.floating) and not (math.isfinite(value) and float(value).is_integer()):
-        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum} (not truncated)")
-    if value < minimum:
-        raise ValueError(f"compare: {name} = {value!r}: expected a whole number >= {minimum}")
-    return int(value)
-
-
 def check_compare(
     policies: Sequence[str],
     tasks: Sequence[int],
@@ -607,9 +381,8 @@ def run_compare(
         max_steps: Step limit per run (default: the config's ``max_ticks``).
         reference: The policy the paired differences are taken against; it must be among ``policies``
             (``None``: ``market`` if it is compared, else the first policy).
-        backend: ``"local"``, ``"ray"`` or a backend object of :mod:`rmfs_agents.experiments.backends` (used
-        as
-            given, not closed).
+        backend: ``"local"``, ``"ray"`` or a backend object of :mod:`rmfs_agents.experiments.backends`
+            (used as given, not closed).
         address: The Ray cluster's ``HOST:PORT`` (``backend="ray"``; ``None``: the Ray of this process or
             a new local one, shut down at the end).
         resume: Keep the finished runs in ``out_dir`` (same grid point, same ``config_hash``) and run only
@@ -633,11 +406,11 @@ def run_compare(
     if isinstance(policies, str):
         policies = [p.strip() for p in policies.split(",") if p.strip()]
     policies = list(policies)
-    tasks = [_whole(n, "n_tasks", 1) for n in tasks]
-    seeds = [_whole(s, "seed", 0) for s in seeds]
-    jobs = _whole(jobs, "jobs", 1)
+    tasks = [whole_number(n, "compare: n_tasks", 1, error=ValueError) for n in tasks]
+    seeds = [whole_number(s, "compare: seed", 0, error=ValueError) for s in seeds]
+    jobs = whole_number(jobs, "compare: jobs", 1, error=ValueError)
     if max_steps is not None:
-        max_steps = _whole(max_steps, "max_steps", 1)
+        max_steps = whole_number(max_steps, "compare: max_steps", 1, error=ValueError)
     if base_overrides is not None and not isinstance(base_overrides, dict):
         raise ValueError(f"compare: base_overrides = {base_overrides!r}: expected a dict of settings")
     base = dict(base_overrides or {})
@@ -672,7 +445,7 @@ def run_compare(
         if out_dir is not None:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             partial = Path(out_dir) / PARTIAL_NAME
-            _write_csv(partial, [done[i] for i in sorted(done)], RUN_COLUMNS)
+            write_csv_atomic(partial, RUN_COLUMNS, [done[i] for i in sorted(done)], extrasaction="ignore")
         bar = None
         if progress and todo:
             from tqdm.auto import tqdm
@@ -706,9 +479,9 @@ def run_compare(
             "markdown": out / "summary.md",
             "figure": out / "figure8.png",
         }
-        _write_csv(files["runs"], runs, RUN_COLUMNS)
-        _write_csv(files["summary"], summary, SUMMARY_COLUMNS)
-        files["markdown"].write_text(md)
+        write_csv_atomic(files["runs"], RUN_COLUMNS, runs, extrasaction="ignore")
+        write_csv_atomic(files["summary"], SUMMARY_COLUMNS, summary, extrasaction="ignore")
+        atomic_write(files["markdown"], md)
         plot_figure8(summary, files["figure"])
         (out / PARTIAL_NAME).unlink(missing_ok=True)
     key = [(r["policy"], r["n_tasks"], r["seed"]) for r in runs]

@@ -440,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def protocol_main(argv: list[str] | None = None) -> int:
     """``rmfs protocol``: train every variant x seed with held-out evaluations, then draw Figures 5-7."""
-    from rmfs_agents.experiments.backends import make_backend, run_sweep, sweep_jobs
+    from rmfs_agents.experiments.backends import make_backend
+    from rmfs_agents.experiments.sweep import run_sweep, sweep_jobs
     from rmfs_agents.overrides import parse_overrides
 
     args = _parser("rmfs protocol", protocol=True).parse_args(argv)
