@@ -1,5 +1,6 @@
 """Experiments on top of the model.
 
-Training (:mod:`.training`), policy comparisons (:mod:`.compare`), the paper's protocol and Figures 5-7
-(:mod:`.figures`), and the local / Ray backends that run them (:mod:`.backends`).
+Training (:mod:`.training`, its run folder :mod:`.run_folder`), policy comparisons (:mod:`.compare`, with
+:mod:`.compare_stats` and :mod:`.compare_plots`), the training sweep (:mod:`.sweep`), the paper's protocol
+and Figures 5-7 (:mod:`.figures`), and the local / Ray backends that run them (:mod:`.backends`).
 """

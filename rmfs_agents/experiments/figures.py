@@ -2,7 +2,7 @@
 
 ``rmfs protocol --episodes 6000 --seeds 0,1,2 --out DIR [--eval-every 50] [--set KEY=VALUE ...]
 [--backend local|ray] [--address ADDR]`` trains DQN, the improved DQN and both ablations (the variants of
-:data:`rmfs_agents.experiments.backends.VARIANTS`) for every seed, each with a greedy evaluation on held-out
+:data:`rmfs_agents.experiments.sweep.VARIANTS`) for every seed, each with a greedy evaluation on held-out
 seeds
 every ``--eval-every`` episodes (``training.eval_every``), then draws the figures; finished runs are
 skipped, so the same command resumes an interrupted protocol. ``rmfs figures DIR`` draws them again from
