@@ -141,7 +141,7 @@ def _make_checkpoint(name: str, path: Path, assets: Path) -> None:
         path.write_bytes(b"not a checkpoint")
     elif name == "empty":
         path.write_bytes(b"")
-    elif name == "legacy":  # a plain torch.save (format 1, no checksum), not a pinned shipped file
+    elif name == "legacy":  # a plain torch.save (format 1, no checksum): always refused
         torch.save(pack({**load_checkpoint(good), "format_version": 1}), path)
     elif name == "dir":
         path.mkdir()
@@ -703,7 +703,7 @@ def test_every_flipped_bit_is_refused(assets, tmp_path) -> None:
 def test_legacy_files_are_refused_until_upgraded_and_shipped_files_carry_a_checksum(assets, tmp_path) -> None:
     from policies.learning.dqn import PRETRAINED_DIR
 
-    for name in ("dqn_paper.pt", "improved_dqn_paper.pt"):
+    for name in ("dqn_wc600.pt", "improved_dqn_wc300.pt"):
         assert (PRETRAINED_DIR / name).read_bytes().startswith(MAGIC)
         assert load_checkpoint(PRETRAINED_DIR / name)["format_version"] == 2
     _make_checkpoint("legacy", tmp_path / "old.pt", assets)

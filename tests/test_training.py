@@ -116,7 +116,7 @@ def test_checkpoint_runs_as_policy_in_the_model(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("algo", "file"), [("improved_dqn", "improved_dqn_paper.pt"), ("dqn", "dqn_paper.pt")]
+    ("algo", "file"), [("improved_dqn", "improved_dqn_wc300.pt"), ("dqn", "dqn_wc600.pt")]
 )
 def test_shipped_pretrained_checkpoint_loads_by_default(algo, file):
     assert (PRETRAINED_DIR / file).is_file(), f"the package must ship {file}"

@@ -1,4 +1,4 @@
-"""Checkpoint files of the learning policies: atomic writes, a format version, a checksum, a schema check.
+"""Checkpoint files of the learning policies and their checks: format version, checksum, schema, sizes.
 
 A checkpoint file (format version 2) is a small text header followed by the payload::
 
@@ -6,9 +6,10 @@ A checkpoint file (format version 2) is a small text header followed by the payl
     {"format_version": 2, "kind": "rmfs-dqn", "payload_bytes": 46399, "sha256": "9f2c..."}
     <payload: torch.save of the state dict, numpy arrays packed as tensors>
 
-:func:`save_atomic` writes it to ``PATH.tmp``, fsyncs and renames it over ``PATH``, so a kill never leaves
-a half-written file. :func:`load_checkpoint` refuses, with a :class:`CheckpointError` (a ``ValueError``)
-naming the file and the offending field or value:
+:func:`save_atomic` writes it through :func:`rmfs_agents.files.atomic_write` (a hidden temporary file
+beside ``PATH``, fsynced and renamed over it), so a kill never leaves a half-written file.
+:func:`load_checkpoint` refuses, with a :class:`CheckpointError` (a ``ValueError``) naming the file and the
+offending field or value:
 
 * a file that is not a checkpoint, is truncated, or whose payload's SHA-256 differs from the header's (a
   flipped bit anywhere, in the header or the payload, is caught);
@@ -18,9 +19,14 @@ naming the file and the offending field or value:
 
 The payload is read with ``torch.load(weights_only=True)``: no code in a checkpoint is ever run.
 
-Format version 1 (the plain ``torch.save`` file of earlier versions) had no checksum; it is read only for
-the files whose SHA-256 is pinned in :data:`LEGACY_SHA256` (the shipped pretrained checkpoints). Any other
-version-1 file is refused; :func:`upgrade_legacy` rewrites one you trust in the current format.
+Format version 1 (the plain ``torch.save`` file of earlier versions) had no checksum, so a version-1 file is
+refused; :func:`upgrade_legacy` rewrites one you trust in the current format.
+
+The checks a learner makes before it allocates or loads anything are here too: :func:`check_sizes` bounds
+the network and the replay buffer a training config asks for (:data:`MAX_HIDDEN_LAYERS`,
+:data:`MAX_HIDDEN_WIDTH`, :data:`MAX_REPLAY_BYTES`), :func:`check_replay_state` and
+:func:`check_optimizer_state` compare a checkpoint's training state with the learner's, and
+:func:`generator_from_state` checks a stored generator state.
 
 Settings renamed since a checkpoint was written (``training.epsilon_*``, now ``training.greedy_prob_*``; see
 :data:`rmfs_agents.config.RENAMED_KEYS`) are migrated on load by :func:`_rename_legacy_keys`; the file
@@ -36,22 +42,38 @@ import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
+from rmfs_agents.files import atomic_write
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
+
+    from rmfs_agents.config import TrainingConfig
+
 __all__ = [
     "CHECKPOINT_KIND",
     "FORMAT_VERSION",
-    "LEGACY_SHA256",
     "MAGIC",
+    "MAX_HIDDEN_LAYERS",
+    "MAX_HIDDEN_WIDTH",
+    "MAX_REPLAY_BYTES",
     "CheckpointError",
     "check_checkpoint",
+    "check_optimizer_state",
+    "check_replay_state",
+    "check_sizes",
     "expected_network_shapes",
+    "generator_from_state",
     "load_checkpoint",
     "pack",
+    "replay_bytes",
     "save_atomic",
+    "to_cpu",
+    "training_config_problems",
     "unpack",
     "upgrade_legacy",
 ]
@@ -62,16 +84,15 @@ CHECKPOINT_KIND = "rmfs-dqn"
 #: First line of a checkpoint file.
 MAGIC = b"RMFS-CHECKPOINT\n"
 _MAX_HEADER = 4096
-#: SHA-256 of the version-1 files (no checksum inside) that are still read: the shipped pretrained ones.
-LEGACY_SHA256 = frozenset(
-    {
-        # rmfs_agents/data/dqn_paper.pt
-        "de9429d39993acebafd9c795d8b30b0d97e40f1a7aa678ddd47bb88bf7b46d27",
-        # rmfs_agents/data/improved_dqn_paper.pt
-        "bb3a7654de589514d3ca7459a8315c716ac81d3934f9f2de18bde8cbad26f2ae",
-    }
-)
 _ALGOS = ("dqn", "improved_dqn", "dqn_learner")
+
+#: Upper bounds on what a training config (or a checkpoint) may ask the learner to allocate. The config
+#: itself (``rmfs_agents.config.TrainingConfig``) bounds each number; these bound the memory they imply.
+MAX_HIDDEN_LAYERS = 16
+#: Widest hidden layer (units).
+MAX_HIDDEN_WIDTH = 4096
+#: Largest replay buffer, in bytes (its arrays are preallocated, see :func:`replay_bytes`).
+MAX_REPLAY_BYTES = 4 * 2**30
 
 
 class CheckpointError(ValueError):
@@ -116,7 +137,7 @@ def _encode(state: dict[str, Any]) -> bytes:
 
 
 def save_atomic(state: dict[str, Any], path: str | Path) -> Path:
-    """Write ``state`` as a checksummed checkpoint: ``path.tmp``, fsync, then ``os.replace`` onto ``path``.
+    """Write ``state`` as a checksummed checkpoint, atomically (:func:`rmfs_agents.files.atomic_write`).
 
     Args:
         state: The checkpoint fields (numpy arrays are stored as tensors).
@@ -125,16 +146,7 @@ def save_atomic(state: dict[str, Any], path: str | Path) -> Path:
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = _encode(state)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, _encode(state))
 
 
 def _torch_load(data: bytes, source: str) -> Any:
@@ -149,14 +161,9 @@ def _decode(data: bytes, source: str) -> Any:
     """The payload of a checkpoint file's bytes, its header and checksum verified."""
     if not data.startswith(MAGIC):
         if data.startswith(b"PK\x03\x04"):  # a plain torch.save zip: format version 1, no checksum
-            digest = hashlib.sha256(data).hexdigest()
-            if digest in LEGACY_SHA256:
-                return _torch_load(data, source)
             raise CheckpointError(
-                f"{source} is in checkpoint format version 1, which carries no checksum (sha256 "
-                f"{digest[:16]}...), "
-                "and is not one of the shipped pretrained files; it is refused since corruption could not be "
-                "detected. If you trust it, rewrite it with "
+                f"{source} is in checkpoint format version 1, which carries no checksum; it is refused since "
+                "corruption could not be detected. If you trust it, rewrite it with "
                 "policies.learning.checkpoint.upgrade_legacy(path)"
             )
         raise CheckpointError(
@@ -281,6 +288,19 @@ def upgrade_legacy(path: str | Path, out: str | Path | None = None) -> Path:
 
 
 # ---------------------------------------------------------------------------------- schema
+def training_config_problems(exc: ValidationError) -> str:
+    """The problems of a refused training config, ``"training.KEY = VALUE: why"`` joined by ``"; "``.
+
+    Args:
+        exc: The :class:`pydantic.ValidationError` of ``TrainingConfig.model_validate``.
+    """
+    return "; ".join(
+        f"training.{'.'.join(str(p) for p in e['loc'])} = {e.get('input')!r}: "
+        + ("unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, "))
+        for e in exc.errors()
+    )
+
+
 def expected_network_shapes(obs_dim: int, hidden: list[int] | tuple[int, ...]) -> dict[str, tuple[int, ...]]:
     """Parameter names and shapes of ``QNetwork(obs_dim, hidden)`` (computed, nothing allocated).
 
@@ -356,7 +376,7 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
         )
     if state.get("kind") != CHECKPOINT_KIND:
         raise CheckpointError(f"{source}: not an rmfs DQN checkpoint (kind {state.get('kind')!r})")
-    if state.get("format_version") not in (1, FORMAT_VERSION):
+    if state.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(
             f"{source}: checkpoint format version {state.get('format_version')!r} is not supported "
             f"(this code reads version {FORMAT_VERSION})"
@@ -383,12 +403,7 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
     try:
         training = TrainingConfig.model_validate(state["training"])
     except ValidationError as exc:
-        parts = [
-            f"training.{'.'.join(str(p) for p in e['loc'])} = {e.get('input')!r}: "
-            + ("unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, "))
-            for e in exc.errors()
-        ]
-        raise CheckpointError(f"{source}: invalid training config: {'; '.join(parts)}") from None
+        raise CheckpointError(f"{source}: invalid training config: {training_config_problems(exc)}") from None
     if state["obs_dim"] != len(OBS_FEATURES) or not _is_int(state["obs_dim"]):
         raise CheckpointError(f"{source}: obs_dim = {state['obs_dim']!r}, this code has {len(OBS_FEATURES)}")
     shapes = expected_network_shapes(len(OBS_FEATURES), training.hidden)
@@ -415,3 +430,171 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
     for key in ("optimizer", "replay", "rng", "rng_states"):
         if key in state and not isinstance(state[key], dict):
             raise CheckpointError(f"{source}: {key} must be a mapping, got {type(state[key]).__name__}")
+
+
+# ---------------------------------------------------------------------------------- the learner's parts
+def replay_bytes(
+    replay_size: int, obs_dim: int, max_next: int, prioritized: bool, known: bool = False
+) -> int:
+    """Bytes the preallocated replay buffer takes: observations, next candidates, masks, the sum tree.
+
+    Args:
+        replay_size: Capacity (``training.replay_size``).
+        obs_dim: Observation length.
+        max_next: Next-state candidates per transition (``training.max_next``).
+        prioritized: Whether a sum tree of priorities comes with it.
+        known: Whether it stores the next candidates' known ``Q(accept)`` (``training.q_residual``).
+    """
+    per = 4 * obs_dim * (1 + max_next) + max_next + 8 + 4 + 1  # obs, next_obs, mask, action, reward, done
+    per += 4 + 4 * max_next * known  # discount, next_known
+    tree = 8 * 2 * replay_size if prioritized else 0  # leaves plus inner levels (arity >= 8: < 2x)
+    return int(replay_size) * per + tree
+
+
+def check_sizes(training: TrainingConfig, obs_dim: int, prioritized: bool) -> None:
+    """Refuse a network or replay buffer too large to build (before anything is allocated).
+
+    Args:
+        training: The training config.
+        obs_dim: Observation length.
+        prioritized: Whether the buffer is prioritized.
+
+    Raises:
+        ConfigError: More than :data:`MAX_HIDDEN_LAYERS` hidden layers, a layer wider than
+            :data:`MAX_HIDDEN_WIDTH`, or a replay buffer over :data:`MAX_REPLAY_BYTES`; the message names the
+            field, its value and the bound.
+    """
+    from rmfs_agents.config import ConfigError
+
+    hidden = list(training.hidden)
+    if len(hidden) > MAX_HIDDEN_LAYERS:
+        raise ConfigError(
+            f"training.hidden = {hidden}: {len(hidden)} hidden layers, at most MAX_HIDDEN_LAYERS = "
+            f"{MAX_HIDDEN_LAYERS}"
+        )
+    wide = [h for h in hidden if h > MAX_HIDDEN_WIDTH]
+    if wide:
+        raise ConfigError(
+            f"training.hidden = {hidden}: layer width {wide[0]} exceeds MAX_HIDDEN_WIDTH = "
+            f"{MAX_HIDDEN_WIDTH} units"
+        )
+    need = replay_bytes(training.replay_size, obs_dim, training.max_next, prioritized, training.q_residual)
+    if need > MAX_REPLAY_BYTES:
+        raise ConfigError(
+            f"training.replay_size = {training.replay_size} with training.max_next = {training.max_next}: "
+            f"the replay buffer would take {need / 2**30:.1f} GiB, more than MAX_REPLAY_BYTES = "
+            f"{MAX_REPLAY_BYTES / 2**30:.0f} GiB; lower replay_size or max_next"
+        )
+
+
+def generator_from_state(state: Any, source: str, name: str) -> np.random.Generator:
+    """A fresh numpy generator set to a stored ``bit_generator.state`` (the global streams untouched).
+
+    Args:
+        state: The stored state.
+        source: How to name the checkpoint in an error message.
+        name: The field, e.g. ``"rng"`` or ``"replay.rng_state"``.
+
+    Raises:
+        CheckpointError: ``state`` is not a valid generator state.
+    """
+    rng = np.random.default_rng()
+    try:
+        rng.bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as exc:
+        raise CheckpointError(f"{source}: {name} is not a valid generator state ({exc})") from None
+    return rng
+
+
+def check_replay_state(
+    replay: dict[str, Any], mine: dict[str, Any], training: TrainingConfig, source: str
+) -> None:
+    """Refuse a replay state whose fields differ in name, type, shape or dtype from a buffer's.
+
+    Args:
+        replay: The checkpoint's replay state (unpacked: numpy arrays).
+        mine: ``state_dict()`` of the learner's own buffer.
+        training: The learner's training config (named in the message).
+        source: How to name the checkpoint in an error message.
+
+    Raises:
+        CheckpointError: A missing or mistyped field, non-finite values, a size or position that does not
+            fit the capacity, or an invalid generator state; the message names the field.
+    """
+    missing = sorted(set(mine) - set(replay))
+    if missing:
+        raise CheckpointError(f"{source}: replay lacks field(s) {', '.join(missing)}")
+
+    def walk(a: Any, b: Any, name: str) -> None:
+        if isinstance(a, np.ndarray):
+            if not isinstance(b, np.ndarray) or b.shape != a.shape or b.dtype != a.dtype:
+                what = f"{b.dtype}{list(b.shape)}" if isinstance(b, np.ndarray) else type(b).__name__
+                raise CheckpointError(
+                    f"{source}: replay.{name} is {what}, this learner's buffer has {a.dtype}{list(a.shape)} "
+                    f"(training.replay_size {training.replay_size}, max_next {training.max_next})"
+                )
+            if a.dtype.kind == "f" and not np.isfinite(b).all():
+                raise CheckpointError(f"{source}: replay.{name} holds non-finite values")
+        elif isinstance(a, dict) and name != "rng_state":
+            if not isinstance(b, dict):
+                raise CheckpointError(f"{source}: replay.{name} must be a mapping, got {type(b).__name__}")
+            for k in a:
+                if k not in b:
+                    raise CheckpointError(f"{source}: replay.{name}.{k} is missing")
+                walk(a[k], b[k], f"{name}.{k}")
+        elif (isinstance(a, int | float) and not isinstance(a, bool)) and (
+            isinstance(b, bool) or not isinstance(b, int | float) or not np.isfinite(b)
+        ):
+            raise CheckpointError(f"{source}: replay.{name} = {b!r}, expected a number")
+
+    for key in mine:
+        walk(mine[key], replay[key], key)
+    size, pos, cap = replay["size"], replay["pos"], mine["capacity"]
+    if not (0 <= size <= cap and 0 <= pos < cap) or int(size) != size or int(pos) != pos:
+        raise CheckpointError(f"{source}: replay size = {size!r}, pos = {pos!r} do not fit capacity {cap}")
+    generator_from_state(replay["rng_state"], source, "replay.rng_state")
+
+
+def check_optimizer_state(opt: dict[str, Any], params: list[torch.Tensor], source: str) -> None:
+    """Refuse an optimizer state whose moment tensors do not match a network's parameters.
+
+    Args:
+        opt: The checkpoint's ``optimizer`` (an Adam ``state_dict``).
+        params: The learner's online network parameters, in order.
+        source: How to name the checkpoint in an error message.
+
+    Raises:
+        CheckpointError: The state does not cover these parameters or a moment tensor has another shape.
+    """
+    groups, per_param = opt.get("param_groups"), opt.get("state")
+    if not isinstance(groups, list) or not isinstance(per_param, dict):
+        raise CheckpointError(f"{source}: optimizer must hold param_groups (a list) and state (a mapping)")
+    n = sum(len(g.get("params", [])) for g in groups if isinstance(g, dict))
+    if n != len(params):
+        raise CheckpointError(
+            f"{source}: optimizer covers {n} parameter tensors, this network has {len(params)}"
+        )
+    for idx, st in per_param.items():
+        if not isinstance(idx, int) or not 0 <= idx < len(params) or not isinstance(st, dict):
+            raise CheckpointError(
+                f"{source}: optimizer.state has an entry {idx!r} that is not a parameter index"
+            )
+        for key in ("exp_avg", "exp_avg_sq"):
+            t = st.get(key)
+            if t is not None and (not isinstance(t, torch.Tensor) or t.shape != params[idx].shape):
+                got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__
+                raise CheckpointError(
+                    f"{source}: optimizer.state[{idx}].{key} has shape {got}, the parameter has "
+                    f"{tuple(params[idx].shape)}"
+                )
+
+
+def to_cpu(obj: Any) -> Any:
+    """``obj`` with every tensor in it (nested dicts and lists) on the CPU, so a checkpoint loads anywhere."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu() if obj.device.type != "cpu" else obj
+    if isinstance(obj, dict):
+        return {k: to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [to_cpu(v) for v in obj]
+    return obj
