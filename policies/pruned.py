@@ -5,7 +5,7 @@ tasks, but the context's matrices stay dense ``(R, T)``. For 1,000 robots x 5,00
 pass would push 5 million observations through the Q-network and the dense assignment would solve a
 1,000 x 5,000 problem; here only the ``R * k`` feasible pairs are gathered into one flat float32 batch
 (:func:`pair_observation`), and the improved DQN's utilitarian selection is solved as a sparse matching
-(:func:`policies.learning.selection.sparse_utilitarian_assignment`). ``DQNLearner.act`` takes this route when
+(:func:`policies.learning.selection.sparse_utilitarian_assignment`). ``QPolicy.act`` takes this route when
 it
 acts greedily on an epoch with at least ``sparse_min_pairs`` pairs of which at most ``sparse_max_share``
 are feasible; ``Decision.scores`` and the Q matrices in ``Decision.info`` are then sparse arrays holding the

@@ -27,7 +27,7 @@ Episode ``e`` simulates the scenario with seed ``SeedSequence([seed, e])``, so e
 allocation cycle and a run is a pure function of ``(config, algo, episodes)``. ``--resume`` after a crash
 or ``kill -9`` restarts from the last checkpoint, drops the CSV rows written after it and replays the
 lost episodes; the final weights are identical to an uninterrupted run's. The network and replay sizes
-are bounded (:func:`policies.learning.dqn.check_sizes`).
+are bounded (:func:`policies.learning.checkpoint.check_sizes`).
 """
 
 from __future__ import annotations
