@@ -81,7 +81,7 @@ def _tiers() -> list[tuple[str, list[str], list[str]]]:
         if len(cells) != 3 or cells[0] in ("tier", "---") or set(cells[0]) <= {"-"}:
             continue
         patterns = re.findall(r"`([^`]+)`", cells[1])
-        allowed = [c.strip().strip("`") for c in cells[2].split(",") if c.strip()]
+        allowed = [c.strip().strip("`") for c in cells[2].split(",") if c.strip() not in ("", "nothing else")]
         rows.append((cells[0], patterns, allowed))
     return rows
 
