@@ -249,6 +249,23 @@ def _release_lock(lock: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------- the folder
+def finished_run(out_dir: str | Path, episodes: int) -> bool:
+    """Whether ``out_dir`` holds a finished training of ``episodes`` episodes (a sweep skips it).
+
+    Finished: ``policy.pt`` exists and ``history.csv`` has exactly the rows of episodes ``0 .. episodes-1``.
+    """
+    out_dir = Path(out_dir)
+    hist = out_dir / "history.csv"
+    if not (out_dir / "policy.pt").is_file() or not hist.is_file():
+        return False
+    try:
+        with hist.open(newline="") as f:
+            eps = [int(r["episode"]) for r in csv.DictReader(f)]
+    except (KeyError, TypeError, ValueError, OSError):
+        return False
+    return eps == list(range(episodes))
+
+
 class RunFolder:
     """The output folder of one training: its files, its lock, its CSV files and its resume checks.
 

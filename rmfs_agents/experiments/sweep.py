@@ -16,7 +16,6 @@ run's folder as bytes, trains in a temporary folder and sends every file back, w
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 
 from rmfs_agents.config import whole_number
 from rmfs_agents.experiments.backends import BACKENDS, LocalBackend, RayBackend, check_backend, make_backend
+from rmfs_agents.experiments.run_folder import finished_run
 from rmfs_agents.files import atomic_write
 from rmfs_agents.overrides import UsageError
 
@@ -36,23 +36,6 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "utilitarian_only": ("improved_dqn", {"training.prioritized": False}),
     "per_only": ("improved_dqn", {"training.utilitarian": False}),
 }
-
-
-def finished_run(out_dir: str | Path, episodes: int) -> bool:
-    """Whether ``out_dir`` holds a finished training of ``episodes`` episodes.
-
-    Finished: ``policy.pt`` exists and ``history.csv`` has exactly the rows of episodes ``0 .. episodes-1``.
-    """
-    out_dir = Path(out_dir)
-    hist = out_dir / "history.csv"
-    if not (out_dir / "policy.pt").is_file() or not hist.is_file():
-        return False
-    try:
-        with hist.open(newline="") as f:
-            eps = [int(r["episode"]) for r in csv.DictReader(f)]
-    except (KeyError, TypeError, ValueError, OSError):
-        return False
-    return eps == list(range(episodes))
 
 
 def _sweep_job(job: dict[str, Any]) -> dict[str, Any]:
