@@ -34,6 +34,7 @@ from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, whole_
 from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.measures.metrics import KPICollector, compute_summary
+from rmfs_agents.warehouse.feasibility import check_scenario
 from rmfs_agents.warehouse.geometry import ticks
 from rmfs_agents.warehouse.layout import LayoutError
 from rmfs_agents.warehouse.layout_generator import build_layout
@@ -146,6 +147,7 @@ class RMFSModel(mesa.Model):
             self.layout = build_layout(cfg)
         except LayoutError as exc:
             raise ConfigError(str(exc)) from None
+        check_scenario(cfg, self.layout)
         if isinstance(policy, str) or policy is None:
             kwargs = dict(cfg.policy_kwargs)
             if checkpoint is not None:
@@ -292,9 +294,11 @@ class RMFSModel(mesa.Model):
         if self.steps % self.config.collect_every == 0:
             self.datacollector.collect(self)
         done = self.picking.completed
-        if done != self._last_done:
+        if done != self._last_done or done == len(self.info.tasks):
+            # a task finished, or none is unfinished (the cycle waits for orders scheduled later): the
+            # stall clock counts only time in which some task is open or under way
             self._last_done, self._last_done_tick = done, self.steps
-        elif self.steps - self._last_done_tick > self._stall_ticks and not self.cycle_complete:
+        elif self.steps - self._last_done_tick > self._stall_ticks:
             self.stalled = True
         if self.cycle_complete or self.stalled or self.steps >= self.config.max_ticks:
             self._finish()

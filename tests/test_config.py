@@ -27,7 +27,7 @@ def test_defaults_are_the_papers_scenario() -> None:
     assert [layout.xy(c) for c in layout.robot_cells] == PAPER_ROBOTS
     assert cfg.orders.n_tasks == 180
     assert (cfg.orders.revenue_min, cfg.orders.revenue_max) == (1.0, 10.0)
-    assert cfg.energy.threshold_pct == 15.0 and cfg.energy.n_chargers >= 2
+    assert cfg.energy.threshold_pct == 15.0 and len(layout.charger_cells) == 2  # the fleet rule, 10 robots
     t = cfg.training
     assert (t.learning_rate, t.replay_size) == (1e-3, 10_000)
     assert (t.greedy_prob_start, t.greedy_prob_end, t.greedy_prob_increment) == (0.7, 0.9995, 1e-5)

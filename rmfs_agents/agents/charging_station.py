@@ -1,4 +1,11 @@
-"""The charging-station agent (paper Section 2, execution layer): a charger with its bay and queue lane."""
+"""The charging-station agent (paper Section 2, execution layer): a charger, its bay, its lane and tickets.
+
+A charger hands out places the way real RMFS charging managers do: a robot below the threshold asks for
+one (``CHARGE_REQUESTED``) and waits parked off the aisles; the charger calls robots forward
+(``CHARGE_GRANTED``) in the order they asked, never more than its bay and its queue lane can hold, so
+a robot drives to the charger only when there is a cell for it there. Robots never stand in the aisle
+waiting for a charger.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +20,18 @@ if TYPE_CHECKING:
 
 
 class ChargingStationAgent(Facility):
-    """A charger with one bay and a queue lane in front of it.
+    """A charger with one bay and a queue lane in front of it, handing out tickets.
 
-    It is out of service in ``faults.charger_outages``.
+    It is out of service in ``faults.charger_outages``: then it sends its robots elsewhere and forgets
+    every ticket.
+
+    Attributes:
+        capacity: Robots the charger lets come at once: its bay plus the cells of its queue lane.
+        queue: Robots (unique ids) holding a ticket and waiting to be called, in the order they asked.
+        admitted: Robots called forward and not yet done charging (driving in, in the lane, on the bay).
+        charging: The robot on the bay, charging (``None`` if the bay is free).
+        sessions: Charging sessions completed.
+        busy_ticks: Ticks a robot was charging on the bay.
     """
 
     _down_topic = Topic.CHARGER_DOWN
@@ -24,13 +40,15 @@ class ChargingStationAgent(Facility):
     def __init__(self, model: Warehouse, index: int, cell: int) -> None:
         spans = [(w.start_s, w.duration_s) for w in model.config.faults.charger_outages if w.charger == index]
         super().__init__(model, index, cell, spans)
+        self.capacity = 1 + len(model.layout.queue_cells.get(cell, ()))
         self.queue: deque[int] = deque()
+        self.admitted: set[int] = set()
         self.charging: int | None = None
         self.sessions = 0
         self.busy_ticks = 0
 
     def step(self) -> None:
-        """Grant queued requests, track the bay, count occupancy; on an outage send its robots elsewhere."""
+        """Take requests and departures, call waiting robots forward while there is room, count the bay."""
         model = self.model
         bus = model.bus
         if self._windows:
@@ -42,20 +60,27 @@ class ChargingStationAgent(Facility):
                         bus.publish(Topic.CHARGER_DOWN, self.unique_id, r.unique_id, index=self.index)
                 self.charging = None
                 self.queue.clear()
+                self.admitted.clear()
         for msg in bus.receive(self.unique_id):
             if msg.topic is Topic.CHARGE_REQUESTED:
-                self.queue.append(msg.sender)
+                if self.in_service:
+                    self.queue.append(msg.sender)
+            elif msg.topic is Topic.CHARGING_STARTED:
+                self.charging = msg.sender
             elif msg.topic is Topic.CHARGING_DONE:
-                self.charging = None
+                if self.charging == msg.sender:
+                    self.charging = None
+                self.admitted.discard(msg.sender)
                 self.sessions += 1
-        if self.charging is None and self.queue and self.in_service:
-            self.charging = self.queue.popleft()
-            bus.publish(Topic.CHARGE_GRANTED, self.unique_id, self.charging, charger=self.index)
+        while self.queue and len(self.admitted) < self.capacity and self.in_service:
+            robot = self.queue.popleft()
+            self.admitted.add(robot)
+            bus.publish(Topic.CHARGE_GRANTED, self.unique_id, robot, charger=self.index)
         if self.charging is not None:
             self.busy_ticks += 1
 
     def __repr__(self) -> str:
         return (
-            f"ChargingStation({self.index}, charging={self.charging}, queue={list(self.queue)}, "
-            f"in_service={self.in_service})"
+            f"ChargingStation({self.index}, charging={self.charging}, admitted={sorted(self.admitted)}, "
+            f"queue={list(self.queue)}, in_service={self.in_service})"
         )

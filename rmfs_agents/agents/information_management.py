@@ -83,24 +83,42 @@ class InformationManagementAgent(Agent):
         return np.flatnonzero(mask)
 
     def choose_charger(self, robot: RobotAgent) -> int:
-        """The charger with the least (drive + queue) time for ``robot``.
+        """The charger in service where ``robot`` would start charging soonest, among those it can reach.
 
-        Returns -1 if every charger is out of service.
+        The time to the bay is the charge still owed to every robot ahead of it there (charging, called,
+        or holding a ticket: ``(charge_target_pct - battery) / charge_pct_per_s`` each) plus the drive;
+        a charger farther than the battery reaches (with ``energy.energy_margin``) is not chosen while
+        one within reach is. Ties go to the lower index.
+
+        Returns:
+            The charger index, -1 if every charger is out of service.
         """
         model = self.model
-        best, best_cost = -1, float("inf")
-        expected = 100.0 / model.config.energy.charge_pct_per_s
-        bound = np.bincount(
-            [r.charger for r in model.robots if r.charger >= 0], minlength=len(model.chargers)
-        )
+        cfg = model.config
+        e = cfg.energy
+        owed = np.zeros(len(model.chargers))
+        for r in model.robots:
+            if r.charger >= 0 and r is not robot:
+                owed[r.charger] += max(0.0, e.charge_target_pct - r.battery) / e.charge_pct_per_s
+        best, best_key = -1, (True, float("inf"))
         for j, ch in enumerate(model.chargers):
             if not ch.in_service:
                 continue
             d = model.layout.distance(robot.c, ch.c, robot.loaded)
-            cost = d * model.config.tick_s + expected * bound[j]
-            if cost < best_cost:
-                best, best_cost = j, cost
+            far = d * e.move_pct * e.energy_margin > robot.battery
+            key = (far, owed[j] + d * cfg.tick_s)
+            if key < best_key:
+                best, best_key = j, key
         return best
+
+    def rescue_need_pct(self, robot: RobotAgent) -> float:
+        """Energy (%) ``robot`` needs to reach its nearest charger in service (``energy_margin`` included)."""
+        model = self.model
+        e = model.config.energy
+        dist = [
+            model.layout.distance(robot.c, ch.c, robot.loaded) for ch in model.chargers if ch.in_service
+        ] or [model.layout.distance(robot.c, ch.c, robot.loaded) for ch in model.chargers]
+        return float(min(dist)) * e.move_pct * e.energy_margin
 
     def free_charger(self, robot: RobotAgent) -> int:
         """The nearest charger in service that nobody charges at, waits for or drives to (-1 if none).
@@ -114,7 +132,8 @@ class InformationManagementAgent(Agent):
             free = [
                 j
                 for j, ch in enumerate(model.chargers)
-                if ch.in_service and ch.charging is None and not ch.queue and j not in bound
+                if ch.in_service and ch.charging is None and not ch.queue and not ch.admitted
+                and j not in bound
             ]
             self._free_chargers = (model.steps, free)
         free = self._free_chargers[1]

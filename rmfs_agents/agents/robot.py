@@ -4,8 +4,14 @@ A robot that is assigned a task drives to
 the shelf, lifts it (``SHELF_PICKED_UP`` to the shelf agent), carries it to the picking station
 (``ARRIVED_AT_STATION``), is picked (``PICK_DONE`` from the station), carries the shelf back and
 sets it down (``SHELF_RETURNED``, ``TASK_COMPLETED``). Below the battery threshold a robot takes no
-new task, asks a charging station for a bay (``CHARGE_REQUESTED``), queues, charges and returns to
+new task, asks a charger for a ticket (``CHARGE_REQUESTED``) and waits parked off the aisles until the
+charger calls it forward (``CHARGE_GRANTED``), drives in, charges (``CHARGING_STARTED``) and returns to
 service (``CHARGING_DONE``).
+
+Energy is a hard invariant: a robot that would need more energy than it has for a move, a lift or a
+second of standing stops where it is with an empty battery (an *energy stop*: ``ROBOT_FAULT`` with
+``reason="energy"``), is recovered after ``faults.robot_repair_s`` with the battery a technician gives it
+(up to the threshold, counted as rescue energy) and carries on; its battery never goes below zero.
 
 A robot writes only its own state; it reports that state to the information-management agent's
 registry (one row per robot) and tells the environment agent where it wants to go; the environment
@@ -64,10 +70,12 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     # energy
     (_S.IDLE, LOW_BATTERY): "_request_charge",
     (_S.IDLE, CHARGE_AHEAD): "_charge_by_choice",
-    (_S.TO_CHARGER, ARRIVED): "_join_charger_queue",
-    (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_start_charging",
+    (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_called_to_charger",
+    (_S.FAULT, Topic.CHARGE_GRANTED): "_called_while_down",
+    (_S.TO_CHARGER, ARRIVED): "_start_charging",
     (_S.CHARGING, WORK_DONE): "_charged",
     (_S.TO_CHARGER, Topic.CHARGER_DOWN): "_charger_down",
+    (_S.FAULT, Topic.CHARGER_DOWN): "_charger_down_while_down",
     (_S.CHARGE_QUEUE, Topic.CHARGER_DOWN): "_charger_down",
     (_S.CHARGING, Topic.CHARGER_DOWN): "_charger_down",
     (_S.PARKING, ARRIVED): "_parked",
@@ -122,6 +130,13 @@ class RobotAgent(CellAgent):
         self.energy_used = 0.0
         self.charging_events = 0
         self.faults = 0
+        #: Energy stops: times the battery ran dry (each also counts as a fault).
+        self.energy_stops = 0
+        #: Energy (%) given by technicians after energy stops (it was not charged at a charger).
+        self.rescue_pct = 0.0
+        #: Ticks spent broken down or stopped without energy.
+        self.fault_ticks = 0
+        self._dry = False
         self.cell = model.cells[cell]
         cfg = model.config
         self._move_pct = cfg.energy.move_pct
@@ -148,14 +163,18 @@ class RobotAgent(CellAgent):
         self.state = state
         self.model.info.report_robot(self)
 
-    def _drain(self, pct: float) -> None:
+    def _drain(self, pct: float) -> bool:
+        """Pay ``pct`` of energy; False (and an energy stop at the end of the tick) if the battery cannot."""
         if pct <= 0:
-            return
-        if pct > self.battery:
-            self.model.invariant_violation(f"robot {self.idx} battery would go below zero")
-            pct = self.battery
-        self.battery -= pct
+            return True
+        if pct > self.battery + 1e-12:
+            self.energy_used += self.battery
+            self.battery = 0.0
+            self._dry = True
+            return False
+        self.battery = max(0.0, self.battery - pct)
         self.energy_used += pct
+        return True
 
     def _go(self, goal: int, state: RobotState) -> None:
         """Start a driving leg to ``goal``."""
@@ -192,6 +211,8 @@ class RobotAgent(CellAgent):
     def step(self) -> None:
         """Handle mail, then do one tick of the current activity (the events it raises go to :meth:`on`)."""
         model = self.model
+        if self._dry:  # the battery ran dry in the last move or second of standing: stop, before anything
+            self._energy_stop()
         if model.bus.pending(self.unique_id):
             for msg in model.bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
@@ -224,6 +245,8 @@ class RobotAgent(CellAgent):
             ):
                 self.on(WORK_DONE)
         # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
+        if self.state is RobotState.FAULT:
+            self.fault_ticks += 1
         model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine
@@ -266,6 +289,10 @@ class RobotAgent(CellAgent):
     def _shelf_work(self, state: RobotState, seconds: float) -> None:
         """Lift or set down a shelf: the lift energy, then ``seconds`` of work (done at once if zero)."""
         model = self.model
+        if model.config.energy.lift_pct > self.battery:  # not enough to lift or set down: stop here
+            self._dry = True
+            self._energy_stop()
+            return
         self._drain(model.config.energy.lift_pct)
         self._work(state, model.ticks(seconds))
         if self.timer <= 0:
@@ -337,9 +364,12 @@ class RobotAgent(CellAgent):
             Topic.TASK_COMPLETED, self.unique_id, task=self.task.id, robot=self.idx, handover=handover
         )
 
-    # energy: low -> to charger -> charge queue -> charging -> parking -> idle
+    # energy: low -> ticket (parked, off the aisles) -> called -> to charger -> charging -> parking -> idle
     def _request_charge(self, msg: Message | None = None) -> None:
-        """Below the threshold: drive to the best charger in service (or wait where it is if none is)."""
+        """Below the threshold: ask the best charger in service for a ticket and wait parked for its call.
+
+        With every charger out of service it waits parked and asks again next tick.
+        """
         model = self.model
         if self.state is not RobotState.TO_CHARGER and self.state is not RobotState.CHARGE_QUEUE:
             model.bus.publish(Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3))
@@ -347,7 +377,24 @@ class RobotAgent(CellAgent):
         if self.charger < 0:
             self._idle()  # every charger is out of service: wait parked, try again next tick
             return
-        self._go(model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
+        self._wait_for_charger()
+
+    def _wait_for_charger(self) -> None:
+        """Send the ticket request to :attr:`charger` and wait parked where the robot blocks nobody."""
+        model = self.model
+        charger = model.chargers[self.charger]
+        model.bus.publish(Topic.CHARGE_REQUESTED, self.unique_id, charger.unique_id, robot=self.idx)
+        self.goal = model.env.park(self)
+        self._set_state(RobotState.CHARGE_QUEUE)
+
+    def _called_to_charger(self, msg: Message) -> None:
+        """The charger has room for this robot now: drive in (through its queue lane to the bay)."""
+        self._go(self.model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
+
+    def _called_while_down(self, msg: Message) -> None:
+        """Called by the charger while broken down: drive in once repaired."""
+        self.goal = int(self.model.layout.charger_cells[self.charger])
+        self.fault_resume = RobotState.TO_CHARGER
 
     def _wants_charge(self) -> bool:
         """Opportunistic charging: idle long enough, below the level, and a charger bay is free now."""
@@ -366,7 +413,7 @@ class RobotAgent(CellAgent):
         self.model.bus.publish(
             Topic.BATTERY_LOW, self.unique_id, battery=round(self.battery, 3), by_choice=True
         )
-        self._go(self.model.layout.charger_cells[self.charger], RobotState.TO_CHARGER)
+        self._wait_for_charger()
 
     def _work_waits(self) -> bool:
         """Whether a robot charging by choice is needed: tasks wait for robots, or a robot for its bay."""
@@ -375,14 +422,11 @@ class RobotAgent(CellAgent):
             return True
         return len(model.picking.open_tasks) > len(model.info.free_robots())
 
-    def _join_charger_queue(self, msg: None = None) -> None:
+    def _start_charging(self, msg: None = None) -> None:
+        """On the bay (the lane lets one robot at a time onto it): charge."""
+        self._dry = False  # it reached the bay: an empty battery is charged, not a stop
         self.charging_events += 1
-        self._work(RobotState.CHARGE_QUEUE)
-        charger = self.model.chargers[self.charger]
-        self.model.bus.publish(Topic.CHARGE_REQUESTED, self.unique_id, charger.unique_id, robot=self.idx)
-
-    def _start_charging(self, msg: Message) -> None:
-        self._set_state(RobotState.CHARGING)
+        self._work(RobotState.CHARGING)
         charger = self.model.chargers[self.charger]
         self.model.bus.publish(Topic.CHARGING_STARTED, self.unique_id, charger.unique_id, robot=self.idx)
 
@@ -434,14 +478,61 @@ class RobotAgent(CellAgent):
         self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
         self.next_fault_tick = float("inf")
 
+    def _energy_stop(self) -> None:
+        """The battery ran dry: stop where it stands (a fault with ``reason="energy"``), never below 0 %.
+
+        The task goes on after the rescue (as after a breakdown); a robot that had not lifted its shelf
+        yet gives its task back.
+        """
+        model = self.model
+        self._dry = False
+        self.energy_stops += 1
+        state = self.state
+        resume: RobotState | None = state
+        if state is RobotState.TO_SHELF:
+            model.bus.publish(
+                Topic.TASK_RELEASED,
+                self.unique_id,
+                model.picking.unique_id,
+                task=self.task.id,
+                robot=self.idx,
+            )
+            self.task = None
+            resume = None
+        elif state in (RobotState.PARKING, RobotState.IDLE, RobotState.HOLDING):
+            resume = RobotState.HOLDING if state is RobotState.HOLDING else None
+        elif state is RobotState.CHARGE_QUEUE:
+            resume = RobotState.CHARGE_QUEUE
+        self.faults += 1
+        self.fault_resume = resume
+        model.bus.publish(
+            Topic.ROBOT_FAULT, self.unique_id, robot=self.idx, state=state.name, reason="energy"
+        )
+        self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
+
+    def _charger_down_while_down(self, msg: Message) -> None:
+        """Its charger went out of service while this robot is broken down: ask again once repaired."""
+        self.charger = -1
+        if self.fault_resume in (RobotState.TO_CHARGER, RobotState.CHARGE_QUEUE):
+            self.fault_resume = None  # idle below the threshold: it asks for a charger again
+
     def _repaired(self, msg: None = None) -> None:
         model = self.model
         model.bus.publish(Topic.ROBOT_REPAIRED, self.unique_id, robot=self.idx)
         resume = self.fault_resume
         self.fault_resume = None
         self.next_fault_tick = model.steps + model.fault_interval_ticks()
+        if self.battery <= 0.0:  # an energy stop: the technician leaves it at the threshold
+            given = max(model.config.energy.threshold_pct, model.info.rescue_need_pct(self))
+            self.battery = min(100.0, given)
+            self.rescue_pct += self.battery
         if resume is None or resume is RobotState.IDLE:
             self._idle()
+        elif resume is RobotState.HOLDING:
+            self._work(RobotState.HOLDING, 1)
+        elif resume is RobotState.CHARGE_QUEUE:
+            self.goal = model.env.park(self)
+            self._set_state(RobotState.CHARGE_QUEUE)
         else:
             self._go(self.goal, resume)
 

@@ -9,6 +9,7 @@ closest known ones. It lives here, with the model, because ``ScenarioConfig.load
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -75,7 +76,7 @@ class ScenarioConfig(_Strict):
     @model_validator(mode="after")
     def _fault_targets(self) -> ScenarioConfig:
         for i, o in enumerate(self.faults.charger_outages):
-            if o.charger >= self.energy.n_chargers:
+            if self.energy.n_chargers is not None and o.charger >= self.energy.n_chargers:
                 raise ValueError(
                     f"faults.charger_outages[{i}].charger = {o.charger}: there are {self.energy.n_chargers} "
                     "chargers"
@@ -85,6 +86,24 @@ class ScenarioConfig(_Strict):
                 raise ValueError(
                     f"faults.station_closures[{i}].station = {c.station}: there are "
                     f"{self.stations.n_stations} stations"
+                )
+        horizon = self.max_ticks * self.tick_s
+        f = self.faults
+        windows = [
+            *(("charger_outages", i, w.start_s, w.duration_s) for i, w in enumerate(f.charger_outages)),
+            *(("station_closures", i, w.start_s, w.duration_s) for i, w in enumerate(f.station_closures)),
+            *(("order_bursts", i, w.start_s, 0.0) for i, w in enumerate(f.order_bursts)),
+        ]
+        for kind, i, start, duration in windows:
+            if not math.isfinite(start) or not math.isfinite(duration):
+                what = "start_s" if not math.isfinite(start) else "duration_s"
+                value = start if what == "start_s" else duration
+                raise ValueError(f"faults.{kind}[{i}].{what} = {value}: expected a finite number of seconds")
+            if start >= horizon:
+                raise ValueError(
+                    f"faults.{kind}[{i}].start_s = {start:g}: at or after the end of the run (max_ticks = "
+                    f"{self.max_ticks} ticks of tick_s = {self.tick_s:g} s = {horizon:g} s); it would never "
+                    "happen, yet the cycle would wait for it"
                 )
         if self.training.q_residual and self.reward.objective != "time":
             raise ValueError(

@@ -15,8 +15,12 @@ from rmfs_agents.config.base import Cell, _Strict
 class EnergyConfig(_Strict):
     """Battery and charging, in percent of a full battery."""
 
-    n_chargers: int = Field(
-        2, ge=1, le=2000, description="Number of charging stations, one bay each (count)."
+    n_chargers: int | None = Field(
+        None,
+        ge=1,
+        le=2000,
+        description="Number of charging stations, one bay each; unset: by the fleet rule, enough bays for "
+        "the fleet's draw, at least 2 (docs/scenario.md; the paper's 10 robots: 2) (count).",
     )
     charger_positions: list[Cell] | None = Field(
         None, description="Charger cells (x, y); unset: placed by rule on the right edge."
@@ -31,10 +35,14 @@ class EnergyConfig(_Strict):
         95.0, ge=0, le=100, description="A robot leaves the charger at this level (% of battery)."
     )
     initial_min_pct: float = Field(
-        15.0, ge=0, le=100, description="Lowest initial battery level, uniform draw (% of battery)."
+        15.0,
+        gt=0,
+        le=100,
+        description="Lowest initial battery level, uniform draw; above 0, and enough for every robot to "
+        "reach a charger (checked when the model is built) (% of battery).",
     )
     initial_max_pct: float = Field(
-        100.0, ge=0, le=100, description="Highest initial battery level, uniform draw (% of battery)."
+        100.0, gt=0, le=100, description="Highest initial battery level, uniform draw (% of battery)."
     )
     move_pct: float = Field(
         0.01, ge=0, le=100, description="Battery per cell driven unloaded (% of battery per cell)."

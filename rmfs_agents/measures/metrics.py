@@ -11,7 +11,13 @@
   charging events; station idle share;
 * total revenue (sum of Eq. 7 over executed assignments);
 * waits and livelocks; decision epochs, conflicts, wall time per decision;
-* invariant violations (must be zero);
+* invariant violations (must be zero; a run with one is never ``complete``, and says why);
+* faults (:func:`fault_kpis`): ``breakdowns``, ``energy_stops``, ``fault_robot_h``,
+  ``watchdog_interventions``, ``rescue_energy_pct``;
+* energy at the end against the start (:func:`energy_kpis`): ``fleet_energy_start_pct``,
+  ``fleet_energy_end_pct``, ``energy_borrowed_pct``, ``energy_payback_s`` and the energy-neutral
+  makespan ``energy_neutral_makespan_s`` (the makespan plus the charger time to give back what the
+  cycle borrowed: no comparison can be won by draining the fleet);
 * order priority and due times (:func:`lateness_kpis`; ``orders.priority_classes``, ``orders.due_s``):
   ``lines_with_due``, ``late_lines``, ``late_share``, ``lateness_mean_s``, ``tardiness_mean_s``, and per
   priority class ``cycle_time_by_class_s`` and ``late_lines_by_class``.
@@ -42,9 +48,13 @@ def incomplete_reason(model: Warehouse) -> str | None:
 
     Returns:
         ``None`` for a complete cycle; else, e.g., ``"stalled: no task finished for 6000 s"``,
+        ``"2 invariant violation(s), the first: ..."`` (a cycle that broke an invariant is never complete),
         ``"hit max_ticks = 200000"``, or, for a run stopped earlier by its caller or still going,
         ``"stopped after 50 ticks, before the cycle completed"``.
     """
+    if model.violations:
+        first = model.violations[0]
+        return f"{len(model.violations)} invariant violation(s), the first: {first}"
     if model.cycle_complete:
         return None
     if getattr(model, "stalled", False):
@@ -74,7 +84,7 @@ def compute_summary(model: Warehouse) -> dict[str, Any]:
     tasks = list(model.info.tasks.values())
     done = [t for t in tasks if t.state is TaskState.DONE]
     n_lines = sum(len(t.lines) for t in done)
-    complete = bool(model.cycle_complete)
+    complete = run_complete(model)
     elapsed = float(model.time_s)
     makespan = float(max((t.done_s for t in done), default=0.0)) if complete else None
     basis = makespan if complete else elapsed
@@ -133,8 +143,60 @@ def compute_summary(model: Warehouse) -> dict[str, Any]:
         "messages": int(model.bus.sent),
         "invariant_violations": len(model.violations),
         "wall_s": float(model._wall_s),
+        **fault_kpis(model),
+        **energy_kpis(model, makespan),
         **_bound_and_gap(model, makespan),
         **lateness_kpis(model),
+    }
+
+
+def run_complete(model: Warehouse) -> bool:
+    """Whether the run completed its cycle: every task done and no invariant broken on the way."""
+    return bool(model.cycle_complete) and not model.violations
+
+
+def fault_kpis(model: Warehouse) -> dict[str, Any]:
+    """What faults did: breakdowns, energy stops, robot-hours lost, watchdog interventions.
+
+    Returns:
+        ``breakdowns``: robot breakdowns (``faults.robot_rate_per_h``); ``energy_stops``: robots that ran
+        dry and stopped (a fault with reason ``energy``); ``fault_robot_h``: robot-hours standing broken
+        down or stopped; ``watchdog_interventions``: robots the livelock watchdog found without progress
+        and gave way to; ``rescue_energy_pct``: energy given by technicians after energy stops.
+    """
+    robots = model.robots
+    stops = sum(r.energy_stops for r in robots)
+    return {
+        "breakdowns": int(sum(r.faults for r in robots) - stops),
+        "energy_stops": int(stops),
+        "fault_robot_h": float(sum(r.fault_ticks for r in robots) * model.config.tick_s / 3600.0),
+        "watchdog_interventions": int(getattr(model.env, "livelocks", 0)),
+        "rescue_energy_pct": float(sum(r.rescue_pct for r in robots)),
+    }
+
+
+def energy_kpis(model: Warehouse, makespan: float | None) -> dict[str, Any]:
+    """The fleet's energy at the end of the cycle against its start, and the energy-neutral makespan.
+
+    A cycle can look short by draining the fleet: what it borrowed must be charged back before the next
+    cycle can start as this one did. ``energy_borrowed_pct`` is the fleet's start energy minus its end
+    energy (energy given by technicians counts as borrowed too); the chargers give it back at best all
+    at once, so ``energy_neutral_makespan_s = makespan_s + max(0, borrowed) / (charge_pct_per_s *
+    chargers)`` (``None`` without a makespan). Compare policies on it, not on the plain makespan alone.
+    """
+    robots = model.robots
+    start = float(sum(r.start_battery for r in robots))
+    end = float(sum(r.battery for r in robots))
+    rescued = float(sum(r.rescue_pct for r in robots))
+    borrowed = start - (end - rescued)
+    e = model.config.energy
+    payback = max(0.0, borrowed) / (e.charge_pct_per_s * max(1, len(model.chargers)))
+    return {
+        "fleet_energy_start_pct": start,
+        "fleet_energy_end_pct": end,
+        "energy_borrowed_pct": float(borrowed),
+        "energy_payback_s": float(payback),
+        "energy_neutral_makespan_s": None if makespan is None else float(makespan + payback),
     }
 
 
@@ -206,7 +268,7 @@ def _bound_and_gap(model: Warehouse, makespan: float | None) -> dict[str, float 
 
 def _makespan(m: Warehouse) -> float | None:
     """The makespan once the cycle is complete; ``None`` before (never the time of the last task done)."""
-    return float(m.picking.last_completion_s) if m.cycle_complete else None
+    return float(m.picking.last_completion_s) if run_complete(m) else None
 
 
 def _throughput(m: Warehouse) -> float:
@@ -234,7 +296,7 @@ MODEL_REPORTERS = {
     "tasks_created": lambda m: len(m.info.tasks),
     "completed_tasks": lambda m: m.picking.completed,
     "open_tasks": lambda m: len(m.info.tasks) - m.picking.completed,
-    "complete": lambda m: bool(m.cycle_complete),
+    "complete": run_complete,
     "stalled": lambda m: bool(getattr(m, "stalled", False)),
     "incomplete_reason": incomplete_reason,
     "makespan_s": _makespan,
@@ -249,6 +311,11 @@ MODEL_REPORTERS = {
     "livelocks": lambda m: int(getattr(m.env, "livelocks", 0)),
     "conflicts": lambda m: m.picking.conflicts,
     "invariant_violations": lambda m: len(m.violations),
+    "breakdowns": lambda m: int(sum(r.faults - r.energy_stops for r in m.robots)),
+    "energy_stops": lambda m: int(sum(r.energy_stops for r in m.robots)),
+    "fault_robot_h": lambda m: float(sum(r.fault_ticks for r in m.robots) * m.config.tick_s / 3600.0),
+    "watchdog_interventions": lambda m: int(getattr(m.env, "livelocks", 0)),
+    "fleet_energy_pct": lambda m: float(m.info.battery.sum()),
     "wall_s": lambda m: m._wall_s,
 }
 

@@ -10,6 +10,8 @@ shelves). Positions given in the config replace the rules.
 from __future__ import annotations
 
 import json
+import math
+import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -47,7 +49,7 @@ def build_layout(cfg: ScenarioConfig) -> Layout:
             cfg.fleet.positions,
             cfg.stations.n_stations,
             cfg.stations.positions,
-            cfg.energy.n_chargers,
+            cfg.energy.n_chargers if cfg.energy.n_chargers is not None else chargers_for_fleet(cfg),
             cfg.energy.charger_positions,
             cfg.stations.queue_length,
             cfg.energy.charger_queue_length,
@@ -62,6 +64,19 @@ def build_layout(cfg: ScenarioConfig) -> Layout:
     else:
         _LAYOUTS.move_to_end(key)
     return layout
+
+
+def chargers_for_fleet(cfg: ScenarioConfig) -> int:
+    """The fleet rule for the number of chargers (``energy.n_chargers`` unset): enough bays for the fleet.
+
+    A robot at work drives about one cell per tick, loaded half the time, so it draws about
+    ``(move_pct + move_loaded_pct) / 2 / tick_s`` percent per second; a bay gives ``charge_pct_per_s``.
+    The rule places the bays that carry the whole fleet's draw in steady operation, at least two:
+    ``max(2, ceil(n_robots * draw / charge_pct_per_s))`` (the paper's 10 robots: 2).
+    """
+    e = cfg.energy
+    draw = (e.move_pct + e.move_loaded_pct) / 2 / cfg.tick_s
+    return max(2, math.ceil(cfg.fleet.n_robots * draw / e.charge_pct_per_s - 1e-9))
 
 
 def _build_layout(cfg: ScenarioConfig) -> Layout:
@@ -94,7 +109,9 @@ def _build_layout(cfg: ScenarioConfig) -> Layout:
         _check_cells("stations.positions", stations, kinds, (FLOOR,))
         for x, y in stations:
             kinds[y, x] = STATION
-        chargers = cfg.energy.charger_positions or _charger_rule(cfg.energy.n_chargers, width, height, cq)
+        chargers = cfg.energy.charger_positions or _charger_rule(
+            _n_chargers(cfg, width, height), width, height, cq
+        )
         _check_cells("energy.charger_positions", chargers, kinds, (FLOOR,))
         for x, y in chargers:
             kinds[y, x] = CHARGER
@@ -111,6 +128,7 @@ def _build_layout(cfg: ScenarioConfig) -> Layout:
         )
     if (
         cfg.energy.charger_positions is not None
+        and cfg.energy.n_chargers is not None
         and len(cfg.energy.charger_positions) != cfg.energy.n_chargers
     ):
         raise LayoutError(
@@ -196,11 +214,33 @@ def _station_rule(n: int, width: int, height: int, margin_right: int, queue: int
     return [(x, y) for x in xs]
 
 
+def _charger_room(width: int, height: int, queue: int) -> int:
+    """How many chargers with lanes of ``queue`` cells fit on the right edge."""
+    lo, hi = queue, height - 2
+    return (hi - lo) // (queue + 1) + 1 if hi >= lo else 0
+
+
+def _n_chargers(cfg: ScenarioConfig, width: int, height: int) -> int:
+    """``energy.n_chargers``, or by :func:`chargers_for_fleet` as many as fit on the right edge (warned)."""
+    if cfg.energy.n_chargers is not None:
+        return cfg.energy.n_chargers
+    want = chargers_for_fleet(cfg)
+    room = _charger_room(width, height, cfg.energy.charger_queue_length)
+    if want > room:
+        warnings.warn(
+            f"energy.n_chargers: the fleet rule asks for {want} chargers for {cfg.fleet.n_robots} robots, "
+            f"but only {room} fit on the right edge; placed {room} (give energy.charger_positions for more)",
+            UserWarning,
+            stacklevel=2,
+        )
+    return max(1, min(want, room))
+
+
 def _charger_rule(n: int, width: int, height: int, queue: int) -> list[tuple[int, int]]:
     """Chargers on the right edge, evenly spaced in y below the station row, each with its lane below it."""
     x = width - 1
     lo, hi = queue, height - 2
-    room = (hi - lo) // (queue + 1) + 1 if hi >= lo else 0
+    room = _charger_room(width, height, queue)
     if n > room:
         raise LayoutError(
             f"energy.n_chargers = {n}: at most {room} chargers with queue lanes of {queue} cells fit on the "
