@@ -140,10 +140,11 @@ class RobotState(IntEnum):
     RETURNING = 7
     SETTING_DOWN = 8
     TO_CHARGER = 9
-    CHARGE_QUEUE = 10
+    CHARGE_QUEUE = 10  # holds a charger's ticket, parked off the aisles until the charger calls it
     CHARGING = 11
     PARKING = 12
     FAULT = 13
+    STATION_WAIT = 14  # holds its lifted shelf at the shelf's home until the station calls it forward
 
 
 #: States in which a robot may be offered a task (f_i = 1).
@@ -155,6 +156,7 @@ BUSY_STATES = frozenset(
         RobotState.LIFTING,
         RobotState.CARRYING,
         RobotState.QUEUEING,
+        RobotState.STATION_WAIT,
         RobotState.PICKING,
         RobotState.HOLDING,
         RobotState.RETURNING,

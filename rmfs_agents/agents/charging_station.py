@@ -9,7 +9,6 @@ waiting for a charger.
 
 from __future__ import annotations
 
-from collections import deque
 from typing import TYPE_CHECKING
 
 from rmfs_agents.agents.facility import Facility
@@ -26,9 +25,7 @@ class ChargingStationAgent(Facility):
     every ticket.
 
     Attributes:
-        capacity: Robots the charger lets come at once: its bay plus the cells of its queue lane.
-        queue: Robots (unique ids) holding a ticket and waiting to be called, in the order they asked.
-        admitted: Robots called forward and not yet done charging (driving in, in the lane, on the bay).
+        queue: The robots holding a ticket and waiting to be called (:attr:`Facility.waiting`).
         charging: The robot on the bay, charging (``None`` if the bay is free).
         sessions: Charging sessions completed.
         busy_ticks: Ticks a robot was charging on the bay.
@@ -36,13 +33,12 @@ class ChargingStationAgent(Facility):
 
     _down_topic = Topic.CHARGER_DOWN
     _up_topic = Topic.CHARGER_UP
+    _grant_topic = Topic.CHARGE_GRANTED
 
     def __init__(self, model: Warehouse, index: int, cell: int) -> None:
         spans = [(w.start_s, w.duration_s) for w in model.config.faults.charger_outages if w.charger == index]
         super().__init__(model, index, cell, spans)
-        self.capacity = 1 + len(model.layout.queue_cells.get(cell, ()))
-        self.queue: deque[int] = deque()
-        self.admitted: set[int] = set()
+        self.queue = self.waiting
         self.charging: int | None = None
         self.sessions = 0
         self.busy_ticks = 0
@@ -59,23 +55,19 @@ class ChargingStationAgent(Facility):
                     if r.charger == self.index:
                         bus.publish(Topic.CHARGER_DOWN, self.unique_id, r.unique_id, index=self.index)
                 self.charging = None
-                self.queue.clear()
-                self.admitted.clear()
+                self._forget_tickets()
         for msg in bus.receive(self.unique_id):
             if msg.topic is Topic.CHARGE_REQUESTED:
                 if self.in_service:
-                    self.queue.append(msg.sender)
+                    self._ticket(msg.sender)
             elif msg.topic is Topic.CHARGING_STARTED:
                 self.charging = msg.sender
             elif msg.topic is Topic.CHARGING_DONE:
                 if self.charging == msg.sender:
                     self.charging = None
-                self.admitted.discard(msg.sender)
+                self._done(msg.sender)
                 self.sessions += 1
-        while self.queue and len(self.admitted) < self.capacity and self.in_service:
-            robot = self.queue.popleft()
-            self.admitted.add(robot)
-            bus.publish(Topic.CHARGE_GRANTED, self.unique_id, robot, charger=self.index)
+        self._call_forward()
         if self.charging is not None:
             self.busy_ticks += 1
 

@@ -1,7 +1,13 @@
-"""What picking stations and charging stations share: a fixed cell and out-of-service windows."""
+"""What picking stations and charging stations share: a fixed cell, out-of-service windows, tickets.
+
+Tickets are how a facility keeps its queue lane from spilling into the aisles: a robot asks for a place
+(a request message), waits where it blocks nobody, and is called forward (a grant message) in the order
+it asked, never more robots at once than the facility's own cell and its lane hold.
+"""
 
 from __future__ import annotations
 
+from collections import deque
 from typing import TYPE_CHECKING
 
 from mesa.discrete_space import FixedAgent
@@ -18,10 +24,17 @@ def _windows(model: Warehouse, spans: list[tuple[float, float]]) -> list[tuple[i
 
 
 class Facility(FixedAgent):
-    """A station or charger that may be out of service for configured windows (``faults`` in the config)."""
+    """A station or charger: out of service in configured windows (``faults``), handing out tickets.
+
+    Attributes:
+        capacity: Robots let come at once: the facility's cell plus the cells of its queue lane.
+        waiting: Robots (unique ids) holding a ticket, waiting to be called, in the order they asked.
+        admitted: Robots called forward and not yet done here (driving in, in the lane, being served).
+    """
 
     _down_topic: Topic
     _up_topic: Topic
+    _grant_topic: Topic
 
     def __init__(self, model: Warehouse, index: int, cell: int, windows: list[tuple[float, float]]) -> None:
         super().__init__(model)
@@ -30,6 +43,9 @@ class Facility(FixedAgent):
         self.cell = model.cells[cell]
         self._windows = _windows(model, windows)
         self.in_service = True
+        self.capacity = 1 + len(model.layout.queue_cells.get(cell, ()))
+        self.waiting: deque[int] = deque()
+        self.admitted: set[int] = set()
 
     def _update_service(self) -> None:
         """Open or close by the configured windows; announce each change on the bus."""
@@ -40,3 +56,35 @@ class Facility(FixedAgent):
             self.model.bus.publish(
                 self._up_topic if up else self._down_topic, self.unique_id, index=self.index
             )
+
+    # ----------------------------------------------------------------------------- tickets
+    def _ticket(self, robot: int, at_once: bool = False) -> None:
+        """``robot`` asks for a place.
+
+        ``at_once`` admits it now even past capacity: it stands at a station already (a chained task) or
+        was sent here by a closure elsewhere, and waiting for a call would keep it in the way.
+        """
+        if robot in self.admitted or robot in self.waiting:
+            return
+        if at_once:
+            self.admitted.add(robot)
+            self.model.bus.publish(self._grant_topic, self.unique_id, robot, index=self.index)
+        else:
+            self.waiting.append(robot)
+
+    def _done(self, robot: int) -> None:
+        """``robot`` has left (or gave up its place): its place goes to the next one waiting."""
+        self.admitted.discard(robot)
+
+    def _forget_tickets(self) -> None:
+        """Out of service: every ticket lapses (the robots are sent elsewhere)."""
+        self.waiting.clear()
+        self.admitted.clear()
+
+    def _call_forward(self) -> None:
+        """Call waiting robots forward, in order, while there is room and the facility is in service."""
+        bus = self.model.bus
+        while self.waiting and len(self.admitted) < self.capacity and self.in_service:
+            robot = self.waiting.popleft()
+            self.admitted.add(robot)
+            bus.publish(self._grant_topic, self.unique_id, robot, index=self.index)

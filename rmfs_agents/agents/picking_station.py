@@ -16,12 +16,17 @@ class PickingStationAgent(Facility):
     """A picking station with its picker: robots queue in its lane, are picked one at a time, leave.
 
     The robot being picked stands on the station cell; the next ones wait in the station's queue lane,
-    one per cell, in arrival order. The station times each pick. While the station is closed
-    (``faults.station_closures``) it starts no pick; the picking agent moves its tasks elsewhere.
+    one per cell, in arrival order. A robot with a lifted shelf asks for a place
+    (``STATION_REQUESTED``) and waits at the shelf's home until the station calls it forward
+    (``STATION_GRANTED``): never more robots come at once than the station cell and its lane hold, so
+    loaded robots never queue in the aisles. A place is given back when the robot's pick is done. The
+    station times each pick. While the station is closed (``faults.station_closures``) it starts no pick
+    and its tickets lapse; the picking agent moves its tasks elsewhere.
     """
 
     _down_topic = Topic.STATION_CLOSED
     _up_topic = Topic.STATION_OPENED
+    _grant_topic = Topic.STATION_GRANTED
 
     def __init__(self, model: Warehouse, index: int, cell: int) -> None:
         spans = [
@@ -38,10 +43,23 @@ class PickingStationAgent(Facility):
         """Start the pick of an arrived robot, or count down the pick in progress."""
         model = self.model
         if self._windows:
+            was = self.in_service
             self._update_service()
+            if was and not self.in_service:
+                self._forget_tickets()
         for msg in model.bus.receive(self.unique_id):
             if msg.topic is Topic.ARRIVED_AT_STATION:
                 self.queue.append((msg.sender, msg.payload["task"]))
+            elif msg.topic is Topic.STATION_REQUESTED:
+                self._ticket(msg.sender, at_once=msg.payload.get("at_once", False))
+            elif msg.topic is Topic.PLACE_RETURNED:
+                self._done(msg.sender)
+        self._step_pick()
+        self._call_forward()
+
+    def _step_pick(self) -> None:
+        """Start the pick of an arrived robot, or count down the pick in progress."""
+        model = self.model
         if self.current is None:
             if not self.queue or not self.in_service:
                 return
@@ -59,6 +77,7 @@ class PickingStationAgent(Facility):
             self.picked_items += task.items
             self.picked_tasks += 1
             self.current = None
+            self._done(robot)
             model.bus.publish(Topic.PICK_DONE, self.unique_id, robot, task=task_id, items=task.items)
         else:
             self.current = (robot, left, task_id)

@@ -59,6 +59,10 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     (_S.HOLDING, Topic.TASK_ASSIGNED): "_chain_task",
     (_S.TO_SHELF, ARRIVED): "_lift",
     (_S.LIFTING, WORK_DONE): "_lifted",
+    (_S.LIFTING, Topic.STATION_GRANTED): "_station_granted",
+    (_S.STATION_WAIT, Topic.STATION_GRANTED): "_station_granted",
+    (_S.FAULT, Topic.STATION_GRANTED): "_station_granted",
+    (_S.STATION_WAIT, Topic.TASK_REROUTED): "_wait_for_station",
     (_S.CARRYING, ARRIVED): "_arrive_station",
     (_S.CARRYING, Topic.TASK_REROUTED): "_carry_to_station",
     (_S.QUEUEING, Topic.TASK_REROUTED): "_carry_to_station",
@@ -122,6 +126,9 @@ class RobotAgent(CellAgent):
         self.charger = -1
         #: Whether the current charging trip is opportunistic (may end early when work waits).
         self.by_choice = False
+        #: The station whose place this robot holds for its task (-1: none yet), and the one it asked.
+        self.place = -1
+        self.place_asked = -1
         #: Tick at which the robot last became idle (opportunistic charging waits for a long idle).
         self.idle_since = 0
         self.fault_resume: RobotState | None = None
@@ -284,6 +291,9 @@ class RobotAgent(CellAgent):
         self._carry_to_station()
 
     def _lift(self, msg: None = None) -> None:
+        """At the shelf: ask the task's station for a place, and lift (the call comes while it lifts)."""
+        if self.model.config.energy.lift_pct <= self.battery:
+            self._ask_station()
         self._shelf_work(RobotState.LIFTING, self.model.config.fleet.lift_s)
 
     def _shelf_work(self, state: RobotState, seconds: float) -> None:
@@ -309,10 +319,47 @@ class RobotAgent(CellAgent):
             shelf=self.shelf,
         )
         self.task.mark(TaskState.CARRYING, model.time_s)
-        self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
+        if self.place == self.task.station:
+            self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
+        else:
+            self._wait_for_station()
+
+    def _ask_station(self, at_once: bool = False) -> None:
+        """Ask the task's station for a place (``at_once``: admitted now, see :meth:`Facility._ticket`)."""
+        station = self.model.stations[self.task.station]
+        self.place_asked = self.task.station
+        self.model.bus.publish(
+            Topic.STATION_REQUESTED, self.unique_id, station.unique_id, robot=self.idx, at_once=at_once
+        )
+
+    def _wait_for_station(self, msg: Message | None = None) -> None:
+        """Hold the lifted shelf at its home, off the aisles, until the task's station calls."""
+        if self.place_asked != self.task.station:
+            self._ask_station()
+        self._work(RobotState.STATION_WAIT)
+
+    def _station_granted(self, msg: Message) -> None:
+        """A station has a place for this robot: take it if it is the task's station, else give it back."""
+        index = msg.payload["index"]
+        if self.task is None or index != self.task.station or self.place_asked != index:
+            self.model.bus.publish(Topic.PLACE_RETURNED, self.unique_id, msg.sender, robot=self.idx)
+            return
+        self.place = index
+        if self.state is RobotState.STATION_WAIT:
+            self._go(self.model.layout.station_cells[index], RobotState.CARRYING)
+        elif self.state is RobotState.FAULT and self.fault_resume is RobotState.STATION_WAIT:
+            self.goal = int(self.model.layout.station_cells[index])
+            self.fault_resume = RobotState.CARRYING
 
     def _carry_to_station(self, msg: Message | None = None) -> None:
-        """Carry the shelf to the task's station (already there: join its queue)."""
+        """Carry the shelf to the task's station (already there: join its queue).
+
+        A chained task or one rerouted by a closure takes its place at once: its robot is at a station or
+        on its way already, and waiting for a call would keep it in the way.
+        """
+        if self.place != self.task.station:
+            self._ask_station(at_once=True)
+            self.place = self.task.station
         if self.task.station == self.model.station_at.get(self.c, -1):
             self._arrive_station()
         else:
@@ -330,7 +377,11 @@ class RobotAgent(CellAgent):
         self._set_state(RobotState.PICKING)
 
     def _picked(self, msg: Message) -> None:
-        """Picked: hold the shelf one epoch if another task needs it, else take it home."""
+        """Picked: hold the shelf one epoch if another task needs it, else take it home.
+
+        The station took its place back with the pick.
+        """
+        self.place = self.place_asked = -1
         self.task.mark(TaskState.PICKED, self.model.time_s)
         if self.model.picking.has_open_task_on_shelf(self.shelf):
             self._work(RobotState.HOLDING, 1)  # offered the same-shelf tasks in the next epoch
@@ -501,8 +552,8 @@ class RobotAgent(CellAgent):
             resume = None
         elif state in (RobotState.PARKING, RobotState.IDLE, RobotState.HOLDING):
             resume = RobotState.HOLDING if state is RobotState.HOLDING else None
-        elif state is RobotState.CHARGE_QUEUE:
-            resume = RobotState.CHARGE_QUEUE
+        elif state is RobotState.CHARGE_QUEUE or state is RobotState.STATION_WAIT:
+            resume = state
         self.faults += 1
         self.fault_resume = resume
         model.bus.publish(
@@ -533,6 +584,8 @@ class RobotAgent(CellAgent):
         elif resume is RobotState.CHARGE_QUEUE:
             self.goal = model.env.park(self)
             self._set_state(RobotState.CHARGE_QUEUE)
+        elif resume is RobotState.STATION_WAIT:
+            self._work(RobotState.STATION_WAIT)
         else:
             self._go(self.goal, resume)
 

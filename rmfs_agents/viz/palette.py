@@ -45,6 +45,7 @@ STATE_CATEGORY: dict[RobotState, str] = {
     RobotState.LIFTING: "to shelf",
     RobotState.CARRYING: "carrying",
     RobotState.QUEUEING: "queueing",
+    RobotState.STATION_WAIT: "queueing",
     RobotState.PICKING: "picking",
     RobotState.HOLDING: "picking",
     RobotState.RETURNING: "returning",
