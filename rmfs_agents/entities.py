@@ -144,7 +144,7 @@ class RobotState(IntEnum):
     CHARGING = 11
     PARKING = 12
     FAULT = 13
-    STATION_WAIT = 14  # holds its lifted shelf at the shelf's home until the station calls it forward
+    STATION_WAIT = 14  # waits under its task's shelf (unloaded, parked) until the station calls it forward
 
 
 #: States in which a robot may be offered a task (f_i = 1).

@@ -162,7 +162,7 @@ class EnvironmentAgent(Agent):
             ww = self._window_waits
             for c in waited:
                 ww[c] = ww.get(c, 0) + 1
-        for report in self.watchdog.check(model.steps, self._waits_for_work):
+        for report in self.watchdog.check(model.steps, self._queued_for_goal):
             self.livelocks += 1
             self.planner.priority[report.robot] += 1e9  # resolved: it becomes the robot everyone yields to
             model.bus.publish(
@@ -174,9 +174,9 @@ class EnvironmentAgent(Agent):
                 since_step=report.since_tick,
             )
 
-    def _waits_for_work(self, i: int) -> bool:
-        """Whether robot ``i`` stands still for a reason of its own: in a queue lane (waiting its turn)."""
-        return self.model.layout.queue_owner[self.planner.pos[i]] >= 0
+    def _queued_for_goal(self, i: int) -> bool:
+        """Whether robot ``i`` stands in the queue lane of its own goal (waiting its turn there)."""
+        return int(self.model.layout.queue_owner[self.planner.pos[i]]) == self.planner.goal[i]
 
     def __repr__(self) -> str:
         return f"Environment(waits={self.waits}, livelocks={self.livelocks}, hot={self.hot_spots})"

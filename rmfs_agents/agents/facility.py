@@ -45,7 +45,9 @@ class Facility(FixedAgent):
         self.in_service = True
         self.capacity = 1 + len(model.layout.queue_cells.get(cell, ()))
         self.waiting: deque[int] = deque()
-        self.admitted: set[int] = set()
+        #: Called robots in the order they were called -> the seconds they will be served here.
+        self.admitted: dict[int, float] = {}
+        self._asked: dict[int, tuple[float, float]] = {}  # waiting robot -> (drive s, service s)
 
     def _update_service(self) -> None:
         """Open or close by the configured windows; announce each change on the bus."""
@@ -58,8 +60,10 @@ class Facility(FixedAgent):
             )
 
     # ----------------------------------------------------------------------------- tickets
-    def _ticket(self, robot: int, at_once: bool = False) -> None:
-        """``robot`` asks for a place.
+    def _ticket(
+        self, robot: int, at_once: bool = False, drive_s: float = 0.0, service_s: float = 0.0
+    ) -> None:
+        """``robot`` asks for a place; it needs ``drive_s`` to come and ``service_s`` here.
 
         ``at_once`` admits it now even past capacity: it stands at a station already (a chained task) or
         was sent here by a closure elsewhere, and waiting for a call would keep it in the way.
@@ -67,24 +71,33 @@ class Facility(FixedAgent):
         if robot in self.admitted or robot in self.waiting:
             return
         if at_once:
-            self.admitted.add(robot)
+            self.admitted[robot] = service_s
             self.model.bus.publish(self._grant_topic, self.unique_id, robot, index=self.index)
         else:
             self.waiting.append(robot)
+            self._asked[robot] = (drive_s, service_s)
 
     def _done(self, robot: int) -> None:
-        """``robot`` has left (or gave up its place): its place goes to the next one waiting."""
-        self.admitted.discard(robot)
+        """``robot`` has left, or gave up its place or request: the place goes to the next one waiting."""
+        self.admitted.pop(robot, None)
+        if robot in self.waiting:
+            self.waiting.remove(robot)
+            del self._asked[robot]
 
     def _forget_tickets(self) -> None:
         """Out of service: every ticket lapses (the robots are sent elsewhere)."""
         self.waiting.clear()
         self.admitted.clear()
+        self._asked.clear()
+
+    def _room_for(self, robot: int) -> bool:
+        """Whether the first waiting robot may be called now: while fewer are called than the cells hold."""
+        return len(self.admitted) < self.capacity
 
     def _call_forward(self) -> None:
         """Call waiting robots forward, in order, while there is room and the facility is in service."""
         bus = self.model.bus
-        while self.waiting and len(self.admitted) < self.capacity and self.in_service:
+        while self.waiting and self.in_service and self._room_for(self.waiting[0]):
             robot = self.waiting.popleft()
-            self.admitted.add(robot)
+            self.admitted[robot] = self._asked.pop(robot)[1]
             bus.publish(self._grant_topic, self.unique_id, robot, index=self.index)

@@ -16,12 +16,13 @@ class PickingStationAgent(Facility):
     """A picking station with its picker: robots queue in its lane, are picked one at a time, leave.
 
     The robot being picked stands on the station cell; the next ones wait in the station's queue lane,
-    one per cell, in arrival order. A robot with a lifted shelf asks for a place
-    (``STATION_REQUESTED``) and waits at the shelf's home until the station calls it forward
-    (``STATION_GRANTED``): never more robots come at once than the station cell and its lane hold, so
-    loaded robots never queue in the aisles. A place is given back when the robot's pick is done. The
-    station times each pick. While the station is closed (``faults.station_closures``) it starts no pick
-    and its tickets lapse; the picking agent moves its tasks elsewhere.
+    one per cell, in arrival order. A robot given a task asks for a place (``STATION_REQUESTED``) and, if
+    the station has not called it by the time it reaches the shelf, waits under the shelf (unloaded,
+    movable) until the station calls it forward (``STATION_GRANTED``): never more robots come at once than
+    the station cell and its lane hold, so loaded robots never queue in the aisles. A place is given back
+    when the robot's pick is done. The station times each pick. While the station is closed
+    (``faults.station_closures``) it starts no pick and calls nobody; the picking agent moves its tasks
+    elsewhere, and their robots give their places here back.
     """
 
     _down_topic = Topic.STATION_CLOSED
@@ -43,15 +44,13 @@ class PickingStationAgent(Facility):
         """Start the pick of an arrived robot, or count down the pick in progress."""
         model = self.model
         if self._windows:
-            was = self.in_service
             self._update_service()
-            if was and not self.in_service:
-                self._forget_tickets()
         for msg in model.bus.receive(self.unique_id):
             if msg.topic is Topic.ARRIVED_AT_STATION:
                 self.queue.append((msg.sender, msg.payload["task"]))
             elif msg.topic is Topic.STATION_REQUESTED:
-                self._ticket(msg.sender, at_once=msg.payload.get("at_once", False))
+                pay = msg.payload
+                self._ticket(msg.sender, pay["at_once"], pay["drive_s"], pay["pick_s"])
             elif msg.topic is Topic.PLACE_RETURNED:
                 self._done(msg.sender)
         self._step_pick()
@@ -81,6 +80,21 @@ class PickingStationAgent(Facility):
             model.bus.publish(Topic.PICK_DONE, self.unique_id, robot, task=task_id, items=task.items)
         else:
             self.current = (robot, left, task_id)
+
+    def _room_for(self, robot: int) -> bool:
+        """Call the first waiting robot just in time: when it could not find the lane full on arrival.
+
+        With fewer robots called than the station cell and its lane hold, at once. Beyond that, when the
+        picks of the robots that must leave before it (the first ``called - capacity + 1``, in call
+        order) take no longer than its drive here: by then a lane cell is free, unless those robots
+        arrive late themselves.
+        """
+        n = len(self.admitted)
+        if n < self.capacity:
+            return True
+        need = n - self.capacity + 1
+        ahead = sum(list(self.admitted.values())[:need])
+        return ahead <= self._asked[robot][0]
 
     @property
     def queue_length(self) -> int:

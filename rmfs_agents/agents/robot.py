@@ -57,12 +57,14 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     (_S.IDLE, Topic.TASK_ASSIGNED): "_start_task",
     (_S.PARKING, Topic.TASK_ASSIGNED): "_start_task",
     (_S.HOLDING, Topic.TASK_ASSIGNED): "_chain_task",
-    (_S.TO_SHELF, ARRIVED): "_lift",
+    (_S.TO_SHELF, ARRIVED): "_at_shelf",
     (_S.LIFTING, WORK_DONE): "_lifted",
+    (_S.TO_SHELF, Topic.STATION_GRANTED): "_station_granted",
     (_S.LIFTING, Topic.STATION_GRANTED): "_station_granted",
     (_S.STATION_WAIT, Topic.STATION_GRANTED): "_station_granted",
     (_S.FAULT, Topic.STATION_GRANTED): "_station_granted",
-    (_S.STATION_WAIT, Topic.TASK_REROUTED): "_wait_for_station",
+    (_S.TO_SHELF, Topic.TASK_REROUTED): "_ask_again",
+    (_S.STATION_WAIT, Topic.TASK_REROUTED): "_ask_again",
     (_S.CARRYING, ARRIVED): "_arrive_station",
     (_S.CARRYING, Topic.TASK_REROUTED): "_carry_to_station",
     (_S.QUEUEING, Topic.TASK_REROUTED): "_carry_to_station",
@@ -282,6 +284,13 @@ class RobotAgent(CellAgent):
         task.mark(TaskState.TO_SHELF, model.time_s)
         self._go(int(model.layout.shelf_cells[task.shelf]), RobotState.TO_SHELF)
 
+    def _at_shelf(self, msg: None = None) -> None:
+        """Under the task's shelf: lift it if the station has called, else wait here (pushable, unloaded)."""
+        if self.place == self.task.station:
+            self._lift()
+        else:
+            self._wait_for_station()
+
     def _chain_task(self, msg: Message) -> None:
         """Holding a shelf after a pick: take the next task on the same shelf straight to its station."""
         model = self.model
@@ -291,9 +300,6 @@ class RobotAgent(CellAgent):
         self._carry_to_station()
 
     def _lift(self, msg: None = None) -> None:
-        """At the shelf: ask the task's station for a place, and lift (the call comes while it lifts)."""
-        if self.model.config.energy.lift_pct <= self.battery:
-            self._ask_station()
         self._shelf_work(RobotState.LIFTING, self.model.config.fleet.lift_s)
 
     def _shelf_work(self, state: RobotState, seconds: float) -> None:
@@ -319,24 +325,53 @@ class RobotAgent(CellAgent):
             shelf=self.shelf,
         )
         self.task.mark(TaskState.CARRYING, model.time_s)
-        if self.place == self.task.station:
-            self._go(model.layout.station_cells[self.task.station], RobotState.CARRYING)
-        else:
-            self._wait_for_station()
+        self._carry_to_station()
 
     def _ask_station(self, at_once: bool = False) -> None:
-        """Ask the task's station for a place (``at_once``: admitted now, see :meth:`Facility._ticket`)."""
-        station = self.model.stations[self.task.station]
-        self.place_asked = self.task.station
-        self.model.bus.publish(
-            Topic.STATION_REQUESTED, self.unique_id, station.unique_id, robot=self.idx, at_once=at_once
+        """Ask the task's station for a place (``at_once``: admitted now, see :meth:`Facility._ticket`).
+
+        The request says how long the robot needs from its shelf to the station (lift and loaded drive)
+        and how long its pick takes, so that the station can call it just in time.
+        """
+        model = self.model
+        task = self.task
+        station = model.stations[task.station]
+        self.place_asked = task.station
+        drive_s = model.ticks(model.config.fleet.lift_s) * model.config.tick_s + model.layout.distance(
+            int(model.layout.shelf_cells[task.shelf]), station.c, True
+        ) * model.config.tick_s
+        model.bus.publish(
+            Topic.STATION_REQUESTED,
+            self.unique_id,
+            station.unique_id,
+            robot=self.idx,
+            at_once=at_once,
+            drive_s=float(drive_s),
+            pick_s=float(model.pick_seconds(task)),
         )
 
     def _wait_for_station(self, msg: Message | None = None) -> None:
-        """Hold the lifted shelf at its home, off the aisles, until the task's station calls."""
+        """Wait under the task's shelf, unloaded and parked (others may push it), for the station's call.
+
+        Waiting unloaded keeps the robot movable: a robot standing still for long under a shelf would
+        block the way of the robots driving under the shelves.
+        """
         if self.place_asked != self.task.station:
             self._ask_station()
-        self._work(RobotState.STATION_WAIT)
+        self.goal = self.model.env.park(self, int(self.model.layout.shelf_cells[self.task.shelf]))
+        self._set_state(RobotState.STATION_WAIT)
+
+    def _return_place(self) -> None:
+        """Give back the place (or the request) at the task's station: the task goes back unassigned."""
+        if self.place_asked >= 0:
+            station = self.model.stations[self.place_asked]
+            self.model.bus.publish(Topic.PLACE_RETURNED, self.unique_id, station.unique_id, robot=self.idx)
+        self.place = self.place_asked = -1
+
+    def _ask_again(self, msg: Message) -> None:
+        """The task was rerouted (its station closed) before the lift: ask the new station instead."""
+        self._return_place()
+        self._ask_station()
 
     def _station_granted(self, msg: Message) -> None:
         """A station has a place for this robot: take it if it is the task's station, else give it back."""
@@ -345,11 +380,15 @@ class RobotAgent(CellAgent):
             self.model.bus.publish(Topic.PLACE_RETURNED, self.unique_id, msg.sender, robot=self.idx)
             return
         self.place = index
+        home = int(self.model.layout.shelf_cells[self.task.shelf])
         if self.state is RobotState.STATION_WAIT:
-            self._go(self.model.layout.station_cells[index], RobotState.CARRYING)
+            if self.c == home:
+                self._lift()
+            else:  # pushed away while it waited: back under the shelf first
+                self._go(home, RobotState.TO_SHELF)
         elif self.state is RobotState.FAULT and self.fault_resume is RobotState.STATION_WAIT:
-            self.goal = int(self.model.layout.station_cells[index])
-            self.fault_resume = RobotState.CARRYING
+            self.goal = home
+            self.fault_resume = RobotState.TO_SHELF
 
     def _carry_to_station(self, msg: Message | None = None) -> None:
         """Carry the shelf to the task's station (already there: join its queue).
@@ -358,6 +397,7 @@ class RobotAgent(CellAgent):
         on its way already, and waiting for a call would keep it in the way.
         """
         if self.place != self.task.station:
+            self._return_place()  # a place at the station it was rerouted from
             self._ask_station(at_once=True)
             self.place = self.task.station
         if self.task.station == self.model.station_at.get(self.c, -1):
@@ -513,6 +553,7 @@ class RobotAgent(CellAgent):
         self.faults += 1
         resume: RobotState | None = self.state
         if self.state is RobotState.TO_SHELF:
+            self._return_place()
             model.bus.publish(
                 Topic.TASK_RELEASED,
                 self.unique_id,
@@ -541,6 +582,7 @@ class RobotAgent(CellAgent):
         state = self.state
         resume: RobotState | None = state
         if state is RobotState.TO_SHELF:
+            self._return_place()
             model.bus.publish(
                 Topic.TASK_RELEASED,
                 self.unique_id,
@@ -585,7 +627,7 @@ class RobotAgent(CellAgent):
             self.goal = model.env.park(self)
             self._set_state(RobotState.CHARGE_QUEUE)
         elif resume is RobotState.STATION_WAIT:
-            self._work(RobotState.STATION_WAIT)
+            self._wait_for_station()
         else:
             self._go(self.goal, resume)
 

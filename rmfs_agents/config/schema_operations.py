@@ -221,8 +221,8 @@ class TrafficConfig(_Strict):
     """The motion layer (see ``rmfs_agents/warehouse/traffic.py`` and ``docs/architecture.md``).
 
     Attributes:
-        watchdog_s: A moving robot that has not come closer to its goal for this long, and is not
-            waiting behind a robot at work or in a queue lane, is reported as a livelock and resolved.
+        watchdog_s: A robot with work that has not come closer to its goal for this long, whatever it
+            waits for (unless queued in the lane of its own goal), is reported as a livelock and resolved.
         stall_s: A cycle in which no task finishes for this long (while tasks are open) is stalled:
             it ends with ``complete = false``.
     """
@@ -231,8 +231,8 @@ class TrafficConfig(_Strict):
         600.0,
         gt=0,
         le=1e7,
-        description="A moving robot that has not come closer to its goal for this long, and is not waiting "
-        "behind a robot at work or in a queue lane, is reported as a livelock and resolved (s).",
+        description="A robot with work that has not come closer to its goal for this long, whatever it "
+        "waits for (unless queued in the lane of its own goal), is reported as a livelock and resolved (s).",
     )
     stall_s: float = Field(
         6000.0,

@@ -22,8 +22,8 @@ or charger. The guarantee relied on and the conditions the layout must meet are 
 ``docs/architecture.md``.
 
 The :class:`Watchdog` reports anything that slips through: a robot with work to do (idle robots park
-as best they can) that has not come closer to its goal for ``traffic.watchdog_s`` although it is not
-waiting behind a robot at work or in a queue lane.
+as best they can) that has not come closer to its goal for ``traffic.watchdog_s``, unless it is queued in
+the lane of its own goal; the environment agent resolves each report.
 """
 
 from __future__ import annotations
@@ -327,20 +327,21 @@ class Watchdog:
         self._best = [INF] * n
         self._since = [0] * n
         self._goal = [NOBODY] * n
-        self._last = [INF] * n
         self.reports: list[Livelock] = []
 
-    def check(self, tick: int, waiting_ok) -> list[Livelock]:
-        """Every ``every`` ticks: note each moving robot's distance to its goal.
+    def check(self, tick: int, queued) -> list[Livelock]:
+        """Every ``every`` ticks: note each robot's distance to its goal; report those without progress.
 
-        Those without progress are examined.
-        Progress is sampled, not tracked every tick (a robot's best distance is the least one seen at a
-        look), so the watchdog costs nothing on most ticks.
+        A robot with work (not at work where it stands, not parking, not at its goal) that has not come
+        closer to its goal than ever before for ``limit`` ticks is reported, whatever it waits for: no
+        exemption can hide a jam. The one exception is a robot queued in the lane of its own goal (a
+        station or charger serves its lane in order; tickets keep lanes from overflowing). Progress is
+        sampled, not tracked every tick (a robot's best distance is the least one seen at a look), so
+        the watchdog costs nothing on most ticks.
 
         Args:
             tick: The current tick.
-            waiting_ok: ``waiting_ok(robot) -> bool``: whether robot ``robot`` stands still for a reason
-                of its own (at work, or in a queue lane).
+            queued: ``queued(robot) -> bool``: whether ``robot`` stands in the queue lane of its own goal.
 
         Returns:
             The livelocks found now (also appended to :attr:`reports`).
@@ -348,7 +349,7 @@ class Watchdog:
         if tick % self.every:
             return []
         p = self.planner
-        best, since, goals, last = self._best, self._since, self._goal, self._last
+        best, since, goals = self._best, self._since, self._goal
         found: list[Livelock] = []
         for i in range(p.n):
             if p.busy[i] or p.parking[i] or p.pos[i] == p.goal[i]:  # idle robots park as they can
@@ -357,49 +358,32 @@ class Watchdog:
                 continue
             if goals[i] != p.goal[i]:
                 goals[i] = p.goal[i]
-                best[i] = last[i] = INF
+                best[i] = INF
                 since[i] = tick
             d = p.distance(i)
             if d < best[i]:
                 best[i] = d
                 since[i] = tick
             elif tick - since[i] > self.limit:
-                # Driving closer since the last look (after being pushed back) or queueing behind robots
-                # at work is progress of a kind; anything else is a livelock.
-                chain = None if d < last[i] else self._wait_chain(i, waiting_ok)
-                if chain is not None:
-                    found.append(Livelock(tick, i, since[i], p.goal[i], chain))
+                if not queued(i):
+                    found.append(Livelock(tick, i, since[i], p.goal[i], self._wait_chain(i)))
                 best[i] = d
                 since[i] = tick
-            last[i] = d
         self.reports.extend(found)
         return found
 
-    def _wait_chain(self, i: int, waiting_ok) -> list[tuple[int, int]] | None:
-        """Follow who robot ``i`` waits for; ``None`` if it waits for a reason.
-
-        Reasons: the cell it must enter at its goal (a lane's tail, a station, a shelf) is taken, or the
-        robots it waits behind end at one at work or in a queue lane.
-        """
+    def _wait_chain(self, i: int) -> list[tuple[int, int]]:
+        """Who robot ``i`` waits for: ``(robot, cell)`` along each one's best next cell, itself first."""
         p = self.planner
-        e = p._entry[i]
-        if p.occupant[e] not in (NOBODY, i):
-            return (
-                None  # the way in (a full queue lane, a station or shelf in use) is taken: it waits its turn
-            )
         chain = [(i, p.pos[i])]
         seen = {i}
         cur = i
         for _ in range(64):
             best = p._candidates(cur, p.pos[cur], False)[0]
             k = p.occupant[best]
-            if k in (NOBODY, cur):
-                return chain  # free way or stays by choice, yet no progress
-            if waiting_ok(k) or p.busy[k]:
-                return None
-            chain.append((k, p.pos[k]))
-            if k in seen:
+            if k in (NOBODY, cur) or k in seen:
                 return chain
+            chain.append((k, p.pos[k]))
             seen.add(k)
             cur = k
         return chain
