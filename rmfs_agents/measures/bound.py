@@ -197,6 +197,7 @@ def bound_from_tasks(
             np.append(e_u, rest * rest_pct * (1.0 if created.max() == created.min() else tick)),
             need,
             tick,
+            bays=len(layout.charger_cells),
         )
         charging_t = round(max(0.0, m_star * min(n_r, n_u) - need), 6)
         robot_t = max(robot_t, m_star)
@@ -277,6 +278,7 @@ def _charging_makespan(
     energy: np.ndarray,
     need: float,
     tick: float,
+    bays: int | None = None,
 ) -> float:
     """Least makespan (ticks) at which the robots can do ``need`` ticks of work, charging included.
 
@@ -290,6 +292,10 @@ def _charging_makespan(
     opportunistic charging), leaving at most ``M`` minus that for work. With opportunistic charging the
     fleet gains at most ``rate`` percent per robot-second it charges. The work is divisible among robots
     (a relaxation); the bound is the least ``M`` at which the fleet's capacity reaches ``need``.
+
+    The chargers' capacity (``bays``, threshold rule): the ``c`` robots that charge occupy a bay for at
+    least their ``c`` shortest charges together, and ``bays`` bays give at most ``bays * M`` bay-ticks,
+    so a plan in which more robots charge than that fits is not counted.
     """
     e = config.energy
     rate = e.charge_pct_per_s * tick  # percent per tick
@@ -310,10 +316,15 @@ def _charging_makespan(
         pool = work_for(np.concatenate([[0.0], np.cumsum(usable)]))  # n largest batteries never charge
         n = np.arange(n_r + 1)
 
+        bay_need = np.concatenate([[0.0], np.cumsum(lump)])[::-1]  # bay-ticks of the n_r - n charges
+
         def capacity(m: float) -> float:
             # the n fullest robots never charge; the other n_r - n charge once (at best the shortest charges)
             charged = np.concatenate([[0.0], np.cumsum(np.maximum(0.0, m - lump))])[::-1]
-            return float((np.minimum(n * m, pool) + charged).max())
+            total = np.minimum(n * m, pool) + charged
+            if bays is not None:  # the chargers serve at most bays * m bay-ticks
+                total = np.where(bay_need <= bays * m + 1e-9, total, -np.inf)
+            return float(total.max())
 
     else:
         total_b = float(usable.sum())
