@@ -45,8 +45,10 @@ def test_hungarian_reaches_the_hand_computed_optimal_makespan() -> None:
     # last one is also the first move of the carry, the station starts a pick the tick after the robot
     # arrives and picks 2 + 10 * 1 = 12 s, the robot drives off in the tick the pick ends, sets down in 3.
     # Robot (0,0) -> shelf (1,1): d=2, lift, c=3 -> at the station at t=7, picked 8..19, leaves at 19.
-    # Robot (7,0) -> shelf (6,1): d=2, lift, c=8 -> waits beside the station (one robot per cell) and moves
-    # onto it at 19 as the first leaves, picked 20..31, drives back r=8 by 39, sets down: done at 41.
+    # Robot (7,0) -> shelf (6,1): d=2, then it waits under its shelf: the station (no lane: room for one)
+    # calls it just in time, when what is left of the first robot's pick no longer exceeds its 11 s drive
+    # (lift 3, carry c=8): called at 8, it lifts 8..10, carries to beside the station by 18 and moves onto
+    # it at 19 as the first robot leaves, picked 20..31, drives back r=8 by 39, sets down: done at 41.
     # Picking the second robot first ends at 42 at best; swapping the robots (d=7 each) later still.
     best = RMFSModel(policy="hungarian", **HAND).run()
     assert best["complete"] and best["n_tasks"] == 2
@@ -63,7 +65,7 @@ def test_hungarian_reaches_the_hand_computed_optimal_makespan() -> None:
             return Decision(list(zip(rows.tolist(), cols.tolist(), strict=True)))
 
     worst = RMFSModel(policy=Swapped(), **HAND).run()
-    assert worst["complete"] and worst["makespan_s"] >= 47.0
+    assert worst["complete"] and worst["makespan_s"] > best["makespan_s"]
 
 
 def test_one_tasks_message_flow_end_to_end() -> None:

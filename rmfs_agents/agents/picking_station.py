@@ -86,14 +86,17 @@ class PickingStationAgent(Facility):
 
         With fewer robots called than the station cell and its lane hold, at once. Beyond that, when the
         picks of the robots that must leave before it (the first ``called - capacity + 1``, in call
-        order) take no longer than its drive here: by then a lane cell is free, unless those robots
-        arrive late themselves.
+        order; of the pick under way, what is left) take no longer than its drive here: by then a lane
+        cell is free, unless those robots arrive late themselves.
         """
         n = len(self.admitted)
         if n < self.capacity:
             return True
         need = n - self.capacity + 1
-        ahead = sum(list(self.admitted.values())[:need])
+        picks = dict(self.admitted)
+        if self.current is not None and self.current[0] in picks:  # the pick under way: what is left of it
+            picks[self.current[0]] = self.current[1] * self.model.config.tick_s
+        ahead = sum(list(picks.values())[:need])
         return ahead <= self._asked[robot][0]
 
     @property
