@@ -218,7 +218,8 @@ def test_layout_modules_import_only_numpy_scipy_config_and_each_other_without_a_
                 if top == "rmfs_agents":
                     deps.add(mod.removeprefix("rmfs_agents.").removeprefix("warehouse."))
                 else:
-                    allowed = {"numpy", "scipy", "collections", "typing", "json", "math", "warnings", "__future__"}
+                    allowed = {"numpy", "scipy", "collections", "typing", "json", "math", "warnings"}
+                    allowed.add("__future__")
                     assert top in allowed, (
                         name,
                         mod,
