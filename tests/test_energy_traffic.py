@@ -190,3 +190,37 @@ def test_the_bound_counts_the_chargers_bays() -> None:
     assert bounds[0] > bounds[1]
     assert all(b <= m for b, m in zip(bounds, spans, strict=True))
     assert np.isfinite(bounds).all()
+
+
+CORRIDOR = "\n".join(  # a walled single corridor with shelves in niches: two loaded robots cannot pass
+    [
+        "###################",
+        "##RSSRSSS.SS.SSSS##",
+        "#P...............C#",
+        "##.SSRR.SSSRSS..QQ#",
+        "###################",
+    ]
+)
+LOOPED = "\n".join(  # the same corridor doubled into a loop: allowed, and it runs
+    [
+        "###################",
+        "##RSSRSSS.SS.SSSS##",
+        "#P...............C#",
+        "#................Q#",
+        "##.SSRR.SSSRSS...Q#",
+        "###################",
+    ]
+)
+
+
+def test_a_corridor_two_loaded_robots_cannot_pass_in_is_refused_naming_the_cell() -> None:
+    pattern = r"at \(\d+, \d+\) the aisle is the only way .* cannot pass each other"
+    with pytest.raises(ConfigError, match=pattern):
+        RMFSModel(policy="greedy", seed=0, n_robots=2, n_tasks=6, ascii_map=CORRIDOR)
+
+
+@pytest.mark.parametrize("policy", ["greedy", "queue_aware", "market"])
+def test_the_looped_corridor_runs_to_the_end(policy: str) -> None:
+    s = RMFSModel(policy=policy, seed=1, n_robots=5, n_tasks=16, ascii_map=LOOPED).run()
+    assert s["complete"], s["incomplete_reason"]
+    assert s["livelocks"] == 0 and s["invariant_violations"] == 0

@@ -39,6 +39,8 @@ _MOVING = frozenset(
         RobotState.PARKING,
     }
 )
+#: States in which the environment agent may move a robot this tick (driving, or parked and pushable).
+_MAY_MOVE = _MOVING | {RobotState.IDLE, RobotState.CHARGE_QUEUE, RobotState.STATION_WAIT}
 #: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
 #: charger).
 _BREAKABLE = _MOVING | {RobotState.IDLE}
@@ -146,6 +148,7 @@ class RobotAgent(CellAgent):
         #: Ticks spent broken down or stopped without energy.
         self.fault_ticks = 0
         self._dry = False
+        self._rescue = False
         self.cell = model.cells[cell]
         cfg = model.config
         self._move_pct = cfg.energy.move_pct
@@ -256,6 +259,10 @@ class RobotAgent(CellAgent):
         # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
         if self.state is RobotState.FAULT:
             self.fault_ticks += 1
+        elif self.state in _MAY_MOVE:
+            cell_pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
+            if self.battery < cell_pct:  # not enough for one more cell: stop before the fleet moves
+                self._energy_stop()
         model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine
@@ -578,6 +585,7 @@ class RobotAgent(CellAgent):
         """
         model = self.model
         self._dry = False
+        self._rescue = True
         self.energy_stops += 1
         state = self.state
         resume: RobotState | None = state
@@ -615,10 +623,11 @@ class RobotAgent(CellAgent):
         resume = self.fault_resume
         self.fault_resume = None
         self.next_fault_tick = model.steps + model.fault_interval_ticks()
-        if self.battery <= 0.0:  # an energy stop: the technician leaves it at the threshold
-            given = max(model.config.energy.threshold_pct, model.info.rescue_need_pct(self))
-            self.battery = min(100.0, given)
-            self.rescue_pct += self.battery
+        if self._rescue:  # an energy stop: the technician leaves it at the threshold
+            self._rescue = False
+            given = min(100.0, max(model.config.energy.threshold_pct, model.info.rescue_need_pct(self)))
+            self.rescue_pct += max(0.0, given - self.battery)
+            self.battery = max(self.battery, given)
         if resume is None or resume is RobotState.IDLE:
             self._idle()
         elif resume is RobotState.HOLDING:

@@ -279,10 +279,97 @@ class Layout:
                     raise LayoutError(
                         f"layout: {robot} cannot leave the {what} at ({x}, {y}) by a free cell beside it"
                     )
+        if len(self.robot_cells) >= 2:
+            bridge = self._one_way_between()
+            if bridge is not None:
+                x, y = self.xy(bridge)
+                raise LayoutError(
+                    f"layout: at ({x}, {y}) the aisle is the only way between two parts of the warehouse "
+                    "that loaded robots drive to (a walled corridor or a dead end): two loaded robots "
+                    "meeting there head-on cannot pass each other; widen it, make it a loop, or mark it "
+                    "one-way with arrows"
+                )
         for c in self.robot_cells:
             if not self.through_unloaded[c]:
                 x, y = self.xy(c)
                 raise LayoutError(f"layout: the robot start ({x}, {y}) is not a floor or shelf cell")
+
+    def _one_way_between(self) -> int | None:
+        """A cell of a two-way aisle that is a bridge between destinations of loaded robots, or ``None``.
+
+        On the graph of the cells loaded robots drive through (aisles, lanes and stations), a two-way edge
+        on no cycle with destinations wholly on each side of it (a station; a shelf all of whose ways in
+        lie on that side) is a place where two loaded
+        robots can meet head-on with no way round: PIBT's guarantee needs every such edge on a cycle. A
+        one-way edge (arrows) is exempt: robots on it never meet head-on. Tarjan's bridges, iterative.
+        """
+        n = self.n_cells
+        loaded_ok = self.through_loaded.copy()
+        for c in (*self.station_cells, *[q for lane in self.queue_cells.values() for q in lane]):
+            loaded_ok[c] = True
+        moves = self.moves_loaded
+        served = [False] * n  # stations and their lanes: entered and left by other rules than the aisles'
+        for c in (*self.station_cells, *[q for lane in self.queue_cells.values() for q in lane]):
+            served[c] = True
+        edges: set[tuple[int, int]] = set()  # every way a loaded robot may go, one-way or not
+        two_way: set[tuple[int, int]] = set()
+        for u in np.flatnonzero(loaded_ok).tolist():
+            for v in self.neighbors[u]:
+                if not loaded_ok[v] or v < u:
+                    continue
+                if served[u] or served[v] or v in moves[u] or u in moves[v]:
+                    edges.add((u, v))
+                if served[u] or served[v] or (v in moves[u] and u in moves[v]):
+                    two_way.add((u, v))
+        adj: list[list[int]] = [[] for _ in range(n)]
+        for u, v in edges:
+            adj[u].append(v)
+            adj[v].append(u)
+        # the places loaded robots drive to, each with the aisle cells it is entered from
+        items = [[c] for c in self.station_cells]
+        items += [[m for m in self.neighbors[c] if loaded_ok[m]] for c in self.shelf_cells.tolist()]
+        order = np.full(n, -1, dtype=np.int64)
+        low = np.zeros(n, dtype=np.int64)
+        size = np.ones(n, dtype=np.int64)
+        parent_of = np.full(n, -1, dtype=np.int64)
+        counter = 0
+        bridges: list[int] = []  # u of each two-way bridge (parent_of[u], u)
+        for root in np.flatnonzero(loaded_ok).tolist():
+            if order[root] >= 0 or not adj[root]:
+                continue
+            stack = [(root, iter(adj[root]))]
+            order[root] = low[root] = counter
+            counter += 1
+            while stack:
+                u, it = stack[-1]
+                for v in it:
+                    if v == parent_of[u]:
+                        continue
+                    if order[v] < 0:
+                        parent_of[v] = u
+                        order[v] = low[v] = counter
+                        counter += 1
+                        stack.append((v, iter(adj[v])))
+                        break
+                    low[u] = min(low[u], order[v])
+                else:
+                    stack.pop()
+                    p = int(parent_of[u])
+                    if p >= 0:
+                        low[p] = min(low[p], low[u])
+                        size[p] += size[u]
+                        if low[u] > order[p] and (min(p, u), max(p, u)) in two_way:
+                            bridges.append(u)
+        if not bridges:
+            return None
+        spans = [(int(order[e].min()), int(order[e].max())) for e in (np.asarray(i) for i in items) if len(e)]
+        for u in bridges:  # the subtree below the bridge is the preorder interval [order[u], + size[u])
+            lo, hi = int(order[u]), int(order[u] + size[u])
+            inside = any(lo <= a and b < hi for a, b in spans)
+            outside = any((b < lo or a >= hi) and a >= 0 for a, b in spans)
+            if inside and outside:
+                return u
+        return None
 
     # ----------------------------------------------------------------------------- distances
     def field(self, goal: int, loaded: bool) -> np.ndarray:
