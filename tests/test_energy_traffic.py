@@ -126,6 +126,7 @@ def test_waiting_for_orders_scheduled_later_is_not_a_stall() -> None:
         ),
         ({"energy.initial_min_pct": 0}, "initial_min_pct"),
         ({"energy.initial_min_pct": 0.01, "energy.initial_max_pct": 0.02}, "energy.initial_min_pct"),
+        ({"energy.move_loaded_pct": 2.0, "energy.initial_min_pct": 90}, "energy.move_loaded_pct"),
     ],
 )
 def test_scenarios_that_cannot_run_are_refused_naming_the_field(over: dict, field: str) -> None:

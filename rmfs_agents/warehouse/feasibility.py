@@ -5,6 +5,7 @@ The config validates each setting alone; these checks need the built layout too:
 * every fault names a charger or station the map has (a hand-drawn map has its own counts);
 * every robot can reach a charger with the lowest starting battery (``energy.initial_min_pct``),
   ``energy.energy_margin`` included, so that no cycle starts with a robot that must run dry;
+* a charged robot can do the task of every shelf (Eq. 4 can hold at all), else the cycle could only stall;
 * the chargers can carry the fleet's energy draw (a warning, not an error: the run is valid, robots
   will queue for chargers).
 
@@ -19,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rmfs_agents.config import ConfigError
+from rmfs_agents.warehouse.geometry import loaded_legs
 from rmfs_agents.warehouse.layout_generator import chargers_for_fleet
 
 if TYPE_CHECKING:
@@ -60,6 +62,7 @@ def check_scenario(cfg: ScenarioConfig, layout: Layout) -> None:
             f"energy.energy_margin = {e.energy_margin:g}); raise energy.initial_min_pct or place a charger "
             "nearer"
         )
+    _check_every_task_fits_a_charge(cfg, layout)
     draw = (e.move_pct + e.move_loaded_pct) / 2 / cfg.tick_s * cfg.fleet.n_robots
     if draw > n_ch * e.charge_pct_per_s * (1 + 1e-9):
         warnings.warn(
@@ -69,4 +72,30 @@ def check_scenario(cfg: ScenarioConfig, layout: Layout) -> None:
             "docs/scenario.md)",
             UserWarning,
             stacklevel=3,
+        )
+
+
+def _check_every_task_fits_a_charge(cfg: ScenarioConfig, layout: Layout) -> None:
+    """Refuse a warehouse with a shelf whose task no charged robot could ever do (Eq. 4 can never hold).
+
+    The least a task on a shelf can cost: lift, the loaded drive to the nearest station and back, set
+    down, and the reserve to the nearest charger afterwards (Eq. 4's, with ``energy.energy_margin``),
+    for a robot that already stands under the shelf. If that exceeds a charged battery
+    (``energy.charge_target_pct``), the cycle could only stall.
+    """
+    e = cfg.energy
+    shelves = np.arange(layout.n_shelves)
+    out, back = loaded_legs(layout, shelves)
+    cells = layout.shelf_cells
+    to_charger = np.min([np.asarray(layout.field(ch, False))[cells] for ch in layout.charger_cells], axis=0)
+    need = ((out + back).min(axis=1) * e.move_loaded_pct + 2 * e.lift_pct + to_charger * e.move_pct)
+    need *= e.energy_margin
+    k = int(np.argmax(need))
+    if need[k] > e.charge_target_pct:
+        x, y = layout.xy(int(cells[k]))
+        raise ConfigError(
+            f"energy.move_loaded_pct = {e.move_loaded_pct:g}: a task on the shelf at ({x}, {y}) needs at "
+            f"least {need[k]:.3g} % (lift, carry to the nearest station and back, set down, the reserve to a "
+            f"charger, energy.energy_margin = {e.energy_margin:g}), more than a charged battery "
+            f"(energy.charge_target_pct = {e.charge_target_pct:g}); no robot could ever do it"
         )
