@@ -560,15 +560,7 @@ class RobotAgent(CellAgent):
         self.faults += 1
         resume: RobotState | None = self.state
         if self.state is RobotState.TO_SHELF:
-            self._return_place()
-            model.bus.publish(
-                Topic.TASK_RELEASED,
-                self.unique_id,
-                model.picking.unique_id,
-                task=self.task.id,
-                robot=self.idx,
-            )
-            self.task = None
+            self._give_task_back()
             resume = None
         elif self.state is RobotState.PARKING or self.state is RobotState.IDLE:
             resume = None
@@ -576,6 +568,15 @@ class RobotAgent(CellAgent):
         model.bus.publish(Topic.ROBOT_FAULT, self.unique_id, robot=self.idx, state=self.state.name)
         self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
         self.next_fault_tick = float("inf")
+
+    def _give_task_back(self) -> None:
+        """Stopped before lifting the task's shelf: the task goes back to be allocated again."""
+        model = self.model
+        self._return_place()
+        model.bus.publish(
+            Topic.TASK_RELEASED, self.unique_id, model.picking.unique_id, task=self.task.id, robot=self.idx
+        )
+        self.task = None
 
     def _energy_stop(self) -> None:
         """The battery ran dry: stop where it stands (a fault with ``reason="energy"``), never below 0 %.
@@ -590,15 +591,7 @@ class RobotAgent(CellAgent):
         state = self.state
         resume: RobotState | None = state
         if state is RobotState.TO_SHELF:
-            self._return_place()
-            model.bus.publish(
-                Topic.TASK_RELEASED,
-                self.unique_id,
-                model.picking.unique_id,
-                task=self.task.id,
-                robot=self.idx,
-            )
-            self.task = None
+            self._give_task_back()
             resume = None
         elif state in (RobotState.PARKING, RobotState.IDLE, RobotState.HOLDING):
             resume = RobotState.HOLDING if state is RobotState.HOLDING else None
