@@ -86,7 +86,17 @@ def test_a_battery_never_goes_below_zero_and_running_dry_is_counted() -> None:
     }
     model = RMFSModel(policy="greedy", seed=3, n_tasks=40, **over, **QUIET)
     lows = []
-    summary = _run_watching(model, lambda m: lows.append(float(m.info.battery.min())))
+    before = {"down": {}}
+
+    def check(m: RMFSModel) -> None:
+        lows.append(float(m.info.battery.min()))
+        down = {r.idx: r.c for r in m.robots if r.state is RobotState.FAULT}
+        for i, c in down.items():  # a stopped robot stands still until it is repaired
+            if i in before["down"]:
+                assert c == before["down"][i], f"robot {i} moved while stopped"
+        before["down"] = down
+
+    summary = _run_watching(model, check)
     assert min(lows) >= 0.0
     assert summary["energy_stops"] > 0 and summary["rescue_energy_pct"] > 0
     assert summary["fault_robot_h"] > 0
@@ -225,3 +235,21 @@ def test_the_looped_corridor_runs_to_the_end(policy: str) -> None:
     s = RMFSModel(policy=policy, seed=1, n_robots=5, n_tasks=16, ascii_map=LOOPED).run()
     assert s["complete"], s["incomplete_reason"]
     assert s["livelocks"] == 0 and s["invariant_violations"] == 0
+
+
+def test_parking_claims_stay_one_robot_per_cell_and_one_cell_per_robot() -> None:
+    """The environment agent's parking claims are two inverse maps at every tick (a stale claim once let a
+    robot that had stopped be sent to park elsewhere, moving it while it was broken down)."""
+    over = {"energy.charging": "opportunistic"}
+    model = RMFSModel(policy="queue_aware", seed=6, n_robots=40, n_tasks=120, **over)
+    env = model.env
+
+    def check(m: RMFSModel) -> None:
+        assert all(env._parked_by.get(c) == i for i, c in env._park_of.items())
+        assert all(env._park_of.get(i) == c for c, i in env._parked_by.items())
+        for r in m.robots:
+            if r.state is RobotState.FAULT or env.planner.busy[r.idx]:
+                assert r.idx not in env._park_of
+
+    summary = _run_watching(model, check)
+    assert summary["complete"]

@@ -73,7 +73,11 @@ class EnvironmentAgent(Agent):
         self.planner.set_goal(robot.idx, goal, robot.loaded)
 
     def hold(self, robot: RobotAgent) -> None:
-        """``robot`` works where it stands (lifting, picking, charging, broken down): it does not move."""
+        """``robot`` works where it stands (lifting, picking, charging, broken down): it does not move.
+
+        A robot at work holds no parking claim, so that no idle robot's parking can send it elsewhere.
+        """
+        self._unpark(robot.idx)
         self.planner.hold(robot.idx)
 
     def park(self, robot: RobotAgent, cell: int | None = None) -> int:
@@ -101,6 +105,8 @@ class EnvironmentAgent(Agent):
         return c
 
     def _claim(self, i: int, c: int) -> None:
+        """Robot ``i`` claims parking cell ``c`` (and gives up any cell it claimed before)."""
+        self._unpark(i)
         self._park_of[i] = c
         self._parked_by[c] = i
 
