@@ -2,14 +2,16 @@
 
 Each scenario runs in a worker process with a wall-time cap and a tick cap. After every tick an observer
 outside the model reads each robot's cell and battery (:func:`physics_breaches`: a shared cell, a swap, a
-jump, a battery outside [0, 100] %), the lowest battery of the fleet, and how often a robot drove on from
-a battery at or below 0 %. The JSON report holds, per scenario, the overrides and the outcome:
-``complete``; ``violated`` (every task done, but an invariant broke on the way); ``stalled`` (the model's
-stall detector); ``max_ticks``; ``wall_cap``; ``refused`` by the config or layout validator, with its
-first line; ``error``, with its traceback. Then makespan and lower bound, invariant violations,
-livelocks, the lowest battery, the warnings the model gave at build, and for an unfinished cycle
-snapshots of the fleet (robot states, released orders, open tasks) with a rough kind of failure. At the
-end: tables by outcome, by generator part and family, by policy.
+jump, a battery outside [0, 100] %), the lowest battery of the fleet, and how often a robot changed cells
+with its battery at 0 % before and after the tick (driven or pushed with no energy).
+
+The JSON report holds, per scenario, the overrides and the outcome: ``complete``; ``violated`` (every
+task done, but an invariant broke on the way); ``stalled`` (the model's stall detector); ``max_ticks``;
+``wall_cap``; ``refused`` by the config or layout validator, with its first line; ``error``, with its
+traceback. Then makespan and lower bound, invariant violations, livelocks, the lowest battery, the
+warnings the model gave at build, and for an unfinished cycle snapshots of the fleet (robot states,
+released orders, open tasks) with a rough kind of failure. At the end: tables by outcome, by generator
+part and family, by policy.
 
 Run: ``.venv/bin/python benchmarks/stress_gen2.py --scenarios 200 --seed 0 --processes 1
 --out /tmp/gen2.json [--families] [--family-seeds 5] [--wall-cap 20]``; ``--only-families`` runs the
@@ -22,6 +24,7 @@ import argparse
 import json
 import multiprocessing
 import platform
+import re
 import signal
 import sys
 import time
@@ -177,9 +180,11 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
             min_bat = min(min_bat, low)
             if first_zero is None and low <= 0:
                 first_zero = int(model.steps)
-            if prev_bat and min(prev_bat) <= 0:
+            if low <= 0 and min(prev_bat) <= 0:  # moved with no energy before or after (no rescue)
                 moved_at_zero += sum(
-                    1 for a, c, e in zip(prev, cur, prev_bat, strict=True) if a != c and e <= 0
+                    1
+                    for a, c, e, f in zip(prev, cur, prev_bat, bat, strict=True)
+                    if a != c and e <= 0 and f <= 0
                 )
             if observe:
                 for b in physics_breaches(prev, cur, bat, model.layout.width):
@@ -281,7 +286,7 @@ def summary_tables(results: list[dict[str, Any]]) -> str:
         r["_part"] = r["part"]
     parts = [
         "viol: scenarios with an invariant violation or an observer breach; livel: with a livelock report; "
-        "at0%: with a robot that drove on from a battery at 0 %",
+        "at0%: with a robot that changed cells at 0 % battery",
         _table(results, "_part", "part"),
         _table(results, "_group", "part / family"),
         _table(results, "policy", "policy"),
@@ -293,10 +298,12 @@ def summary_tables(results: list[dict[str, Any]]) -> str:
             "finished task):\n"
             + "\n".join(f"  {g:>24} {o:>9} {k:>26} {n:5d}" for (g, o, k), n in sorted(kinds.items()))
         )
-    refused = Counter(r["reason"][:100] for r in results if r["outcome"] == "refused")
+    refused = Counter(
+        re.sub(r"\d+(\.\d+)?", "N", r["reason"])[:100] for r in results if r["outcome"] == "refused"
+    )
     if refused:
         parts.append(
-            "refused, by the validator's first line:\n"
+            "refused, by the validator's first line (numbers as N):\n"
             + "\n".join(f"  {n:4d}  {msg}" for msg, n in refused.most_common())
         )
     errors = Counter(r["reason"][:120] for r in results if r["outcome"] == "error")

@@ -253,3 +253,29 @@ def test_parking_claims_stay_one_robot_per_cell_and_one_cell_per_robot() -> None
 
     summary = _run_watching(model, check)
     assert summary["complete"]
+
+
+@pytest.mark.parametrize(
+    "over",
+    [
+        # a threshold of 0: robots never fall below it, and no task fits a battery of 1 %
+        {"n_tasks": 20, "energy.threshold_pct": 0, "energy.initial_min_pct": 1, "energy.initial_max_pct": 1},
+        # every task needs more than the 35 % the robots start with, well above their threshold
+        {
+            "n_robots": 3,
+            "n_tasks": 5,
+            "block_rows": 1,
+            "block_cols": 30,
+            "energy.move_pct": 0.2,
+            "energy.move_loaded_pct": 0.3,
+            "energy.lift_pct": 1.0,
+            "energy.initial_min_pct": 35,
+            "energy.initial_max_pct": 35,
+            "energy.threshold_pct": 10,
+        },
+    ],
+)
+def test_robots_no_task_fits_go_to_charge_instead_of_idling_for_ever(over: dict) -> None:
+    s = RMFSModel(policy="greedy", seed=0, **over).run()
+    assert s["complete"], s["incomplete_reason"]
+    assert s["charging_events"] > 0

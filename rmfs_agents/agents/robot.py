@@ -50,6 +50,9 @@ _BREAKABLE = _MOVING | {RobotState.IDLE}
 #: idle; the robot breaks down; (opportunistic charging) it has been idle long enough to charge by choice.
 ARRIVED, WORK_DONE, LOW_BATTERY, BREAKDOWN = "arrived", "work_done", "low_battery", "breakdown"
 CHARGE_AHEAD = "charge_ahead"
+#: Idle for ``traffic.watchdog_s`` while tasks wait, with a battery below the charge target: no task fits
+#: its battery (Eq. 4), so it charges rather than wait for ever above the threshold.
+STARVED = "starved"
 
 _S = RobotState
 #: The robot's whole state machine: (state, event) -> the method that takes the transition. What a
@@ -78,6 +81,7 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     # energy
     (_S.IDLE, LOW_BATTERY): "_request_charge",
     (_S.IDLE, CHARGE_AHEAD): "_charge_by_choice",
+    (_S.IDLE, STARVED): "_request_charge",
     (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_called_to_charger",
     (_S.FAULT, Topic.CHARGE_GRANTED): "_called_while_down",
     (_S.TO_CHARGER, ARRIVED): "_start_charging",
@@ -157,6 +161,7 @@ class RobotAgent(CellAgent):
         e = cfg.energy
         self._opportunistic = e.charging == "opportunistic"
         self._ahead_ticks = e.opportunistic_idle_s / cfg.tick_s
+        self._starve_ticks = cfg.traffic.watchdog_s / cfg.tick_s
 
     # ----------------------------------------------------------------------------- helpers
     @property
@@ -237,6 +242,12 @@ class RobotAgent(CellAgent):
                 self.on(LOW_BATTERY)
             elif self._opportunistic and self._wants_charge():
                 self.on(CHARGE_AHEAD)
+            elif (
+                model.steps - self.idle_since >= self._starve_ticks
+                and model.picking.open_tasks
+                and self.battery < model.config.energy.charge_target_pct
+            ):
+                self.on(STARVED)
         elif st in _MOVING:
             if self.c == self.goal:
                 self.on(ARRIVED)
