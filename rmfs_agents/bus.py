@@ -74,11 +74,15 @@ class Message:
     recipient: int | None = None
     payload: dict[str, Any] = field(default_factory=dict)
     seq: int = 0
+    #: The bus's display names by unique id (shared, filled by the model): how the message prints.
+    names: dict[int, str] | None = field(default=None, repr=False, compare=False)
 
     def __repr__(self) -> str:
-        to = f" -> {self.recipient}" if self.recipient is not None else ""
+        names = self.names or {}
+        to = f" -> {names.get(self.recipient, self.recipient)}" if self.recipient is not None else ""
         body = ", ".join(f"{k}={v}" for k, v in self.payload.items())
-        return f"<#{self.seq} step {self.step} {self.topic.value}: {self.sender}{to} ({body})>"
+        who = names.get(self.sender, self.sender)
+        return f"<#{self.seq} step {self.step} {self.topic.value}: {who}{to} ({body})>"
 
 
 Handler = Callable[[Message], None]
@@ -100,6 +104,9 @@ class MessageBus:
         self.counts: dict[Topic, int] = defaultdict(int)
         self._seq = 0
         self.step = 0
+        #: Display name by unique id (``R0``, ``P1``, ``picking``...), filled by the model once its agents
+        #: exist: messages print with them and :meth:`history` takes them for ``agent``.
+        self.names: dict[int, str] = {}
 
     def subscribe(self, topic: Topic, handler: Handler) -> None:
         """Call ``handler(message)`` for every message published on ``topic``."""
@@ -108,7 +115,7 @@ class MessageBus:
     def publish(self, topic: Topic, sender: int, recipient: int | None = None, **payload: Any) -> Message:
         """Send a message: to ``recipient``'s mailbox if given, and to every subscriber of ``topic``."""
         self._seq += 1
-        msg = Message(topic, sender, self.step, recipient, payload, self._seq)
+        msg = Message(topic, sender, self.step, recipient, payload, self._seq, self.names)
         self.counts[topic] += 1
         self._history.append(msg)
         if recipient is not None:
@@ -132,7 +139,7 @@ class MessageBus:
         self,
         step: int | tuple[int, int] | None = None,
         topic: Topic | str | None = None,
-        agent: int | None = None,
+        agent: int | str | None = None,
         **payload: Any,
     ) -> list[Message]:
         """Messages still in the history that match all given filters.
@@ -140,11 +147,16 @@ class MessageBus:
         Args:
             step: One step, or an inclusive ``(first, last)`` range.
             topic: A topic (or its string value).
-            agent: Sender or recipient id.
+            agent: Sender or recipient: a display name (``"R0"``, ``"P1"``, ``"picking"``) or a unique id.
             **payload: Payload fields that must be equal (e.g. ``task=12``).
+
+        Raises:
+            ValueError: ``agent`` names no agent of the model.
         """
         if isinstance(topic, str) and not isinstance(topic, Topic):
             topic = Topic(topic)
+        if agent is not None:
+            agent = self.agent_id(agent)
         lo, hi = (step, step) if isinstance(step, int) else (step or (None, None))
         out = []
         for m in self._history:
@@ -158,6 +170,29 @@ class MessageBus:
                 continue
             out.append(m)
         return out
+
+    def agent_id(self, agent: int | str) -> int:
+        """The unique id of ``agent``, given by its display name or its id.
+
+        Raises:
+            ValueError: no agent of the model has that name or id.
+        """
+        if self.names:
+            if isinstance(agent, str):
+                for uid, name in self.names.items():
+                    if name == agent:
+                        return uid
+            elif isinstance(agent, int) and not isinstance(agent, bool) and agent in self.names:
+                return agent
+            robots = sum(1 for n in self.names.values() if n[:1] == "R" and n[1:].isdigit())
+            raise ValueError(
+                f"bus.history: agent = {agent!r}: no such agent; the names are R0..R{robots - 1} (robots), "
+                "P0.. (stations), C0.. (chargers), S0.. (shelves), orders, picking, info, env, or an agent's "
+                "unique id"
+            )
+        if isinstance(agent, int) and not isinstance(agent, bool):
+            return agent
+        raise ValueError(f"bus.history: agent = {agent!r}: this bus has no agent names to look it up by")
 
     @property
     def sent(self) -> int:

@@ -33,6 +33,7 @@ from rmfs_agents.bus import MessageBus, Topic
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, whole_number
 from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
+from rmfs_agents.measures.explain import AgentNames
 from rmfs_agents.measures.metrics import KPICollector, compute_summary
 from rmfs_agents.warehouse.feasibility import check_scenario
 from rmfs_agents.warehouse.geometry import ticks
@@ -188,6 +189,7 @@ class RMFSModel(mesa.Model):
         self.stations = self.execution.stations
         self.chargers = self.execution.chargers
         self.layers = (self.processing, self.scheduling, self.execution)
+        self.bus.names.update(AgentNames(self).names)  # messages print, and are found, by agent name
         for robot in self.robots:
             self.env.park(robot, robot.c)
             self.info.report_robot(robot)

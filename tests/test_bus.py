@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from rmfs_agents.bus import MessageBus, Topic
 
 
@@ -24,3 +26,20 @@ def test_publish_subscribe_mailboxes_and_history() -> None:
     assert len(bus) == 5 and bus.history()[0].payload["task"] == 105  # bounded, oldest dropped
     assert bus.counts[Topic.TASK_CREATED] == 11
     assert "task_created" in repr(bus) and "step 3" in repr(m1)
+
+
+def test_history_finds_agents_by_name_and_refuses_unknown_names() -> None:
+    from rmfs_agents.model import RMFSModel
+
+    model = RMFSModel(policy="greedy", seed=1, n_tasks=10)
+    for _ in range(3):
+        model.step()
+    robot0 = model.robots[0].unique_id
+    by_name = model.bus.history(agent="R0")
+    assert by_name and by_name == model.bus.history(agent=robot0)
+    assert all(robot0 in (m.sender, m.recipient) for m in by_name)
+    assert model.bus.history(agent="picking")
+    assert "picking -> R0" in " ".join(repr(m) for m in by_name)  # messages print names, not ids
+    for bad in ("R99", "robot0", 10**9):
+        with pytest.raises(ValueError, match="no such agent"):
+            model.bus.history(agent=bad)
