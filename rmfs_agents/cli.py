@@ -464,6 +464,12 @@ def main(argv: list[str] | None = None) -> int:
         message = f"rmfs: {exc}"
     except ValidationError as exc:
         message = f"rmfs: {format_validation_error(exc)}"
+    except BrokenPipeError:  # the reader stopped early (``rmfs config --keys | head``): not an error
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # nothing more to flush into the closed pipe at exit
+        return 0
     except OSError as exc:  # a file that vanished or could not be written after the checks
         message = f"rmfs: {exc.strerror or exc}: {exc.filename!r}"
     except ValueError as exc:  # e.g. an unknown policy name, an output path, an incompatible checkpoint

@@ -132,3 +132,16 @@ def test_main_public_names_import_from_the_package() -> None:
 
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         rmfs_agents.nope  # noqa: B018
+
+
+def test_a_reader_that_stops_early_is_not_an_error() -> None:
+    """``rmfs config --keys | head``: the closed pipe ends the command quietly with status 0."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rmfs_agents.cli", "config", "--keys"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    proc.stdout.close()  # the reader is gone before the first line is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0, err
+    assert "Broken pipe" not in err and "Traceback" not in err
