@@ -30,6 +30,11 @@ if TYPE_CHECKING:
 __all__ = ["check_scenario"]
 
 
+def _cells_to_nearest_charger(layout: Layout, cells: np.ndarray) -> np.ndarray:
+    """Unloaded cells from each of ``cells`` to its nearest charger (the layout's cached fields)."""
+    return np.min([np.asarray(layout.field(ch, False))[cells] for ch in layout.charger_cells], axis=0)
+
+
 def check_scenario(cfg: ScenarioConfig, layout: Layout) -> None:
     """Refuse a scenario its warehouse cannot run; warn when its chargers are too few for the fleet.
 
@@ -50,7 +55,7 @@ def check_scenario(cfg: ScenarioConfig, layout: Layout) -> None:
             )
     e = cfg.energy
     cells = np.asarray(layout.robot_cells, dtype=np.int64)
-    nearest = np.min([np.asarray(layout.field(ch, False))[cells] for ch in layout.charger_cells], axis=0)
+    nearest = _cells_to_nearest_charger(layout, cells)
     need = nearest.astype(np.float64) * e.move_pct * e.energy_margin
     j = int(np.argmax(need)) if len(need) else -1
     worst = float(need[j]) if j >= 0 else 0.0
@@ -87,7 +92,7 @@ def _check_every_task_fits_a_charge(cfg: ScenarioConfig, layout: Layout) -> None
     shelves = np.arange(layout.n_shelves)
     out, back = loaded_legs(layout, shelves)
     cells = layout.shelf_cells
-    to_charger = np.min([np.asarray(layout.field(ch, False))[cells] for ch in layout.charger_cells], axis=0)
+    to_charger = _cells_to_nearest_charger(layout, cells)
     need = ((out + back).min(axis=1) * e.move_loaded_pct + 2 * e.lift_pct + to_charger * e.move_pct)
     need *= e.energy_margin
     k = int(np.argmax(need))
