@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from policies.base import registered_policies
 
-    policies = args.policies.split(",") if args.policies else sorted(registered_policies())
+    policies = args.policies.split(",") if args.policies else registered_policies(planners=False)
     result = {}
     for scen, overrides in SCENARIOS.items():
         for policy in policies:

@@ -358,7 +358,7 @@ def main() -> None:
     p.add_argument("--policies", default=None, help="comma-separated policies (default: every registered)")
     p.add_argument("--no-observer", action="store_true", help="skip the outside physics check")
     args = p.parse_args()
-    policies = args.policies.split(",") if args.policies else registered_policies()
+    policies = args.policies.split(",") if args.policies else registered_policies(planners=False)
     jobs = make_jobs(args, policies)
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []

@@ -198,7 +198,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=None, help="write every result to this JSON file")
     args = p.parse_args()
     rng = np.random.default_rng(args.seed)
-    policies = registered_policies()
+    policies = registered_policies(planners=False)
     jobs = [(i, *draw_scenario(rng, policies)) for i in range(args.scenarios)]
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []

@@ -20,6 +20,7 @@ from rmfs_agents.agents.shelf import ShelfAgent
 from rmfs_agents.bus import Topic
 
 if TYPE_CHECKING:
+    from rmfs_agents.bus import Message
     from rmfs_agents.world import Warehouse
 
 
@@ -44,15 +45,15 @@ class ExecutionLayer(Layer):
         batteries = model.rng.uniform(e.initial_min_pct, e.initial_max_pct, size=cfg.fleet.n_robots)
         for i, c in enumerate(layout.robot_cells):
             self.robots.append(self.add(RobotAgent(model, i, c, batteries[i])))
-        by_id = {sh.unique_id: sh for sh in self.shelves}
-
-        def to_shelf(msg) -> None:  # one subscription routes to the addressed shelf
-            by_id[msg.recipient].receive(msg)
-
-        model.bus.subscribe(Topic.SHELF_PICKED_UP, to_shelf)
-        model.bus.subscribe(Topic.SHELF_RETURNED, to_shelf)
+        self._shelf_by_id = {sh.unique_id: sh for sh in self.shelves}
+        model.bus.subscribe(Topic.SHELF_PICKED_UP, self._to_shelf)
+        model.bus.subscribe(Topic.SHELF_RETURNED, self._to_shelf)
         self._fixed = AgentSet([*self.stations, *self.chargers], random=model.random)
         self._robots = AgentSet(self.robots, random=model.random)
+
+    def _to_shelf(self, msg: Message) -> None:
+        """One subscription routes shelf messages to the addressed shelf (a method: a model can be copied)."""
+        self._shelf_by_id[msg.recipient].receive(msg)
 
     def _step(self) -> None:
         self._fixed.do("step")

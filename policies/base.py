@@ -58,11 +58,18 @@ class BasePolicy:
         * :meth:`observe` after every decision epoch, with the record (context, answer, executed
           assignment, Eq. 7 rewards) - a learning policy builds its transitions here;
         * :meth:`end_episode` when the allocation cycle is complete.
+
+    A planning policy (``plans_ahead = True``, the rollout planner of :mod:`policies.rollout`) is the one
+    exception to "never sees the model": before each :meth:`decide` the picking agent sets its
+    ``look_ahead`` to a callable ``look_ahead(policy) -> Snapshot`` whose copies of the model are paused
+    at this epoch and run by ``policy`` (:mod:`rmfs_agents.snapshot`).
     """
 
     name: str = "base"
     #: Whether the policy learns from :meth:`observe` (training mode).
     learning: bool = False
+    #: Whether the policy simulates copies of the model before deciding (see the class docstring).
+    plans_ahead: bool = False
 
     def reset(self, scenario: ScenarioView) -> None:
         """Called once when a model starts using this policy (layout, timing, the seeded generator)."""
@@ -128,13 +135,22 @@ def is_policy_spec(name: object) -> bool:
     return isinstance(name, str) and _SPEC_RE.match(name) is not None
 
 
-def registered_policies() -> list[str]:
+#: Built-in policies that simulate copies of the model at every epoch (slow by design: measurement tools).
+PLANNING_POLICIES = ("rollout",)
+
+
+def registered_policies(planners: bool = True) -> list[str]:
     """Names of all policies: the built-in ones and those of installed plugins (entry points), sorted.
 
     ``package.module:ClassName`` policies are not listed (they have no name until they are used).
+
+    Args:
+        planners: Include :data:`PLANNING_POLICIES`. The stress runs and the random-warehouse tests,
+            which run thousands of cycles, leave them out; the planners have tests of their own.
     """
     _load_builtin()
-    return sorted(set(_REGISTRY) | set(LEARNING_POLICIES) | set(_entry_points()))
+    names = sorted(set(_REGISTRY) | set(LEARNING_POLICIES) | set(_entry_points()))
+    return names if planners else [n for n in names if n not in PLANNING_POLICIES]
 
 
 def _entry_points() -> dict[str, Any]:
@@ -361,7 +377,13 @@ def _load_builtin(learning: bool = False) -> None:
     """
     import importlib
 
-    mods = ("policies.heuristics", "policies.queue_aware", "policies.market.market", "policies.ssi")
+    mods = (
+        "policies.heuristics",
+        "policies.queue_aware",
+        "policies.market.market",
+        "policies.ssi",
+        "policies.rollout",
+    )
     for mod in (*mods, _LEARNING_MODULE) if learning else mods:
         try:
             importlib.import_module(mod)

@@ -34,7 +34,8 @@ from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, whole_
 from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.measures.explain import AgentNames
-from rmfs_agents.measures.metrics import KPICollector, compute_summary
+from rmfs_agents.measures.metrics import KPICollector, compute_summary, rollout_cost
+from rmfs_agents.snapshot import Snapshot
 from rmfs_agents.warehouse.feasibility import check_scenario
 from rmfs_agents.warehouse.geometry import ticks
 from rmfs_agents.warehouse.layout import LayoutError
@@ -365,6 +366,18 @@ class RMFSModel(mesa.Model):
             self._prev_pos = now
         if self.info.battery.min(initial=0.0) < 0:
             self.invariant_violation("battery below zero")
+
+    def snapshot(self, policy: Policy) -> Snapshot:
+        """Copies of this model as it is now, run by ``policy`` (:mod:`rmfs_agents.snapshot`).
+
+        Taken at a decision epoch (a planning policy's :meth:`decide`), every copy is paused at that epoch:
+        ``copy.resume(decision)`` answers it, then ``copy.step()`` goes on under ``policy``.
+        """
+        return Snapshot(self, policy)
+
+    def rollout_cost(self) -> float:
+        """The run's cost for a planner, in s (:func:`rmfs_agents.measures.metrics.rollout_cost`)."""
+        return rollout_cost(self)
 
     def summary(self) -> dict[str, Any]:
         """KPIs of the run (see :mod:`rmfs_agents.measures.metrics`)."""

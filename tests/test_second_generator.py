@@ -55,7 +55,7 @@ def _watch(overrides: dict) -> dict | None:
 
 @pytest.mark.parametrize("k", range(6))
 def test_block_scenarios_of_the_second_generator_keep_every_invariant(k: int) -> None:
-    overrides = draw(np.random.default_rng(1000 + k), sorted(registered_policies()))
+    overrides = draw(np.random.default_rng(1000 + k), registered_policies(planners=False))
     overrides["n_robots"] = min(int(overrides.get("n_robots", 10)), 60)  # CI's time: at most 60 robots
     _watch(overrides)
 

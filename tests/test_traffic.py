@@ -48,7 +48,7 @@ SAFETY: dict[str, Any] = {"max_ticks": MAX_TICKS, "traffic.stall_s": 3000}
 #: Errors of a scenario whose layout cannot be built (the model reports them as ``ConfigError``).
 LAYOUT_ERRORS = (ConfigError, LayoutError)
 
-POLICIES = registered_policies()
+POLICIES = registered_policies(planners=False)
 MAX_DENSITY = 0.3  # robots per free cell
 MAX_INVALID_SHARE = 0.1  # of generated scenarios whose layout cannot be built
 

@@ -195,6 +195,9 @@ class PickingAgent(Agent):
             self.pending = ctx
             return
         t0 = time.perf_counter()
+        if getattr(self.policy, "plans_ahead", False):  # a planning policy simulates copies of this epoch
+            self.pending = ctx  # copies taken while it decides are paused here
+            self.policy.look_ahead = self.model.snapshot
         decision = self.policy.decide(ctx)
         self.answer(ctx, decision, time.perf_counter() - t0)
 

@@ -200,6 +200,27 @@ def energy_kpis(model: Warehouse, makespan: float | None) -> dict[str, Any]:
     }
 
 
+def rollout_cost(model: Warehouse) -> float:
+    """A planning copy's cost in seconds, lower is better (the objective of :mod:`policies.rollout`).
+
+    A complete cycle costs its energy-neutral makespan. An unfinished one (a copy run to a horizon, or
+    one that stalled or hit ``max_ticks``) costs an estimate: the time so far, plus the loaded drives and
+    picks of every unfinished task spread over the robots (the empty drives left out), plus the energy
+    payback so far. An incomplete cycle is thus always worse than the same copy finishing.
+    """
+    payback = energy_kpis(model, None)["energy_payback_s"]
+    if run_complete(model):
+        done = max((t.done_s for t in model.info.tasks.values()), default=0.0)
+        return float(done + payback)
+    tick = model.config.tick_s
+    work = sum(
+        (t.carry_cells + t.return_cells) * tick + model.pick_seconds(t)
+        for t in model.info.tasks.values()
+        if t.state is not TaskState.DONE
+    )
+    return float(model.time_s + work / max(1, len(model.robots)) + payback)
+
+
 def lateness_kpis(model: Warehouse) -> dict[str, Any]:
     """Due-time and priority-class KPIs of the order lines (``orders.due_s``, ``orders.priority_classes``).
 
