@@ -8,10 +8,10 @@ its base policy finish the cycle.
 
 What the copies share with the model instead of copying (all read only during a run): the layout with
 its cached distance fields (and the memory views on them), the validated config, and plain functions
-(module-level reporters; closures only over immutable values). A closure over anything else would tie
-a copy to the model it came from, so it is refused (``TypeError`` naming it). The inspection histories
-(the bus's message history, the picking agent's decision records) start empty in a copy: nothing in a
-run reads them.
+(module-level reporters; closures only over immutable values and such functions). A closure over
+anything else would tie a copy to the model it came from, so it is refused (``TypeError`` naming it).
+The inspection histories (the bus's message history, the picking agent's decision records) start empty
+in a copy: nothing in a run reads them.
 """
 
 from __future__ import annotations
@@ -30,8 +30,11 @@ _IMMUTABLE = (str, int, float, bool, type(None), tuple, frozenset)
 
 
 def _shareable(fn: types.FunctionType) -> bool:
-    """Whether a function can be shared by copies (no closure, or one over immutable values only)."""
-    return all(isinstance(cell.cell_contents, _IMMUTABLE) for cell in fn.__closure__ or ())
+    """Whether copies may share a function: no closure, or one over immutable values and such functions."""
+    return all(
+        isinstance(c, _IMMUTABLE) or (isinstance(c, types.FunctionType) and _shareable(c))
+        for c in (cell.cell_contents for cell in fn.__closure__ or ())
+    )
 
 
 class _Pickler(pickle.Pickler):

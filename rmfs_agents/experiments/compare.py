@@ -8,14 +8,16 @@ policy sees the same seeds (a paired design). The runs execute on a backend of
 order (policy, then order size, then seed), so every backend gives the same table, wall times aside.
 Outputs in ``out_dir``:
 
-* ``runs.csv``: one tidy row per run (policy, n_tasks, seed, makespan, bound, gap, throughput,
-  revenue, utilisation, conflicts, livelocks, invariant violations, complete, stalled, the reason
-  an incomplete run stopped, steps, wall time, and ``config_hash``: a digest of the run's whole
-  resolved config and step limit);
+* ``runs.csv``: one tidy row per run (policy, n_tasks, seed, makespan, energy-neutral makespan and the
+  energy borrowed from the batteries, bound, gap, throughput, revenue, utilisation, conflicts,
+  livelocks, invariant violations, complete, stalled, the reason an incomplete run stopped, steps, wall
+  time, and ``config_hash``: a digest of the run's whole resolved config and step limit);
 * ``summary.csv`` and ``summary.md``: mean and 95 % confidence interval (t distribution) per policy
   and order size, and the paired difference against the reference policy (``market``) with the
-  paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI;
-* ``figure8.png``: completion time against order size, one line per policy, CI bands, the bound.
+  paper's picking-efficiency improvement ``(T_market - T_policy) / T_market`` and its CI, on the
+  energy-neutral makespan (``en_`` columns, first in ``summary.md``) and on the plain makespan beside it;
+* ``figure8.png``: energy-neutral completion time against order size, one line per policy, CI bands,
+  the plain makespan dashed, the bound.
 
 This module runs the comparison and keeps its files; the numbers of the summary are
 :mod:`rmfs_agents.experiments.compare_stats`, the figure :mod:`rmfs_agents.experiments.compare_plots`.
@@ -71,6 +73,8 @@ RUN_COLUMNS = [
     "n_tasks",
     "seed",
     "makespan_s",
+    "energy_neutral_makespan_s",
+    "energy_borrowed_pct",
     "bound_s",
     "gap",
     "throughput_tasks_per_h",
@@ -156,6 +160,7 @@ def _tidy_row(
     bound = float(row.get("lower_bound_s", bounds.get((n, s), float("nan"))))
     complete = bool(row.get("complete", True))
     makespan = _float_or_none(row.get("makespan_s")) if complete else None
+    neutral = _float_or_none(row.get("energy_neutral_makespan_s")) if complete else None
     gap = makespan / bound - 1 if makespan is not None and bound > 0 else None
     reason = None
     if not complete:
@@ -167,6 +172,8 @@ def _tidy_row(
         "n_tasks": n,
         "seed": s,
         "makespan_s": makespan,
+        "energy_neutral_makespan_s": neutral,
+        "energy_borrowed_pct": _float_or_none(row.get("energy_borrowed_pct")),
         "bound_s": bound,
         "gap": gap,
         "throughput_tasks_per_h": float(row.get("throughput_tasks_per_h", float("nan"))),

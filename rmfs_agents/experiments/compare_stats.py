@@ -39,7 +39,19 @@ SUMMARY_COLUMNS = [
     "improvement_mean",
     "improvement_ci95",
     "improvement_of_means",
+    "en_makespan_mean",
+    "en_makespan_ci95",
+    "en_diff_mean",
+    "en_diff_ci95",
+    "en_improvement_mean",
+    "en_improvement_ci95",
+    "en_improvement_of_means",
+    "borrowed_mean",
 ]
+
+#: The energy-neutral makespan of a run (``energy_neutral_makespan_s``: the makespan plus the charger time to
+#: give back what the cycle borrowed from the fleet's batteries); the ``en_`` columns are over it.
+EN_KEY = "energy_neutral_makespan_s"
 
 
 def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
@@ -69,14 +81,17 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
 
     The paired comparison matches runs by seed: ``diff = T_ref - T_policy`` and the paper's
     picking-efficiency improvement ``(T_ref - T_policy) / T_ref``, each with its mean and CI over seeds;
-    ``improvement_of_means`` is ``(mean T_ref - mean T_policy) / mean T_ref``.
+    ``improvement_of_means`` is ``(mean T_ref - mean T_policy) / mean T_ref``. The same figures over the
+    energy-neutral makespan (:data:`EN_KEY`) are the ``en_`` columns: a policy cannot win those by
+    draining the fleet (``borrowed_mean``: the battery %-points the cycle borrowed, summed over robots).
 
     Incomplete runs (``complete`` false) have no makespan: they are counted in ``incomplete`` (``n``
     counts every run) and left out of every per-cycle statistic; a seed enters the paired comparison
     only when both its runs are complete. The lower bound, a property of the scenario, is over all runs.
 
     Args:
-        runs: Tidy run rows (as in ``runs.csv``); rows without ``complete`` count as complete.
+        runs: Tidy run rows (as in ``runs.csv``); rows without ``complete`` count as complete, rows
+            without an energy-neutral makespan (files of an older version) give NaN ``en_`` figures.
         reference: The policy of the paired differences (the first policy if it is absent).
 
     Returns:
@@ -98,16 +113,11 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
             every = list(rs.values())
             vals = [v for v in every if _complete(v)]
             m, mci = t_interval([v["makespan_s"] for v in vals])
+            em, emci = t_interval([_nan(v.get(EN_KEY)) for v in vals])
             g, gci = t_interval([_nan(v["gap"]) for v in vals])
             seeds = sorted(s for s in set(rs) & set(ref) if _complete(rs[s]) and _complete(ref[s]))
-            diff = [ref[s]["makespan_s"] - rs[s]["makespan_s"] for s in seeds]
-            imp = [
-                d / ref[s]["makespan_s"] for d, s in zip(diff, seeds, strict=True) if ref[s]["makespan_s"] > 0
-            ]
-            d, dci = t_interval(diff)
-            i, ici = t_interval(imp)
-            ref_mean = float(np.mean([ref[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
-            pol_mean = float(np.mean([rs[s]["makespan_s"] for s in seeds])) if seeds else float("nan")
+            plain = _paired([ref[s] for s in seeds], [rs[s] for s in seeds], "makespan_s")
+            neutral = _paired([ref[s] for s in seeds], [rs[s] for s in seeds], EN_KEY)
             out.append(
                 {
                     "policy": p,
@@ -124,16 +134,31 @@ def summarise(runs: list[dict[str, Any]], reference: str = "market") -> list[dic
                     "utilisation_mean": t_interval([v["utilisation"] for v in vals])[0],
                     "conflicts_mean": t_interval([v["conflicts"] for v in vals])[0],
                     "reference": reference,
-                    "diff_mean": d,
-                    "diff_ci95": dci,
-                    "improvement_mean": i,
-                    "improvement_ci95": ici,
-                    "improvement_of_means": (ref_mean - pol_mean) / ref_mean
-                    if ref_mean > 0
-                    else float("nan"),
+                    **plain,
+                    "en_makespan_mean": em,
+                    "en_makespan_ci95": emci,
+                    **{f"en_{k}": v for k, v in neutral.items()},
+                    "borrowed_mean": t_interval([_nan(v.get("energy_borrowed_pct")) for v in vals])[0],
                 }
             )
     return out
+
+
+def _paired(ref: list[dict[str, Any]], pol: list[dict[str, Any]], key: str) -> dict[str, float]:
+    """``diff``, ``improvement`` (means and CIs) and ``improvement_of_means`` of ``key``, run by run."""
+    a = np.array([_nan(r.get(key)) for r in ref], dtype=float)
+    b = np.array([_nan(r.get(key)) for r in pol], dtype=float)
+    d, dci = t_interval(list(a - b))
+    i, ici = t_interval([x / y for x, y in zip(a - b, a, strict=True) if y > 0])
+    ref_mean = float(np.mean(a)) if len(a) else float("nan")
+    pol_mean = float(np.mean(b)) if len(b) else float("nan")
+    return {
+        "diff_mean": d,
+        "diff_ci95": dci,
+        "improvement_mean": i,
+        "improvement_ci95": ici,
+        "improvement_of_means": (ref_mean - pol_mean) / ref_mean if ref_mean > 0 else float("nan"),
+    }
 
 
 def _complete(run: dict[str, Any]) -> bool:
@@ -190,18 +215,27 @@ def summary_markdown(summary: list[dict[str, Any]], warning: str | None = None) 
     """
     ref = summary[0]["reference"] if summary else "market"
     lines = [
-        f"| policy | tasks | n | incomplete | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
-        f"improvement vs {ref} (95 % CI) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"| policy | tasks | n | incomplete | energy-neutral makespan s (95 % CI) | improvement vs {ref}, "
+        f"energy-neutral (95 % CI) | makespan s (95 % CI) | bound s | gap | T_{ref} - T (95 % CI) | "
+        f"improvement vs {ref} (95 % CI) | borrowed % |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in summary:
         lines.append(
             f"| {r['policy']} | {r['n_tasks']} | {r['n']} | {r.get('incomplete', 0)} | "
+            f"{_fmt(r.get('en_makespan_mean'))} +- {_fmt(r.get('en_makespan_ci95'))} | "
+            f"{_fmt(r.get('en_improvement_mean'), 2, True)} +- "
+            f"{_fmt(r.get('en_improvement_ci95'), 2, True)} | "
             f"{_fmt(r['makespan_mean'])} +- {_fmt(r['makespan_ci95'])} | "
             f"{_fmt(r['bound_mean'])} | {_fmt(r['gap_mean'], pct=True)} | {_fmt(r['diff_mean'])} +- "
             f"{_fmt(r['diff_ci95'])} | {_fmt(r['improvement_mean'], 2, True)} +- "
-            f"{_fmt(r['improvement_ci95'], 2, True)} |"
+            f"{_fmt(r['improvement_ci95'], 2, True)} | {_fmt(r.get('borrowed_mean'))} |"
         )
+    lines += [
+        "",
+        "Energy-neutral makespan: the makespan plus the charger time to give back what the cycle borrowed "
+        "from the fleet's batteries (docs/scenario.md); compare policies on it first.",
+    ]
     if warning:
         lines += ["", f"**{warning}**"]
     return "\n".join(lines) + "\n"

@@ -350,11 +350,16 @@ def _lower_bound(m: Warehouse) -> float:
 MODEL_REPORTERS["lower_bound_s"] = _lower_bound
 
 
-def _when_finished(key: str):
-    """A reporter of one :func:`lateness_kpis` figure: ``None`` until the run has ended (no scan per tick)."""
+def _end_energy(m: Warehouse) -> dict[str, Any]:
+    """:func:`energy_kpis` of a run with its makespan (``None`` for an incomplete one)."""
+    return energy_kpis(m, _makespan(m))
+
+
+def _when_finished(key: str, kpis=lateness_kpis):  # noqa: ANN001, ANN202 - a reporter factory
+    """A reporter of one figure of ``kpis(model)``: ``None`` until the run has ended (no scan per tick)."""
 
     def report(m: Warehouse) -> Any:
-        return lateness_kpis(m)[key] if getattr(m, "finished", False) else None
+        return kpis(m)[key] if getattr(m, "finished", False) else None
 
     return report
 
@@ -362,6 +367,9 @@ def _when_finished(key: str):
 #: Late order lines of the run (``orders.due_s``), for ``mesa.batch_run`` rows; ``None`` until it ends.
 MODEL_REPORTERS["late_lines"] = _when_finished("late_lines")
 MODEL_REPORTERS["late_share"] = _when_finished("late_share")
+#: What the cycle borrowed from the batteries and its energy-neutral makespan; ``None`` until it ends.
+MODEL_REPORTERS["energy_borrowed_pct"] = _when_finished("energy_borrowed_pct", _end_energy)
+MODEL_REPORTERS["energy_neutral_makespan_s"] = _when_finished("energy_neutral_makespan_s", _end_energy)
 
 
 class _StepSeries(list):
