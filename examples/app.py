@@ -1,4 +1,4 @@
-"""The RMFS SolaraViz app: ``solara run examples/app.py`` (or ``rmfs viz``).
+"""The RMFS SolaraViz app: ``solara run --production examples/app.py`` (or ``rmfs viz``, which adds it).
 
 The app itself lives in :mod:`rmfs_agents.viz.app` so that ``rmfs viz`` works from an installed package; this
 file re-exports its page for ``solara run``. Each browser session gets its own model.

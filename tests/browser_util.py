@@ -132,6 +132,7 @@ def solara_server(
     startup_timeout: float = 90.0,
     log_path: str | os.PathLike[str] | None = None,
     cwd: str | os.PathLike[str] | None = None,
+    solara_checked: bool = True,
 ) -> Iterator[str]:
     """Run ``solara run APP`` on a free localhost port and yield its URL; stop it on exit.
 
@@ -148,6 +149,8 @@ def solara_server(
         startup_timeout: Seconds to wait for the server to answer.
         log_path: File for the server's output; a temporary file when None.
         cwd: Working directory of the server; the repository root when None.
+        solara_checked: Mark Solara's one-time "call home" check as done in the fresh ``SOLARA_HOME``;
+            False leaves it to the app (a test that the app itself calls no outside site).
 
     Yields:
         The app's URL, e.g. ``http://127.0.0.1:41234/``.
@@ -186,7 +189,10 @@ def solara_server(
         # new home embeds an iframe from solara.dev (a call home that fails offline).
         home = scratch / "solara-home"
         home.mkdir()
-        (home / ".solara_checked").touch()
+        if solara_checked:
+            (home / ".solara_checked").touch()
+        else:  # Solara skips its check under pytest; the app must avoid it without that help
+            server_env.pop("PYTEST_CURRENT_TEST", None)
         server_env["SOLARA_HOME"] = str(home)
         server_env.update(env or {})
         log = scratch / "server.log" if log_path is None else Path(log_path)

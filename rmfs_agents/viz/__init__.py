@@ -7,7 +7,11 @@ notebook:
 * :mod:`rmfs_agents.viz.render`: the fast grid renderer (:class:`GridRenderer`, :func:`plot_grid`);
 * :mod:`rmfs_agents.viz.raster`: cell-to-pixel rasterising shared by the renderer and the GIF;
 * :mod:`rmfs_agents.viz.kpi_plots`: the live KPI plots (:class:`KpiPlotter`, :data:`KPI_PANELS`);
+* :mod:`rmfs_agents.viz.text_stamps`: small text labels stamped into a frame's pixels;
+* :mod:`rmfs_agents.viz.labels`: names, station queue counts, the legend, robot details (pure functions);
 * :mod:`rmfs_agents.viz.html_panels`: the decision table and the bus list (:func:`decision_html`, ...);
+* :mod:`rmfs_agents.viz.decision_text`: the decision panel's per-policy columns and plain-words reasons;
+* :mod:`rmfs_agents.viz.map_panels`: the app's warehouse card (picture with hover areas, legend, queues);
 * :mod:`rmfs_agents.viz.animate`: the GIF export (:func:`animate`);
 * :mod:`rmfs_agents.viz.app`: the Mesa SolaraViz app; :mod:`rmfs_agents.viz.launcher`: ``rmfs viz``.
 

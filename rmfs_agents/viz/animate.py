@@ -28,7 +28,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.colors import to_rgb
 
-from rmfs_agents.viz.palette import BATTERY_CMAP, CATEGORY_COLOURS, EMPTY_SHELF_COLOUR, KIND_COLOURS
+from rmfs_agents.viz.palette import (
+    BATTERY_CMAP,
+    CATEGORY_COLOURS,
+    EMPTY_SHELF_COLOUR,
+    KIND_COLOURS,
+    PARKING_COLOUR,
+)
 from rmfs_agents.viz.render import GridRenderer
 
 if TYPE_CHECKING:
@@ -68,7 +74,10 @@ def palette_image() -> Image.Image:
     """
     from PIL import Image
 
-    colours = [to_rgb(c) for c in (*KIND_COLOURS.values(), EMPTY_SHELF_COLOUR, *CATEGORY_COLOURS.values())]
+    colours = [
+        to_rgb(c)
+        for c in (*KIND_COLOURS.values(), EMPTY_SHELF_COLOUR, PARKING_COLOUR, *CATEGORY_COLOURS.values())
+    ]
     colours += [tuple(BATTERY_CMAP(v)[:3]) for v in np.linspace(0.0, 1.0, 48)]
     n_grey = 256 - len(colours)
     colours += [(g, g, g) for g in np.linspace(0.0, 1.0, n_grey)]

@@ -1,20 +1,24 @@
 """The interactive RMFS app: a Mesa ``SolaraViz`` page (``rmfs viz``, or ``solara run examples/app.py``).
 
-What it shows, per browser session:
+What it shows, per browser session (``docs/teaching.md``, "Reading the app"):
 
-* the warehouse grid (aisles, shelves, picking stations, chargers) with the robots coloured by what they do
-  and ringed by battery level (:class:`rmfs_agents.viz.render.GridRenderer`);
+* the warehouse (:func:`GridView`): the grid drawn by :class:`rmfs_agents.viz.render.GridRenderer` with the
+  names of robots, stations and chargers and the station queue counts on it, a hover area over every
+  robot, station and charger (:func:`rmfs_agents.viz.map_panels.grid_html`), the full legend and the
+  station queues (:mod:`rmfs_agents.viz.labels`); it fits a 1280 x 720 window;
 * live KPI plots: completed tasks, revenue, utilisation, robots bound for stations
   (:class:`rmfs_agents.viz.kpi_plots.KpiPlotter`);
-* the last allocation decision: the offered (robot, task) pairs with the policy's scores (Q advantages,
-  bids, negated travel times) and any per-pair ``decision.info`` arrays, what was assigned, accepted but
-  dropped by Eq. 2-4, or refused (:func:`rmfs_agents.viz.html_panels.decision_html`);
+* one robot picked from a list: state, battery, task and plan (:func:`RobotView`);
+* the last allocation decision: the offered (robot, task) pairs with only the columns the policy uses and
+  a plain-words reason per row (:func:`rmfs_agents.viz.html_panels.decision_html`,
+  :mod:`rmfs_agents.viz.decision_text`);
 * the latest bus messages (:func:`rmfs_agents.viz.html_panels.bus_html`).
 
 Robots are ``R0`` ... ``R{N-1}`` in every panel, as in ``model.explain()`` and the decision context (their
 registry row ``robot.idx``, not their Mesa ``unique_id``; see :mod:`rmfs_agents.measures.explain`).
 
-Controls (sidebar): Mesa's Reset / Play / Step, play and render intervals, and the model parameters:
+Controls (sidebar): Mesa's Reset / Play / Step, play interval and render interval (model steps per frame,
+:data:`STEPS_PER_FRAME` by default, so that Play shows 25-40 steps/s), and the model parameters:
 policy (from ``policies.base.registered_policies()``), robots, tasks and an integer seed slider. Every
 slider shows its value (:data:`SLIDER_VALUES_CSS`). A new parameter takes effect on **Reset**; the line
 above the panels names the parameters of the model on screen.
@@ -23,7 +27,7 @@ Each session gets its own model: :func:`Page` builds it with ``solara.use_memo``
 render and keeps it in a per-session reactive variable, which it hands to ``SolaraViz``: Mesa's Reset
 puts the new model there, and the panels follow. (A model built at module level would be shared by every
 browser tab, because Solara executes the app file once per server.) ``SolaraViz`` gets no components, so it
-draws the sidebar and no "Page 0" tab; :func:`Panels` lays the panels out in Solara's ``GridDraggable``.
+draws the sidebar and no "Page 0" tab; :func:`Panels` lays the panels out in two columns.
 Only public API is used: ``SolaraViz`` and its ``model_params``, Solara components and CSS.
 
 This module lives inside the package so that ``rmfs viz`` finds it in an installed copy;
@@ -41,10 +45,16 @@ from mesa.visualization import SolaraViz
 from mesa.visualization.utils import update_counter
 
 from policies.base import NO_TORCH_POLICY, registered_policies
+from rmfs_agents.measures.explain import robot_label
 from rmfs_agents.model import RMFSModel
 from rmfs_agents.viz.html_panels import bus_html, decision_html
 from rmfs_agents.viz.kpi_plots import KpiPlotter
+from rmfs_agents.viz.launcher import skip_solara_call_home
+from rmfs_agents.viz.map_panels import grid_html, legend_html, robot_html, stations_html
+from rmfs_agents.viz.raster import png_bytes
 from rmfs_agents.viz.render import GridRenderer
+
+skip_solara_call_home()
 
 #: Initial parameter values (the paper's scenario); the improved DQN where torch is installed.
 DEFAULTS: dict[str, Any] = {
@@ -54,11 +64,26 @@ DEFAULTS: dict[str, Any] = {
     "seed": 0,
 }
 
-#: Milliseconds between steps while playing (Mesa's default is 100). It must stay above the time a render
-#: pass takes: Mesa's play thread changes state after every step, and a click that re-renders while that
+#: Milliseconds between frames while playing (Mesa's default is 100). It must stay above the time a render
+#: pass takes: Mesa's play thread changes state after every frame, and a click that re-renders while that
 #: happens during every pass ends in reacton's "Too many renders triggered". A pass took 36-53 ms on a quiet
 #: machine and 74-150 ms on a loaded one (docs/benchmarks.md); 50 ms failed there once, so 150 ms.
 PLAY_INTERVAL_MS = 150
+
+#: Model steps per frame (Mesa's "Render Interval (steps)" slider, which Step and Play both advance by; the
+#: slider takes odd values 1, 3, 5, ...): a step of the paper's scenario costs about 1 ms, a frame (every
+#: panel, server and browser) 150-300 ms on two busy cores, so drawing every step plays about 3 steps/s;
+#: drawing every 15th plays 30-40 steps/s (``benchmarks/bench_app.py``). Set the slider to 1 to follow one
+#: decision at a time.
+STEPS_PER_FRAME = 15
+
+#: The KPI plots are drawn again every this many model steps (and when the cycle ends): a new KPI row comes
+#: every ``collect_every`` = 10 steps, and drawing the four plots costs 40-130 ms, the most of a frame.
+KPI_EVERY_STEPS = 30
+
+#: Width of the warehouse picture in pixels (its height follows the grid: 28 x 38 cells -> 400 x 591); the
+#: page scales it down to fit the window's height (``max-height: calc(100vh - 165px)``).
+GRID_WIDTH_PX = 400
 
 
 class VizModel(RMFSModel):
@@ -138,27 +163,76 @@ class _Locked:
         with self.lock:
             return self.renderer.update(model).to_png()
 
+    def grid(self, model: RMFSModel) -> str:
+        """The warehouse picture with its hover areas (:func:`rmfs_agents.viz.map_panels.grid_html`)."""
+        with self.lock:
+            renderer = self.renderer
+            pixels = renderer.update(model).to_array()
+            return grid_html(renderer, model, png_bytes(pixels), pixels.shape[:2])
 
-def _image_card(model: RMFSModel, title: str, make, css: str) -> solara.Element:
-    """A card showing a PNG drawn by a per-session drawer, redrawn on every Mesa step."""
-    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
-    drawer = solara.use_memo(lambda: _Locked(make(model)), [model])
-    png = solara.use_memo(lambda: drawer.png(model), [drawer, model.steps])
-    with solara.Card(title, margin=0) as card:
-        solara.Image(png, format="png", classes=[css])
-    return card
+
+def make_grid_renderer(model: RMFSModel) -> GridRenderer:
+    """The app's warehouse renderer: names on robots, stations and chargers, queue counts, no legend."""
+    return GridRenderer(model, width_px=GRID_WIDTH_PX, legend=False, labels=True)
 
 
 @solara.component
 def GridView(model: RMFSModel) -> solara.Element:
-    """The warehouse grid with the robots (one reused matplotlib figure per session and model)."""
-    return _image_card(model, "Warehouse", GridRenderer, "rmfs-grid")
+    """The warehouse: the picture (hover a robot, station or charger), its legend and the station queues."""
+    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
+    drawer = solara.use_memo(lambda: _Locked(make_grid_renderer(model)), [model])
+    text = solara.use_memo(lambda: drawer.grid(model), [drawer, model.steps])
+    stations = solara.use_memo(lambda: stations_html(model), [model, model.steps])
+    row_style = "align-items:flex-start;flex-wrap:nowrap;padding:4px"
+    with solara.Card(margin=0, classes=["rmfs-warehouse"]) as card, solara.Row(gap="8px", style=row_style):
+        solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-grid-view"])
+        with solara.Column(gap="4px", style="min-width:170px;max-width:220px"):
+            solara.HTML(tag="div", unsafe_innerHTML=_TITLE, classes=["rmfs-warehouse-title"])
+            solara.HTML(tag="div", unsafe_innerHTML=_LEGEND, classes=["rmfs-legend-box"])
+            solara.HTML(tag="div", unsafe_innerHTML=stations, classes=["rmfs-station-box"])
+    return card
+
+
+_LEGEND = legend_html()
+_TITLE = (
+    '<div style="font-size:14px;font-weight:500">Warehouse</div>'
+    '<div style="font-size:11px">Hover a robot, station or charger for its state; pick a robot in the '
+    "Robot panel for its task and plan.</div>"
+)
+
+
+@solara.component
+def RobotView(model: RMFSModel) -> solara.Element:
+    """Pick a robot (R0 ...) and read its state, battery, task and plan."""
+    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
+    names = [robot_label(r.idx) for r in model.robots]
+    chosen = solara.use_reactive(names[0] if names else "")
+    name = chosen.value if chosen.value in names else (names[0] if names else "")
+    with solara.Card("Robot", margin=0) as card:
+        if names:
+            solara.Select(
+                "Robot",
+                values=names,
+                value=name,
+                on_value=chosen.set,
+                dense=True,
+                classes=["rmfs-robot-select"],
+            )
+            text = robot_html(model, names.index(name))
+            solara.HTML(tag="div", unsafe_innerHTML=text, classes=["rmfs-robot"])
+    return card
 
 
 @solara.component
 def KpiView(model: RMFSModel) -> solara.Element:
-    """Live KPI plots (redrawn when the datacollector has a new row)."""
-    return _image_card(model, "KPIs", lambda _m: KpiPlotter(), "rmfs-kpi")
+    """Live KPI plots (redrawn every :data:`KPI_EVERY_STEPS` steps, when the datacollector has new rows)."""
+    update_counter.get()  # re-render on every Mesa step (Mesa wraps only plain functions)
+    drawer = solara.use_memo(lambda: _Locked(KpiPlotter(width_px=400, height_px=260)), [model])
+    every = KPI_EVERY_STEPS
+    png = solara.use_memo(lambda: drawer.png(model), [drawer, model.steps // every, model.running])
+    with solara.Card("KPIs", margin=0) as card:
+        solara.Image(png, format="png", classes=["rmfs-kpi"])
+    return card
 
 
 @solara.component
@@ -198,21 +272,13 @@ def ScenarioLine(model: RMFSModel) -> solara.Element:
         f"(R0 ... R{len(model.robots) - 1}), {cfg.orders.n_tasks} tasks, seed {cfg.seed}. "
         "Changed parameters take effect on Reset."
     )
-    return solara.Text(text, classes=["rmfs-scenario"], style="font-size:13px;padding:2px 8px")
+    return solara.Text(text, classes=["rmfs-scenario"], style="font-size:12px;padding:0 4px 2px 4px")
 
 
-#: The panels, in :data:`PANEL_LAYOUT` order, as Mesa's ``(component, page)`` pairs: :func:`Panels` lays them
-#: out itself, and ``SolaraViz(model, components=COMPONENTS)`` shows them on Mesa's own page (with its tab).
-COMPONENTS = [(GridView, 0), (KpiView, 0), (DecisionView, 0), (BusView, 0)]
+#: The panels as Mesa's ``(component, page)`` pairs (``SolaraViz(model, components=COMPONENTS)`` shows them on
+#: Mesa's own page); :func:`Panels` lays them out itself.
+COMPONENTS = [(GridView, 0), (KpiView, 0), (RobotView, 0), (DecisionView, 0), (BusView, 0)]
 
-#: Where the panels sit in the draggable grid (12 columns, rows of about 40 px): the warehouse on the left,
-#: KPIs and the decision on the right, the bus underneath.
-PANEL_LAYOUT: list[dict[str, Any]] = [
-    {"i": 0, "x": 0, "y": 0, "w": 6, "h": 20, "moved": False},
-    {"i": 1, "x": 6, "y": 0, "w": 6, "h": 10, "moved": False},
-    {"i": 2, "x": 6, "y": 10, "w": 6, "h": 13, "moved": False},
-    {"i": 3, "x": 0, "y": 23, "w": 12, "h": 9, "moved": False},
-]
 
 #: Page CSS: Vuetify shows a slider's value in a bubble over its thumb only while it is dragged (Mesa's
 #: ``UserInputs`` makes its sliders with Solara's default ``thumb_label=True``). These rules keep the bubble
@@ -225,17 +291,17 @@ SLIDER_VALUES_CSS = """
 
 @solara.component
 def Panels(model: RMFSModel) -> solara.Element:
-    """The four panels in a draggable, resizable grid (Solara's ``GridDraggable``)."""
-    layout, set_layout = solara.use_state([dict(item) for item in PANEL_LAYOUT])
+    """The panels: the warehouse left (it fits a 1280 x 720 window); KPIs, robot, decision, bus right."""
     with solara.Column(gap="0px") as main:
         ScenarioLine(model)
-        solara.GridDraggable(
-            items=[component(model) for component, _page in COMPONENTS],
-            grid_layout=layout,
-            resizable=True,
-            draggable=True,
-            on_grid_layout=set_layout,
-        )
+        with solara.Row(gap="8px", style="align-items:flex-start;flex-wrap:wrap"):
+            with solara.Column(gap="8px", style="flex:0 0 auto"):
+                GridView(model)
+            with solara.Column(gap="8px", style="flex:1 1 380px;min-width:340px"):
+                KpiView(model)
+                RobotView(model)
+                DecisionView(model)
+                BusView(model)
     return main
 
 
@@ -256,5 +322,6 @@ def Page() -> solara.Element:
         model_params=model_params(),
         name="RMFS: multi-robot task allocation",
         play_interval=PLAY_INTERVAL_MS,
+        render_interval=STEPS_PER_FRAME,
     )
     Panels(model.value)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rmfs_agents.measures.explain import agent_names, robot_label
+from rmfs_agents.viz.decision_text import decision_summary, row_reason, scalar_notes, view_columns
 
 if TYPE_CHECKING:
     from rmfs_agents.decision import DecisionRecord
@@ -106,7 +107,14 @@ def _fmt(value: Any, column: str = "") -> str:
 
 
 def decision_html(record: DecisionRecord | None, limit: int = 20) -> str:
-    """Return an HTML account of an allocation decision (offered pairs, scores, accepted and refused).
+    """Return an HTML account of an allocation decision, explained in plain words.
+
+    A summary line (offered pairs, assigned, conflicts), what the policy weighed
+    (:func:`rmfs_agents.viz.decision_text.decision_summary`), the jargon of ``decision.info`` explained, and
+    a table of the most telling pairs with only the columns this policy uses
+    (:func:`~rmfs_agents.viz.decision_text.view_columns`: greedy its time to the shelf, queue_aware its
+    cost, the DQN policies Q(accept), Q(refuse) and the advantage, ...) and, per row, why it ended as it did
+    (:func:`~rmfs_agents.viz.decision_text.row_reason`).
 
     Args:
         record: The decision record, or None when no decision was taken yet.
@@ -127,24 +135,38 @@ def decision_html(record: DecisionRecord | None, limit: int = 20) -> str:
         f"{len(record.decision.accepts)} accepted by the policy, {len(record.assigned)} assigned, "
         f"{record.conflicts} conflicts, {record.infeasible} infeasible; Eq. 7 reward "
         f"{record.total_reward:.3f}; decided in {1000 * record.seconds:.1f} ms.</p>"
+        f'<p class="rmfs-decision-summary">{html.escape(decision_summary(record))}</p>'
     )
-    scalars = {
-        k: v for k, v in (record.decision.info or {}).items() if isinstance(v, int | float | str | bool)
-    }
-    if scalars:
-        head += "<p>" + ", ".join(f"{html.escape(str(k))} = {_fmt(v)}" for k, v in scalars.items()) + "</p>"
+    notes = scalar_notes(record.decision.info)
+    if notes:
+        head += (
+            '<p class="rmfs-decision-notes" style="font-size:11px">'
+            + "; ".join(html.escape(n) for n in notes)
+            + "</p>"
+        )
     if not rows:
         return head
-    columns = [c for c in rows[0] if c != "status"] + ["status"]
-    label = {"travel_s": "travel s", "energy": "G_k %", "reward": "Eq.7 r", "battery": "B_i %"}
+    cols = view_columns(record, list(rows[0]))
+    th = 'style="padding:1px 4px;text-align:right;white-space:nowrap"'
     out = [head, '<table style="border-collapse:collapse;font-size:11px">', "<tr>"]
-    out += [
-        f'<th style="padding:1px 4px;text-align:right">{html.escape(label.get(c, c))}</th>' for c in columns
-    ]
+    out.append(f'<th {th} title="the robot, named as on the map and the bus">robot</th>')
+    out.append(f'<th {th} title="the task id">task</th>')
+    out += [f'<th {th} title="{html.escape(tip)}">{html.escape(label)}</th>' for _key, label, tip in cols]
+    out.append(f'<th {th}>status</th><th style="padding:1px 4px;text-align:left">why</th>')
     out.append("</tr>")
+    td = 'style="padding:1px 4px;text-align:right"'
     for r in rows:
         out.append(f'<tr style="{_STATUS_STYLE[r["status"]]}">')
-        out += [f'<td style="padding:1px 4px;text-align:right">{_fmt(r[c], c)}</td>' for c in columns]
+        out.append(f"<td {td}>{_fmt(r['robot'], 'robot')}</td><td {td}>{_fmt(r['task'])}</td>")
+        for key, _label, _tip in cols:
+            value = r.get(key[1:]) if key.startswith("-") else r.get(key)
+            if key.startswith("-") and value is not None:
+                value = -value
+            if r["status"] == "infeasible" and key != "reward":
+                value = None  # the policy never weighs a pair it may not take
+            out.append(f"<td {td}>{_fmt(value)}</td>")
+        out.append(f"<td {td}>{_fmt(r['status'])}</td>")
+        out.append(f'<td class="rmfs-why" style="padding:1px 4px">{html.escape(row_reason(record, r))}</td>')
         out.append("</tr>")
     out.append("</table>")
     if n_pairs > len(rows):

@@ -14,12 +14,30 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["app_path", "viz_main"]
+__all__ = ["app_path", "skip_solara_call_home", "viz_main"]
 
 
 def app_path() -> Path:
     """Return the path of the Solara app file (:mod:`rmfs_agents.viz.app`, inside the installed package)."""
     return Path(__file__).resolve().with_name("app.py")
+
+
+def skip_solara_call_home() -> None:
+    """Mark Solara's one-time "call home" check as done, so that no page embeds an iframe from solara.dev.
+
+    Solara (in development mode) adds two hidden iframes from solara.dev to the first page it serves from a
+    fresh Solara home (``~/.solara``, or ``$SOLARA_HOME``), then writes the flag file
+    ``.solara_checked`` there; writing that flag first means the app calls no outside site. ``rmfs viz``
+    does it before it serves (:mod:`rmfs_agents.viz.launcher`), and so does importing this module (for
+    ``solara run examples/app.py``). A Solara home that cannot be written is left alone.
+    """
+    try:
+        from solara.checks import solara_checked_path
+
+        solara_checked_path.parent.mkdir(parents=True, exist_ok=True)
+        solara_checked_path.touch(exist_ok=True)
+    except (ImportError, OSError):
+        pass
 
 
 def _solara_command() -> list[str]:
@@ -37,7 +55,9 @@ def viz_main(argv: Sequence[str] | None = None) -> int:
 
     Args:
         argv: Command-line arguments (without the program name): ``--host``, ``--port``, ``--open``,
-            ``--dry-run`` (print the command instead of running it); anything after ``--`` goes to
+            ``--dry-run`` (print the command instead of running it), ``--dev`` (Solara's development mode;
+            by default the app is served with ``--production``: a second tab loads in about 2.5 s instead
+            of 4, ``benchmarks/bench_app.py``); anything after ``--`` goes to
             ``solara run`` unchanged (e.g. ``-- --production``).
 
     Returns:
@@ -50,6 +70,11 @@ def viz_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--port", type=int, default=8765, help="port (default 8765)")
     parser.add_argument("--open", action="store_true", help="open a browser tab")
     parser.add_argument("--dry-run", action="store_true", help="print the solara command and exit")
+    parser.add_argument(
+        "--dev",
+        action="store_true",
+        help="serve in Solara's development mode (hot reload; slower pages) instead of --production",
+    )
     parser.add_argument("solara_args", nargs=argparse.REMAINDER, help="after --: more `solara run` options")
     args = parser.parse_args(list(argv) if argv is not None else None)
     extra = [a for a in args.solara_args if a != "--"]
@@ -63,6 +88,7 @@ def viz_main(argv: Sequence[str] | None = None) -> int:
         str(args.port),
         "--no-check-version",
         *([] if args.open else ["--no-open"]),
+        *([] if args.dev or "--production" in extra else ["--production"]),
         *extra,
     ]
     if args.dry_run:
@@ -73,6 +99,7 @@ def viz_main(argv: Sequence[str] | None = None) -> int:
     except ImportError:
         print("rmfs viz needs the viz extra: pip install 'rmfs-agents[viz]'", file=sys.stderr)
         return 2
+    skip_solara_call_home()  # no hidden iframes from solara.dev on the first page (rmfs_agents.viz.app)
     env = dict(os.environ)
     env.setdefault("SOLARA_ASSETS_PROXY", "True")  # serve JS from the local CDN cache (offline)
     env.setdefault("SOLARA_TELEMETRY_MIXPANEL_ENABLE", "False")

@@ -24,6 +24,8 @@ KIND_COLOURS: dict[int, str] = {
 }
 #: Colour of a storage location whose shelf is away on a robot.
 EMPTY_SHELF_COLOUR = "#ece3d2"
+#: Colour of a parking place: a floor cell off the aisles (no lane direction), where idle robots wait.
+PARKING_COLOUR = "#e2e2da"
 
 #: Display categories of the robot states, in legend order, with their colours.
 CATEGORY_COLOURS: dict[str, str] = {

@@ -36,14 +36,24 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from rmfs_agents.measures.explain import robot_label
+from rmfs_agents.viz.labels import facility_labels, station_queues
 from rmfs_agents.viz.palette import (
     BATTERY_CMAP,
     CATEGORY_COLOURS,
     EMPTY_SHELF_COLOUR,
     KIND_COLOURS,
+    PARKING_COLOUR,
     STATE_RGB,
 )
 from rmfs_agents.viz.raster import canvas_pixels, png_bytes
+from rmfs_agents.viz.text_stamps import ink_for, stamp
+from rmfs_agents.warehouse.layout import FLOOR, STATION
+
+#: Robots are named on the picture (``R0`` ...) up to this fleet size; beyond it the names would overlap.
+MAX_ROBOT_LABELS = 60
+#: Height, in cells, of the band above the grid that holds the station queue counts.
+BAND_CELLS = 1.3
 
 if TYPE_CHECKING:
     from rmfs_agents.model import RMFSModel
@@ -52,6 +62,9 @@ if TYPE_CHECKING:
 
 def background_rgb(layout: Layout) -> np.ndarray:
     """Return the static warehouse as an RGB image, one pixel per cell.
+
+    Parking places (floor cells off the aisles, with no lane direction, where idle robots wait) are drawn
+    in :data:`~rmfs_agents.viz.palette.PARKING_COLOUR` when the layout has lanes at all.
 
     Args:
         layout: The warehouse layout.
@@ -62,7 +75,13 @@ def background_rgb(layout: Layout) -> np.ndarray:
     lut = np.zeros((max(KIND_COLOURS) + 1, 3), dtype=np.float64)
     for kind, colour in KIND_COLOURS.items():
         lut[kind] = to_rgb(colour)
-    return lut[np.asarray(layout.kinds, dtype=np.int64)]
+    kinds = np.asarray(layout.kinds, dtype=np.int64)
+    rgb = lut[kinds]
+    floor = kinds == FLOOR
+    lanes = np.asarray(layout.lanes).reshape(kinds.shape)
+    if (floor & (lanes != 0)).any():
+        rgb[floor & (lanes == 0)] = to_rgb(PARKING_COLOUR)
+    return rgb
 
 
 def robot_arrays(model: RMFSModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -97,15 +116,24 @@ class GridRenderer:
         model: A model; its layout fixes the background. Call :meth:`update` with the same model (or another
             model on the same layout) to draw a frame; the constructor draws the first one.
         width_px: Width of the image in pixels (the height follows the grid's aspect ratio).
-        legend: Draw the legend of robot states under the grid.
+        legend: Draw the legend of robot states under the grid (the app draws a full legend in HTML:
+            :func:`rmfs_agents.viz.labels.legend_entries`).
         title: Draw a title line with the step, time and tasks done.
-        station_labels: Write each picking station's queue length above it.
+        station_labels: Write above each picking station how many robots queue there *now*: in its lane and
+            on the station (:func:`rmfs_agents.viz.labels.station_queues`), e.g. ``2 queued``; in a band
+            above the grid.
+        labels: Name the robots (``R0`` ..., up to :data:`MAX_ROBOT_LABELS` robots), stations (``P0`` ...)
+            and chargers (``C0`` ...) on the picture, as on the bus and in the decision table.
 
     Attributes:
         fig: The matplotlib figure (no pyplot; safe in threads and servers).
         ax: Its grid axes.
         image: The ``AxesImage`` of the background.
         robots: The ``PathCollection`` of the robots.
+        cell_px: One grid cell in pixels.
+        drawn_labels: What the last frame (:meth:`to_array`, :meth:`to_png`) wrote on the picture:
+            ``(text, x, y)`` in grid coordinates (names, ``"2 queued"``). The names and counts are stamped
+            into the pixels (:mod:`rmfs_agents.viz.text_stamps`), so :attr:`fig` alone does not show them.
     """
 
     def __init__(
@@ -116,22 +144,24 @@ class GridRenderer:
         legend: bool = True,
         title: bool = True,
         station_labels: bool = True,
+        labels: bool = False,
     ) -> None:
         layout = model.layout
         self.layout = layout
         self.dpi = 100
         w, h = layout.width, layout.height
+        band = BAND_CELLS if station_labels else 0.0
         legend_h = 0.55 if legend else 0.0
         title_h = 0.3 if title else 0.05
         fig_w = width_px / self.dpi
-        grid_h = fig_w * h / w
+        grid_h = fig_w * (h + band) / w
         fig_h = grid_h + legend_h + title_h
         self.fig = Figure(figsize=(fig_w, fig_h), dpi=self.dpi, facecolor="white")
         self.canvas = FigureCanvasAgg(self.fig)
         self.ax = self.fig.add_axes((0.0, legend_h / fig_h, 1.0, grid_h / fig_h))
         self.ax.set_axis_off()
         self.ax.set_xlim(-0.5, w - 0.5)
-        self.ax.set_ylim(-0.5, h - 0.5)
+        self.ax.set_ylim(-0.5, h - 0.5 + band)
         self._background = background_rgb(layout)
         self._frame = self._background.copy()
         self._empty_rgb = np.asarray(to_rgb(EMPTY_SHELF_COLOUR))
@@ -154,15 +184,11 @@ class GridRenderer:
             if title
             else None
         )
-        self._station_text = []
-        if station_labels:
-            for c in layout.station_cells:
-                x, y = layout.xy(c)
-                self._station_text.append(
-                    self.ax.text(
-                        x, y - 1.0, "", ha="center", va="center", fontsize=6, color="#14306b", zorder=4
-                    )
-                )
+        self.station_labels = station_labels
+        self.labels = labels
+        self.cell_px = width_px / w  # one cell in pixels
+        #: What the last frame wrote on the picture: ``(text, x, y)`` in grid coordinates.
+        self.drawn_labels: list[tuple[str, float, float]] = []
         if legend:
             handles = [
                 Patch(facecolor=col, edgecolor="none", label=name) for name, col in CATEGORY_COLOURS.items()
@@ -189,7 +215,7 @@ class GridRenderer:
                 columnspacing=0.8,
                 borderaxespad=0.1,
             )
-        self._animated = [self.image, self.robots, *self._station_text]
+        self._animated = [self.image, self.robots]
         if self._title is not None:
             self._animated.append(self._title)
         for artist in self._animated:
@@ -218,9 +244,7 @@ class GridRenderer:
         self.robots.set_offsets(xy)
         self.robots.set_facecolors(STATE_RGB[states])
         self.robots.set_edgecolors(BATTERY_CMAP(np.clip(battery, 0.0, 100.0) / 100.0))
-        for text, station in zip(self._station_text, model.stations, strict=False):
-            n = station.queue_length
-            text.set_text(str(n) if n else "")
+        self._model = model
         if self._title is not None:
             self._title.set_text(
                 f"step {model.steps}  t={model.time_s:.0f}s"
@@ -248,7 +272,44 @@ class GridRenderer:
             ``(H, W, 3)`` uint8 RGB array (row 0 is the top of the image).
         """
         self.render()
-        return canvas_pixels(self.canvas)
+        pixels = canvas_pixels(self.canvas)
+        self._stamp_labels(pixels)
+        return pixels
+
+    def _stamp_labels(self, pixels: np.ndarray) -> None:
+        """Write the names and queue counts of the current frame into ``pixels`` (see :mod:`text_stamps`)."""
+        model = self._model
+        drawn: list[tuple[str, float, float]] = []
+        if self.labels:
+            size = 0.62 * self.cell_px
+            fill = to_rgb(KIND_COLOURS[STATION])
+            for name, c in facility_labels(model):
+                x, y = self.layout.xy(c)
+                drawn.append((name, float(x), float(y)))
+                row, col = self.cell_pixel(x, y)
+                stamp(pixels, name, row, col, ink_for(fill), size * 0.9)
+            if len(model.robots) <= MAX_ROBOT_LABELS:
+                xy, _states, _battery = robot_arrays(model)
+                for robot, (x, y) in zip(model.robots, xy.tolist(), strict=True):
+                    name = robot_label(robot.idx)
+                    drawn.append((name, x, y))
+                    # up and right of the disc's centre: the name reads, and the fill stays visible
+                    row, col = self.cell_pixel(x + 0.45, y + 0.4)
+                    small = 1.0 if robot.idx < 10 else 0.85
+                    stamp(pixels, name, row, col, (0.0, 0.0, 0.0), size * small, halo=(1.0, 1.0, 1.0))
+        if self.station_labels:
+            size = 0.62 * self.cell_px
+            for queue in station_queues(model):
+                if not queue.queued:
+                    continue
+                x, y = self.layout.xy(queue.cell)
+                lane = self.layout.queue_cells.get(queue.cell, [])
+                cx = (x + self.layout.xy(lane[-1])[0]) / 2.0 if lane else float(x)
+                text = f"{queue.queued} queued"
+                drawn.append((text, cx, y + 0.5 + BAND_CELLS / 2.0))
+                row, col = self.cell_pixel(cx, y + 0.5 + BAND_CELLS / 2.0)
+                stamp(pixels, text, row, col, to_rgb("#14306b"), size)
+        self.drawn_labels = drawn
 
     def to_png(self) -> bytes:
         """Render the figure and return it as PNG bytes (fast, lightly compressed)."""
