@@ -255,7 +255,7 @@ def epoch_bench(
         return policy.decide(ctx)
 
     out: dict = {"robots": n_robots, "tasks": n_tasks, "setup_s": setup_s, "runs": []}
-    cfg.max_candidates_per_robot = None
+    cfg.max_candidates_per_robot = 0  # every open task (unset would be auto)
     build_ms, full = _timed(lambda: picking.build_context(rows), 2)
     decide_ms, dec = _timed(lambda: decide(full), 1)
     adv = dec.info["advantage"]  # Q advantages of every pair (dense route)

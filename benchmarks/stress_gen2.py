@@ -148,7 +148,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                model = RMFSModel(**overrides)
+                model = RMFSModel(**{"policy": "greedy", **overrides})
         except (ConfigError, LayoutError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             return {**out, "outcome": "refused", "reason": first, "wall_s": time.perf_counter() - t0}

@@ -41,22 +41,31 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"100-104"`` or ``"1,2,5"`` as a list of seeds.
+    """``"100-104"``, ``"1,2,5"`` or both (``"0-4,10"``) as a list of seeds, as ``rmfs compare`` reads them.
 
     Raises:
         ValueError: Not a range or list of whole numbers >= 0.
     """
+    from rmfs_agents.experiments.backends import parse_seeds as seeds_of
+
     try:
-        if "-" in text:
-            lo, hi = (int(p) for p in text.split("-", 1))
-            seeds = list(range(lo, hi + 1))
-        else:
-            seeds = [int(p) for p in text.split(",")]
+        return seeds_of(text, "--seeds")
     except ValueError:
-        seeds = []
-    if not seeds or min(seeds) < 0:
-        raise _Usage(f"--seeds = {text!r}: expected a range like 100-109 or a list like 1,2,3 of seeds >= 0")
-    return seeds
+        raise _Usage(
+            f"--seeds = {text!r}: expected a range like 100-109 or a list like 1,2,3 of seeds >= 0 (or both)"
+        ) from None
+
+
+def _progress_callback(bar):
+    """A stable-baselines3 callback that counts the training's timesteps on ``bar``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Progress(BaseCallback):
+        def _on_step(self) -> bool:
+            bar.set(min(self.num_timesteps, bar.total or self.num_timesteps))
+            return True
+
+    return _Progress()
 
 
 def train(
@@ -67,16 +76,20 @@ def train(
     overrides: dict[str, Any] | None = None,
     n_steps: int = 256,
     verbose: int = 0,
+    progress: bool = False,
 ):
     """A MaskablePPO policy trained for ``timesteps`` dispatcher steps (decision epochs) on the scenario.
 
     ``n_steps`` steps are collected per update (at least one rollout is collected whatever ``timesteps``).
+    With ``progress``, the timesteps are counted on stderr (a bar on a terminal, a line every few seconds
+    elsewhere: :mod:`rmfs_agents.experiments.progress`).
     """
     import gymnasium
     import torch
     from sb3_contrib import MaskablePPO
 
     import rmfs_agents.envs  # noqa: F401  (registers rmfs/Dispatch-v0)
+    from rmfs_agents.experiments.progress import Progress
 
     torch.manual_seed(train_seed)
     env = gymnasium.make("rmfs/Dispatch-v0", k=k, **{**(overrides or {}), "seed": train_seed})
@@ -92,14 +105,23 @@ def train(
         device="cpu",
         verbose=verbose,
     )
-    model.learn(total_timesteps=timesteps)
+    with Progress(timesteps, "sb3_maskable_ppo: training", "timesteps", enabled=progress) as bar:
+        model.learn(total_timesteps=timesteps, callback=_progress_callback(bar) if progress else None)
     return model
 
 
-def evaluate(policy, seeds: list[int], *, k: int = 4, overrides: dict[str, Any] | None = None) -> list[dict]:
-    """Makespan of the trained ``policy`` and of each baseline on every seed (one row per seed)."""
+def evaluate(
+    policy, seeds: list[int], *, k: int = 4, overrides: dict[str, Any] | None = None, progress: bool = False
+) -> list[dict]:
+    """Makespan of the trained ``policy`` and of each baseline on every seed (one row per seed).
+
+    With ``progress``, the finished seeds are counted on stderr.
+    """
     from rmfs_agents import RMFSModel
     from rmfs_agents.envs import RMFSDispatchEnv
+    from rmfs_agents.experiments.progress import Progress
+
+    bar = Progress(len(seeds), "sb3_maskable_ppo: evaluation", "seeds", enabled=progress)
 
     overrides = dict(overrides or {})
     env = RMFSDispatchEnv(k=k, **overrides)
@@ -122,6 +144,8 @@ def evaluate(policy, seeds: list[int], *, k: int = 4, overrides: dict[str, Any] 
         for name in BASELINES:
             row[name] = RMFSModel(policy=name, seed=seed, **overrides).run()["makespan_s"]
         rows.append(row)
+        bar.update(1, seed=seed)
+    bar.close()
     env.close()
     return rows
 
@@ -146,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the rows, means and settings as JSON")
     parser.add_argument("--save", type=Path, help="save the trained policy (a .zip of stable-baselines3)")
     parser.add_argument("--load", type=Path, help="evaluate this saved policy instead of training one")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (else a bar on a terminal, a line every few seconds in a log)",
+    )
     try:
         args = parser.parse_args(argv)
         from rmfs_agents.config import build_config
@@ -175,11 +204,17 @@ def main(argv: list[str] | None = None) -> int:
         policy = MaskablePPO.load(args.load, device="cpu")
         args.timesteps = int(policy.num_timesteps)
     else:
-        policy = train(args.timesteps, k=args.k, train_seed=args.train_seed, overrides=overrides)
+        policy = train(
+            args.timesteps,
+            k=args.k,
+            train_seed=args.train_seed,
+            overrides=overrides,
+            progress=not args.no_progress,
+        )
     train_s = time.perf_counter() - t0
     if args.save is not None:
         policy.save(args.save)
-    rows = evaluate(policy, seeds, k=args.k, overrides=overrides)
+    rows = evaluate(policy, seeds, k=args.k, overrides=overrides, progress=not args.no_progress)
     avg = means(rows)
     names = ("maskable_ppo", "cheapest_candidate", *BASELINES)
     how = f"loaded from {args.load}" if args.load is not None else f"trained in {train_s:.0f} s"

@@ -22,6 +22,12 @@ Three kinds of names choose a policy (``docs/plugins.md``):
 
 The learning policies (``dqn``, ``improved_dqn``) need torch, an extra (``pip install -e '.[learn]'``).
 Without it they stay listed, and choosing one raises :class:`PolicyUnavailable` with the install command.
+
+A plugin's own failures are not the user's bad input: an exception (``SystemExit`` and, while importing or
+constructing, ``KeyboardInterrupt`` included) raised while importing a plugin, constructing it, or in its
+``reset``, ``decide``, ``observe`` or ``end_episode`` becomes a :class:`PolicyError` naming the policy and
+the call, with the plugin's exception as its ``__cause__`` (``rmfs`` prints one line, then the plugin's
+traceback, and exits with status 4). A plugin is any policy whose class lives outside this package.
 """
 
 from __future__ import annotations
@@ -116,6 +122,88 @@ class PolicyUnavailable(ValueError):
     """A known policy that cannot be built here (a learning policy without torch): says how to fix it."""
 
 
+class PolicyError(RuntimeError):
+    """A plugin policy's own code failed: which policy, in which call; the plugin's exception is the cause.
+
+    Not a ``ValueError``: the user's input was fine, the policy's code broke (``rmfs`` exits with status 4,
+    not 2).
+
+    Attributes:
+        policy: The policy's name as it was chosen (``"mine"``, ``"pkg.mod:Class"``).
+        call: The call that failed: ``"import"``, ``"construction"``, ``"reset()"``, ``"decide()"``,
+            ``"observe()"`` or ``"end_episode()"``.
+    """
+
+    def __init__(self, message: str, *, policy: str = "", call: str = "") -> None:
+        super().__init__(message)
+        self.policy = policy
+        self.call = call
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable across worker processes
+        return (_policy_error, (str(self), self.policy, self.call))
+
+
+def _policy_error(message: str, policy: str, call: str) -> PolicyError:
+    return PolicyError(message, policy=policy, call=call)
+
+
+def _failure(policy: str, call: str, exc: BaseException, source: str = "") -> PolicyError:
+    """The :class:`PolicyError` for ``exc`` raised by the policy ``policy`` in ``call``."""
+    text = " ".join(str(exc).split())
+    what = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    if isinstance(exc, SystemExit):
+        what = f"SystemExit({exc.code!r}): the plugin called sys.exit()"
+    return PolicyError(
+        f"policy {policy!r}{source} failed in its {call}: {what}. This is an error in the policy's code, not "
+        "in your input",
+        policy=policy,
+        call=call,
+    )
+
+
+#: The hooks of a plugin policy whose exceptions become :class:`PolicyError`.
+_GUARDED_CALLS = ("reset", "decide", "observe", "end_episode")
+
+
+class _Guard:
+    """A plugin policy's hook that turns the plugin's exceptions into :class:`PolicyError`.
+
+    Set as an instance attribute (the plugin's class is left as it is); picklable and deep-copyable with
+    its policy (it holds the policy, not a bound method).
+    """
+
+    def __init__(self, owner: Any, method: str, label: str, inner: Any = None) -> None:
+        self.owner, self.method, self.label, self.inner = owner, method, label, inner
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        func = self.inner or getattr(type(self.owner), self.method).__get__(self.owner)
+        try:
+            return func(*args, **kwargs)
+        except PolicyError:
+            raise
+        except (Exception, SystemExit) as exc:  # KeyboardInterrupt stays the user's Ctrl-C
+            raise _failure(self.label, f"{self.method}()", exc) from exc
+
+    def __repr__(self) -> str:
+        return f"<guarded {self.method} of {self.owner!r}>"
+
+
+def is_plugin(factory: Any) -> bool:
+    """Whether the policy class (or factory) ``factory`` is a plugin: defined outside this package."""
+    module = getattr(factory, "__module__", None) or ""
+    return not (module == "policies" or module.startswith("policies."))
+
+
+def _guard(policy: Any, label: str) -> None:
+    """Wrap the hooks of the plugin policy ``policy`` in :class:`_Guard` (a policy with slots is left)."""
+    for method in _GUARDED_CALLS:
+        if not callable(getattr(policy, method, None)):
+            continue
+        inner = vars(policy).get(method) if hasattr(policy, "__dict__") else None
+        with contextlib.suppress(AttributeError, TypeError):
+            setattr(policy, method, _Guard(policy, method, label, inner))
+
+
 def register_policy(name: str) -> Callable[[Callable[..., Policy]], Callable[..., Policy]]:
     """Class decorator: make a policy constructible by ``name``."""
 
@@ -188,11 +276,12 @@ def _load_entry_point(ep: Any) -> Callable[..., Policy]:
     what = f"policy {ep.name!r}: the entry point {ep.name} = {ep.value} (group {ENTRY_POINT_GROUP}){source}"
     try:
         obj = ep.load()
-    except Exception as exc:  # a broken plugin: say which one, whatever broke in it
-        raise ValueError(
-            f"{what} could not be loaded: {type(exc).__name__}: {exc}. Fix or uninstall that package; "
-            "the built-in policies still work"
-        ) from None
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:  # a broken plugin: which one, whatever broke
+        where = (
+            f" (the entry point {ep.name} = {ep.value}, group {ENTRY_POINT_GROUP}{source}; fix or uninstall "
+            "that package, the built-in policies still work)"
+        )
+        raise _failure(ep.name, "import", exc, where) from exc
     cls = _check_policy_class(obj, what)
     # A subclass named after the entry point: the plugin's own class (maybe a built-in) is left as it is.
     named = type(cls.__name__, (cls,), {"__doc__": cls.__doc__, "__module__": cls.__module__})
@@ -215,13 +304,9 @@ def _load_spec(spec: str) -> type:
                 f"policy = {spec!r}: no module named {module_name!r} (install the package that holds it, or "
                 "put its folder on PYTHONPATH)"
             ) from None
-        raise ValueError(
-            f"policy = {spec!r}: importing the module {module_name!r} failed: {type(exc).__name__}: {exc}"
-        ) from None
-    except Exception as exc:  # the plugin's own module raised while importing
-        raise ValueError(
-            f"policy = {spec!r}: importing the module {module_name!r} failed: {type(exc).__name__}: {exc}"
-        ) from None
+        raise _failure(spec, "import", exc, f" (the module {module_name!r})") from exc
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:  # the plugin's own module raised on import
+        raise _failure(spec, "import", exc, f" (the module {module_name!r})") from exc
     for part in attr.split("."):
         if not hasattr(obj, part):
             raise ValueError(f"policy = {spec!r}: the module {module_name!r} has no attribute {attr!r}")
@@ -329,21 +414,64 @@ def make_policy(name: str, **kwargs: Any) -> Policy:
     A policy whose class gives it no ``name`` of its own is named ``name`` (the KPI summary shows it).
 
     Raises:
-        ValueError: ``name`` is unknown (the message lists the known names), its plugin cannot be loaded or
-            is not a policy, a keyword argument is not one the policy takes, or the policy refuses its
-            arguments' types. :class:`PolicyUnavailable` (a ``ValueError``): a learning policy without
-            torch, with the install command.
+        ValueError: ``name`` is unknown (the message lists the known names), its plugin is not a policy, a
+            keyword argument is not one the policy takes, or the policy refuses its arguments' types.
+            :class:`PolicyUnavailable` (a ``ValueError``): a learning policy without torch, with the install
+            command.
+        PolicyError: A plugin failed while it was imported or constructed (its exception is the cause);
+            the returned plugin policy raises it, too, when its ``reset``, ``decide``, ``observe`` or
+            ``end_episode`` fails.
     """
     factory = _factory(name)
     check_policy_kwargs(name, kwargs)
+    if name in LEARNING_POLICIES and kwargs.get("checkpoint") is not None:
+        _check_checkpoint_algo(name, kwargs["checkpoint"])
+    plugin = is_plugin(factory)
     try:
         policy = factory(**kwargs)
     except TypeError as exc:  # a wrongly typed argument: name the policy and the arguments
+        if plugin and not kwargs:
+            raise _failure(name, "construction", exc) from exc
         raise ValueError(f"policy {name!r}: policy_kwargs {kwargs!r} are refused: {exc}") from None
+    except PolicyUnavailable:
+        raise
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
+        if not plugin:
+            raise
+        if kwargs and isinstance(exc, ValueError):  # it refuses the values it was given
+            raise ValueError(
+                f"policy {name!r}: policy_kwargs {kwargs!r} are refused: {' '.join(str(exc).split())}"
+            ) from None
+        raise _failure(name, "construction", exc) from exc
     if getattr(policy, "name", BasePolicy.name) == BasePolicy.name:  # a plugin class that names nothing
         with contextlib.suppress(AttributeError):  # a read-only name: keep what the class says
             policy.name = name
+    if plugin:
+        _guard(policy, name)
     return policy
+
+
+def _check_checkpoint_algo(name: str, checkpoint: Any) -> None:
+    """Refuse a checkpoint of the other learning policy (``--policy dqn`` with an improved-DQN one)."""
+    import importlib
+
+    try:
+        ckpt = importlib.import_module("policies.learning.checkpoint")
+    except ModuleNotFoundError:  # no torch: the policy's stand-in says how to install it
+        return
+    import os
+    import stat
+
+    if isinstance(checkpoint, str | os.PathLike):
+        try:
+            mode = os.stat(checkpoint).st_mode
+        except OSError:
+            mode = None  # missing: load_checkpoint says so
+        if mode is not None and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            kind = "a named pipe (FIFO)" if stat.S_ISFIFO(mode) else "a device or socket, not a file"
+            raise ckpt.CheckpointError(f"checkpoint {str(checkpoint)!r} is {kind}; give a checkpoint file")
+    state = ckpt.load_checkpoint(checkpoint)  # a missing or corrupted file is refused here, as by the policy
+    ckpt.check_algo(state, name, f"checkpoint {str(checkpoint)!r}")
 
 
 def _needs_torch(name: str, summary: str) -> Callable[..., Policy]:

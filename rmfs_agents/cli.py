@@ -6,12 +6,16 @@ exits with status 2 and one readable paragraph (no traceback); nothing already w
 
 Exit statuses: 0 success; 2 bad input (:data:`EXIT_USAGE`); 3 ``rmfs run`` whose cycle did not
 complete, because it hit ``max_ticks`` or stalled (:data:`EXIT_INCOMPLETE`): the KPIs and ``--json``
-are still written, and one paragraph on stderr says what was left undone.
+are still written, and one paragraph on stderr says what was left undone; 4 a plugin policy failed
+(:data:`EXIT_PLUGIN`): its import, construction, ``reset``, ``decide``, ``observe`` or ``end_episode``
+raised; one line names the policy and the call, the plugin's own traceback follows.
 
 Bad input is refused before any work is done: the ``--set`` pairs (one parser for every command,
 :mod:`rmfs_agents.overrides`), the scenario, the policy and its checkpoint, and every output path
-(``--json``, ``--animate``, ``--out``: a parent that is a file or a folder where a file is wanted is
-refused up front, not after the run).
+(``--json``, ``--animate``, ``--out``: a parent that is a file, a folder where a file is wanted, a device
+such as ``/dev/full``, a full disk, or an output that is one of the command's inputs is refused up front,
+not after the run). A write that still fails at the end (the disk filled up meanwhile) is one paragraph
+naming the file.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from typing import Any
 from rmfs_agents.overrides import (
     CLIError,
     CommandParser,
+    check_not_inputs,
     check_output_file,
     paragraph,
     parse_overrides,
@@ -33,13 +38,15 @@ from rmfs_agents.overrides import (
 
 EXIT_USAGE = 2
 EXIT_INCOMPLETE = 3
+#: A plugin policy's own code failed (not the user's input): :class:`policies.base.PolicyError`.
+EXIT_PLUGIN = 4
 
 #: Settings that do not change the scenario (the warehouse, fleet and orders): ``--set`` on these,
 #: like ``--seed`` and ``--policy``, still runs the "paper scenario" in the run header.
 NON_SCENARIO_KEYS = frozenset({"seed", "policy"})
 #: The policy ``rmfs run`` (and ``scripts/run.sh``) uses when neither ``--policy``, ``--set policy=`` nor
-#: the config file names one: the picking agent's scheduling layer calls the improved DQN (the design
-#: card). ``RMFSModel()`` itself keeps the config default, ``greedy``.
+#: the config file names one: the config's own default (``ScenarioConfig.policy``, the one place it is
+#: set), so ``rmfs run``, ``RMFSModel()``, ``rmfs config --out`` and the app agree.
 RUN_DEFAULT_POLICY = "improved_dqn"
 
 
@@ -81,6 +88,10 @@ def build_scenario(args: argparse.Namespace):
     """
     from rmfs_agents.config import ScenarioConfig, build_config
 
+    for option in ("config", "checkpoint", "json", "animate", "out"):  # an empty path is no path
+        value = getattr(args, option, None)
+        if isinstance(value, str) and not value.strip():
+            raise CLIError(f"rmfs: --{option} {value!r}: expected a path, got an empty one")
     overrides = parse_overrides(getattr(args, "set", []))
     if getattr(args, "policy", None):
         overrides["policy"] = args.policy
@@ -125,8 +136,7 @@ def _add_scenario_args(p: argparse.ArgumentParser, policy: bool = True) -> None:
             "--policy",
             metavar="NAME",
             help="allocation policy: a name from 'rmfs policies' (built-in or an installed plugin) or a "
-            f"class of your own as package.module:ClassName; default: {RUN_DEFAULT_POLICY} for run, else the "
-            "config's (greedy)",
+            f"class of your own as package.module:ClassName; default: the config's, {RUN_DEFAULT_POLICY}",
         )
     p.add_argument("--seed", type=int, metavar="N", help="the one seed all randomness flows from")
     p.add_argument(
@@ -192,6 +202,7 @@ def _kpi_table(summary: dict[str, Any]) -> str:
             "decision time",
             f"{summary['decision_ms_per_epoch']:.3f} ms per epoch ({summary['decision_epochs']} epochs)",
         ),
+        *([("candidate pruning", summary["candidate_pruning"])] if "candidate_pruning" in summary else []),
         ("invariant violations", summary["invariant_violations"]),
         ("wall time", f"{summary['wall_s']:.2f} s"),
     ]
@@ -234,11 +245,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from rmfs_agents.model import RMFSModel
 
-    if args.json:
+    if args.json is not None:
         check_output_file(args.json, "--json")
-    if args.animate:
+    if args.animate is not None:
         check_output_file(args.animate, "--animate")
+    check_not_inputs(
+        {"--json": args.json, "--animate": args.animate},
+        {"--config": args.config, "--checkpoint": args.checkpoint},
+    )
     from policies.base import PolicyUnavailable
+    from rmfs_agents.config import ConfigError
 
     cfg = build_scenario(args)
     default = "policy" not in cfg.model_fields_set  # neither --policy, --set nor the config file chose one
@@ -252,40 +268,102 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CLIError(
             f"rmfs run: no policy was named, so rmfs run uses its default, {RUN_DEFAULT_POLICY}. {exc}"
         ) from None
+    except ConfigError as exc:
+        raise ConfigError(map_hint(str(exc), cfg)) from None
     if not args.quiet:
         print(f"rmfs run: {scenario_label(args)}, {cfg.policy} policy, seed {cfg.seed}", flush=True)
-    bar = None
-    if args.progress or (not args.quiet and sys.stderr.isatty()):
-        from tqdm import tqdm
+    from rmfs_agents.experiments.progress import Progress
 
-        bar = tqdm(total=cfg.orders.n_tasks, unit="task", desc="tasks", file=sys.stderr)
+    show = args.progress or (not args.quiet and sys.stderr.isatty())
+    bar = Progress(cfg.orders.n_tasks, "rmfs run", "tasks", enabled=show)
 
     def progress(m) -> None:
-        if bar is not None:
-            if m.order_processing.all_released:
-                bar.total = len(m.tasks)  # order bursts (faults.order_bursts) add tasks
-            bar.set_description(f"t={m.time_s:.0f}s tasks")
-            bar.n = m.picking.completed
-            bar.refresh()
+        total = len(m.tasks) if m.order_processing.all_released else None  # order bursts add tasks
+        bar.set(m.picking.completed, total=total, t=f"{m.time_s:.0f}s")
 
     if args.animate:
         from rmfs_agents.viz.animate import animate
 
-        animate(model, args.animate, fps=args.fps, max_frames=args.frames, every=args.every)
+        with _writing("--animate", args.animate):
+            animate(model, args.animate, fps=args.fps, max_frames=args.frames, every=args.every)
         summary = model.run(progress=progress)  # the animation may stop early: finish the cycle
     else:
         summary = model.run(progress=progress)
-    if bar is not None:
-        bar.close()
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(summary, indent=2))
-    if not args.quiet:
+    bar.close()
+    if not args.quiet:  # first: a --json that cannot be written does not lose the KPIs
         print(_kpi_table(summary), flush=True)
+    if args.json:
+        write_output(args.json, json.dumps(summary, indent=2), "--json")
     if not summary["complete"]:
         print(incomplete_paragraph(summary), file=sys.stderr)
         return EXIT_INCOMPLETE
     return 0
+
+
+#: Words of a layout error about where a loaded robot cannot drive (see :func:`map_hint`).
+_LOADED_WORDS = ("loaded robot", "cannot be reached", "cannot reach", "no way")
+
+
+def map_hint(message: str, cfg: Any) -> str:
+    """``message`` with a note on ``R`` cells, if a hand-drawn map has them and the error is about reaching.
+
+    A hand-drawn map's ``R`` cells (robot starts) are floor closed to loaded robots: a robot carrying a
+    shelf never drives through one. A row of them can cut shelves or stations off; the layout check then
+    names the cell, and this note says why.
+
+    Args:
+        message: The layout error's message.
+        cfg: The scenario config (its ``layout.ascii_map``).
+
+    Returns:
+        The message, with the note when it applies.
+    """
+    ascii_map = getattr(getattr(cfg, "layout", None), "ascii_map", None)
+    if not ascii_map or "R" not in ascii_map or not any(w in message for w in _LOADED_WORDS):
+        return message
+    n = ascii_map.count("R")
+    return (
+        f"{message.rstrip('.')}. Note: layout.ascii_map has {n} R cell(s); R (a robot start) is floor "
+        "closed to loaded robots, like '_': a robot carrying a shelf never drives through it. If an R cell "
+        "is in the way, move the robot starts off the loaded robots' way or draw them as '.' and give "
+        "fleet.positions"
+    )
+
+
+class _writing:
+    """Context manager: an ``OSError`` while writing an output becomes one paragraph naming the file."""
+
+    def __init__(self, option: str, path: str | Path) -> None:
+        self.option, self.path = option, path
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind: Any, exc: BaseException | None, tb: Any) -> bool:
+        if isinstance(exc, OSError) and not isinstance(exc, BrokenPipeError):
+            raise CLIError(
+                f"rmfs: {self.option} {str(self.path)!r} could not be written: {exc.strerror or exc} "
+                f"(errno {exc.errno}); the command's work is done, only this output is missing"
+            ) from None
+        return False
+
+
+def write_output(path: str | Path, text: str, option: str) -> None:
+    """Write an output file: atomically if it is a regular file (or new), else straight (a pipe, a tty).
+
+    Raises:
+        CLIError: the write failed (``ENOSPC``: the disk filled up during the run); the message names the
+            option and the file. A regular file that was there is left as it was.
+    """
+    from rmfs_agents.files import atomic_write
+
+    p = Path(path)
+    with _writing(option, p):
+        if p.exists() and not p.is_file():
+            with open(p, "a") as fh:
+                fh.write(text)
+        else:
+            atomic_write(p, text)
 
 
 def cmd_policies(args: argparse.Namespace) -> int:
@@ -294,7 +372,7 @@ def cmd_policies(args: argparse.Namespace) -> int:
     Built-in policies and installed plugins (entry points) are listed; a plugin that cannot be loaded gets
     its error as its line (the others still work), and is named again on stderr.
     """
-    from policies.base import policy_summary, registered_policies
+    from policies.base import PolicyError, policy_summary, registered_policies
 
     names = registered_policies()
     width = max(map(len, names))
@@ -302,7 +380,7 @@ def cmd_policies(args: argparse.Namespace) -> int:
     for name in names:
         try:
             text = policy_summary(name)
-        except ValueError as exc:  # a broken plugin: its line says why
+        except (ValueError, PolicyError) as exc:  # a broken plugin: its line says why
             text = f"UNUSABLE: {paragraph(exc)}"
             broken.append(name)
         lines.append(f"{name:<{width}}  {text}")
@@ -319,16 +397,18 @@ def cmd_config(args: argparse.Namespace) -> int:
 
         print(flat_keys_help(every=args.all))
         return 0
-    if args.out:
+    if args.out is not None:
         check_output_file(args.out, "--out")
         if Path(args.out).suffix.lower() not in (".toml", ".yaml", ".yml", ".json"):
             raise CLIError(
                 f"rmfs config: --out {args.out!r}: unsupported suffix {Path(args.out).suffix!r} "
                 f"(use .toml, .yaml or .json)"
             )
+        check_not_inputs({"--out": args.out}, {"--config": args.config})
     cfg = build_scenario(args)
     if args.out:
-        cfg.save(args.out, commented=True)
+        with _writing("--out", args.out):
+            cfg.save(args.out, commented=True)
     else:
         print(json.dumps(cfg.to_dict(), indent=2))
     return 0
@@ -341,18 +421,20 @@ def cmd_layout(args: argparse.Namespace) -> int:
     from rmfs_agents.warehouse.layout_ascii import LEGEND
     from rmfs_agents.warehouse.layout_generator import build_layout
 
-    if args.out:
+    if args.out is not None:
         check_output_file(args.out, "--out")
+        check_not_inputs({"--out": args.out}, {"--config": args.config})
     cfg = build_scenario(args)
     try:
         text = build_layout(cfg).to_ascii()
     except LayoutError as exc:
-        raise ConfigError(str(exc)) from None
+        raise ConfigError(map_hint(str(exc), cfg)) from None
     if args.out:
-        Path(args.out).write_text(text)
+        write_output(args.out, text, "--out")
     else:
         print(text, end="")
         print("\nlegend: " + LEGEND.replace("\n", "\n        "))
+        print("        R robot start: closed to loaded robots, like _ (docs/scenario.md, hand-drawn maps)")
     return 0
 
 
@@ -386,7 +468,12 @@ def _delegate(module: str, func: str, argv: list[str]) -> int:
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``rmfs`` (every option documented in ``--help``)."""
     p = CommandParser(
-        prog="rmfs", description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems."
+        prog="rmfs",
+        description="Multi-robot task allocation in Robotic Mobile Fulfillment Systems. Exit statuses: 0 "
+        f"success; {EXIT_USAGE} bad input (one paragraph naming the field or file, before any work); "
+        f"{EXIT_INCOMPLETE} rmfs run whose cycle did not complete; {EXIT_PLUGIN} a plugin policy failed (its "
+        "import, construction or a call such as decide(); one line naming the policy and the call, then the "
+        "plugin's traceback); 130 rmfs train interrupted (Ctrl-C).",
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     r = sub.add_parser("run", help="run one allocation cycle and print its KPIs")
@@ -396,7 +483,9 @@ def make_parser() -> argparse.ArgumentParser:
         "unless --config or a --set (other than seed or policy) changed it, then 'custom scenario (...)' "
         "listing the file and the overrides; --seed and --policy do not change the scenario. Exit status "
         f"0: the cycle completed; {EXIT_INCOMPLETE}: it did not (hit max_ticks or stalled), the KPIs and "
-        f"--json are still written and stderr says what was left undone; {EXIT_USAGE}: bad input."
+        f"--json are still written and stderr says what was left undone; {EXIT_USAGE}: bad input (one "
+        f"paragraph naming the field or file); {EXIT_PLUGIN}: a plugin policy failed (one line naming the "
+        "policy and the call, then the plugin's traceback)."
     )
     r.add_argument("--checkpoint", metavar="PATH", help="checkpoint of a learning policy (improved_dqn, dqn)")
     r.add_argument("--json", metavar="PATH", help="also write the KPI summary as JSON")
@@ -406,7 +495,11 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--every", type=positive_int, default=10, help="model steps per animation frame (default 10)"
     )
-    r.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
+    r.add_argument(
+        "--progress",
+        action="store_true",
+        help="show the progress on stderr even when it is not a terminal (then a line every few seconds)",
+    )
     r.add_argument(
         "--quiet",
         action="store_true",
@@ -445,6 +538,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rmfs`` console script."""
     from pydantic import ValidationError
 
+    from policies.base import PolicyError
     from rmfs_agents.config import ConfigError, format_validation_error
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -458,6 +552,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return EXIT_USAGE
         return args.func(args)
+    except PolicyError as exc:  # the plugin's own code failed: not the user's input
+        return _report_plugin_failure(exc)
     except CLIError as exc:
         message = str(exc)
     except ConfigError as exc:
@@ -471,11 +567,30 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())  # nothing more to flush into the closed pipe at exit
         return 0
     except OSError as exc:  # a file that vanished or could not be written after the checks
-        message = f"rmfs: {exc.strerror or exc}: {exc.filename!r}"
+        where = f": {exc.filename!r}" if exc.filename else " (writing an output)"
+        message = f"rmfs: {exc.strerror or exc}{where}"
     except ValueError as exc:  # e.g. an unknown policy name, an output path, an incompatible checkpoint
         message = f"rmfs: {exc}"
     print(paragraph(message), file=sys.stderr)
     return EXIT_USAGE
+
+
+def _report_plugin_failure(exc: BaseException) -> int:
+    """Print a plugin's failure: one line naming the policy and the call, then the plugin's traceback."""
+    import traceback
+
+    import policies.base
+
+    cause = exc.__cause__
+    follows = "; its traceback follows" if cause is not None else ""
+    print(paragraph(f"rmfs: {exc}{follows}"), file=sys.stderr)
+    if cause is not None:
+        tb, guard = cause.__traceback__, policies.base.__file__
+        while tb is not None and tb.tb_next is not None and tb.tb_frame.f_code.co_filename == guard:
+            tb = tb.tb_next  # start at the plugin's own frames, not at the guard that caught them
+        print("--- the policy's traceback ---", file=sys.stderr)
+        traceback.print_exception(type(cause), cause, tb, file=sys.stderr)
+    return EXIT_PLUGIN
 
 
 if __name__ == "__main__":  # pragma: no cover

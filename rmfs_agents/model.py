@@ -1,6 +1,7 @@
 """The RMFS model: a ``mesa.Model`` that runs the paper's three layers on a message bus.
 
-``RMFSModel()`` is the paper's scenario with the ``greedy`` policy. It works step by step in Python
+``RMFSModel()`` is the paper's scenario with the config's default policy, ``improved_dqn`` (the shipped
+checkpoint; without torch, the error says how to install it). It works step by step in Python
 (``model.step()``, ``model.explain()``, ``model.bus.history(...)``), for whole allocation cycles
 (``model.run()``, ``model.summary()``), and with ``mesa.batch_run`` on the flat override names::
 
@@ -322,9 +323,18 @@ class RMFSModel(mesa.Model):
         """Step until the cycle is complete (or ``max_ticks``) and return :meth:`summary`.
 
         Args:
-            max_ticks: Stop after this many ticks (default ``config.max_ticks``).
+            max_ticks: Stop after this many ticks, a whole number in ``[1, 100_000_000]`` (default
+                ``config.max_ticks``).
             progress: Optional callable ``progress(model)`` called every 100 ticks.
+
+        Raises:
+            ConfigError: ``max_ticks`` is not a whole number in range (``-5``, ``2.5``, ``True``), or
+                ``progress`` is not callable; nothing is run.
         """
+        if max_ticks is not None:
+            max_ticks = whole_number(max_ticks, "run: max_ticks", 1, 100_000_000)
+        if progress is not None and not callable(progress):
+            raise ConfigError(f"run: progress = {progress!r}: expected a callable progress(model) or None")
         limit = max_ticks or self.config.max_ticks
         while self.running and self.steps < limit:
             self.step()

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-stop set-up: creates .venv at the repository root (or reuses it) and installs rmfs-agents with
 # everything the main job and the tests need. Safe to run again; it only does what is missing.
-#   scripts/setup.sh          core + the extras viz, dev, learn (torch), rl, distributed (ray)
+#   scripts/setup.sh          core + the extras viz, dev, learn (torch), rl, distributed (ray), notebook
+#                             (jupyterlab: about 40 small packages, 110 MB, some 15 s from the wheel cache)
 # torch is an extra (pyproject.toml): it is installed first, the pinned CPU wheel, so that no extra that
 # needs torch (learn, rl) makes pip pull a CUDA build.
 #   RMFS_SKIP_BROWSER=1 ...   do not install Debian chromium (browser test then fails, it never skips)
@@ -23,7 +24,7 @@ if [ ! -f "$stamp" ]; then
   compgen -G "/opt/wheels/torch-2.13.0*.whl" >/dev/null \
     || torchopts=(--extra-index-url https://download.pytorch.org/whl/cpu)
   .venv/bin/python -m pip install "${pipopts[@]}" "${torchopts[@]}" "torch==2.13.0"
-  .venv/bin/python -m pip install "${pipopts[@]}" "torch==2.13.0" -e ".[viz,dev,learn,rl,distributed]"
+  .venv/bin/python -m pip install "${pipopts[@]}" "torch==2.13.0" -e ".[viz,dev,learn,rl,distributed,notebook]"
   rm -f .venv/.rmfs-setup-*
   touch "$stamp"
 fi

@@ -25,7 +25,7 @@ def _frames(path: Path) -> list[np.ndarray]:
 
 
 def test_animate_writes_frames(tmp_path: Path) -> None:
-    model = RMFSModel(seed=3)
+    model = RMFSModel(policy="greedy", seed=3)
     out = tmp_path / "sub" / "run.gif"
     seen: list[int] = []
     result = animate(model, out, fps=10, max_frames=12, every=3, progress=lambda i, m: seen.append(m.steps))
@@ -44,7 +44,7 @@ def test_animate_writes_frames(tmp_path: Path) -> None:
 
 
 def test_animate_stops_with_the_model(tmp_path: Path) -> None:
-    model = RMFSModel(seed=1, n_tasks=6, n_robots=4)
+    model = RMFSModel(policy="greedy", seed=1, n_tasks=6, n_robots=4)
     result = animate(model, tmp_path / "short.gif", fps=25, max_frames=10_000, every=50)
     assert not model.running
     assert 1 < result.frames < 10_000
@@ -54,12 +54,12 @@ def test_animate_stops_with_the_model(tmp_path: Path) -> None:
 
 
 def test_animate_is_deterministic(tmp_path: Path) -> None:
-    a = animate(RMFSModel(seed=7), tmp_path / "a.gif", max_frames=5, every=7)
-    b = animate(RMFSModel(seed=7), tmp_path / "b.gif", max_frames=5, every=7)
+    a = animate(RMFSModel(policy="greedy", seed=7), tmp_path / "a.gif", max_frames=5, every=7)
+    b = animate(RMFSModel(policy="greedy", seed=7), tmp_path / "b.gif", max_frames=5, every=7)
     assert a.path.read_bytes() == b.path.read_bytes()
 
 
 @pytest.mark.parametrize("kwargs", [{"fps": 0}, {"max_frames": 0}, {"every": 0}])
 def test_animate_rejects_bad_arguments(tmp_path: Path, kwargs: dict) -> None:
     with pytest.raises(ValueError, match="animate"):
-        animate(RMFSModel(seed=0), tmp_path / "x.gif", **kwargs)
+        animate(RMFSModel(policy="greedy", seed=0), tmp_path / "x.gif", **kwargs)

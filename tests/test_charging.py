@@ -148,7 +148,9 @@ def test_empty_travel_assignment_matches_brute_force() -> None:
 
 
 def test_assignment_is_at_least_the_nearest_predecessor_relaxation(monkeypatch) -> None:
-    m = RMFSModel(build_config(None, **{**LAYOUT, "fleet.n_robots": 3, "orders.n_tasks": 30}), seed=2)
+    m = RMFSModel(
+        build_config(None, **{**LAYOUT, "fleet.n_robots": 3, "orders.n_tasks": 30}), policy="greedy", seed=2
+    )
     m.step()
     arrays = bound.task_arrays(m)
     tight = bound.bound_from_tasks(m.layout, m.config, *arrays)

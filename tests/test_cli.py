@@ -145,3 +145,47 @@ def test_a_reader_that_stops_early_is_not_an_error() -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 0, err
     assert "Broken pipe" not in err and "Traceback" not in err
+
+
+def test_help_names_every_exit_status(capsys) -> None:
+    for argv in (["--help"], ["run", "--help"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        text = " ".join(capsys.readouterr().out.split())
+        assert "2" in text and "bad input" in text
+        assert "4" in text and "plugin policy failed" in text
+
+
+def test_a_json_that_cannot_be_written_at_the_end_is_one_paragraph(monkeypatch, tmp_path, capsys) -> None:
+    """The disk fills up during the run (ENOSPC at write time): the KPIs are printed, then one paragraph."""
+    import rmfs_agents.cli as cli
+
+    monkeypatch.setattr(cli, "check_output_file", lambda path, option: path)  # pass the up-front check
+    rc = main(["run", "--policy", "greedy", *SMALL, "--json", "/dev/full"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    assert "makespan" in captured.out  # the KPIs came first, so the run is not lost
+    err = captured.err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    assert "--json" in err and "/dev/full" in err and "No space left" in err
+
+
+def test_a_json_kept_atomic_when_its_write_fails(monkeypatch, tmp_path, capsys) -> None:
+    """A write that fails leaves the JSON of an earlier run as it was (atomic replace), not truncated."""
+    import rmfs_agents.files as files
+
+    out = tmp_path / "s.json"
+    out.write_text('{"old": true}')
+
+    def full(path, data):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(files, "atomic_write", full)
+    assert main(["run", "--quiet", "--policy", "greedy", *SMALL, "--json", str(out)]) == 2
+    assert out.read_text() == '{"old": true}'
+    assert "s.json" in capsys.readouterr().err
+
+
+def test_layout_legend_says_r_cells_are_closed_to_loaded_robots(capsys) -> None:
+    assert main(["layout"]) == 0
+    assert "R robot start: closed to loaded robots" in capsys.readouterr().out

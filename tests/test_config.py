@@ -347,3 +347,26 @@ def test_a_grid_too_large_to_build_in_reasonable_time_is_refused_before_any_work
         build_config(block_rows=500, block_cols=500)
     width, height = build_config(block_rows=200, block_cols=200).layout.grid_size()
     assert width * height <= 1_000_000
+
+
+def test_strict_kinds_keep_what_is_of_the_right_kind() -> None:
+    """A whole float for a whole number and an int for a number still pass; a bool or a text does not."""
+    from rmfs_agents.config import ConfigError, build_config
+
+    cfg = build_config(None, n_robots=4.0, tick_s=2, **{"orders.merge_lines": False})
+    assert cfg.fleet.n_robots == 4 and cfg.tick_s == 2.0 and cfg.orders.merge_lines is False
+    assert build_config(None, **{"energy.n_chargers": None}).energy.n_chargers is None
+    for key, value in (("n_robots", True), ("n_robots", "4"), ("tick_s", "1"), ("orders.merge_lines", "yes")):
+        with pytest.raises(ConfigError, match=key.rpartition(".")[2]):
+            build_config(None, **{key: value})
+
+
+@pytest.mark.parametrize("suffix", [".toml", ".yaml", ".json"])
+def test_saved_configs_load_back_under_the_file_limits(tmp_path, suffix) -> None:
+    """Every format round-trips under the strict kinds and the size, depth and alias limits."""
+    from rmfs_agents.config import ScenarioConfig
+
+    cfg = ScenarioConfig(policy_kwargs={"a": {"b": [1, 2, {"c": 3}]}})
+    path = tmp_path / f"c{suffix}"
+    cfg.save(path, commented=True)
+    assert ScenarioConfig.load(path) == cfg

@@ -168,11 +168,11 @@ def test_a_fault_naming_a_charger_the_map_lacks_is_refused() -> None:
 
 
 def test_the_fleet_rule_sizes_the_chargers_and_too_few_are_warned() -> None:
-    assert len(RMFSModel(seed=0).layout.charger_cells) == 2  # the paper's 10 robots
+    assert len(RMFSModel(policy="greedy", seed=0).layout.charger_cells) == 2  # the paper's 10 robots
     big = {"n_robots": 200, "block_rows": 16, "block_cols": 20, "n_stations": 12}
-    assert len(RMFSModel(seed=0, **big).layout.charger_cells) == 25
+    assert len(RMFSModel(policy="greedy", seed=0, **big).layout.charger_cells) == 25
     with pytest.warns(UserWarning, match="robots will queue for chargers"):
-        RMFSModel(seed=0, n_chargers=2, **big)
+        RMFSModel(policy="greedy", seed=0, n_chargers=2, **big)
 
 
 def test_the_energy_neutral_makespan_charges_back_what_the_cycle_borrowed() -> None:

@@ -22,14 +22,14 @@ def _first_decision(model: RMFSModel) -> None:
 
 @pytest.fixture(scope="module")
 def ran() -> RMFSModel:
-    model = RMFSModel(seed=1)
+    model = RMFSModel(policy="greedy", seed=1)
     for _ in range(400):
         model.step()
     return model
 
 
 def test_every_kpi_panel_column_is_collected() -> None:
-    model = RMFSModel(seed=1)
+    model = RMFSModel(policy="greedy", seed=1)
     for column, title in KPI_PANELS:
         assert column in MODEL_REPORTERS, f"panel {title!r} asks for {column!r}, which no reporter collects"
         assert column in model.datacollector.model_vars
@@ -54,7 +54,7 @@ def test_a_panel_of_an_unknown_column_fails_loudly(ran: RMFSModel) -> None:
 
 
 def test_explain_numbers_robots_by_row() -> None:
-    model = RMFSModel(seed=1)
+    model = RMFSModel(policy="greedy", seed=1)
     model.step()
     uids = {r.unique_id for r in model.robots}
     assert min(uids) >= len(model.robots), "the test needs Mesa ids that differ from the rows"
@@ -67,7 +67,7 @@ def test_explain_numbers_robots_by_row() -> None:
 
 
 def test_explain_is_short_by_default_and_complete_when_verbose() -> None:
-    model = RMFSModel(seed=1, n_robots=40, n_tasks=300, block_rows=10, block_cols=10)
+    model = RMFSModel(policy="greedy", seed=1, n_robots=40, n_tasks=300, block_rows=10, block_cols=10)
     model.step()
     short = model.explain()
     lines = short.splitlines()
@@ -83,7 +83,7 @@ def test_explain_is_short_by_default_and_complete_when_verbose() -> None:
 
 
 def test_decision_rows_and_html_use_rows() -> None:
-    model = RMFSModel(seed=4, n_robots=12)
+    model = RMFSModel(policy="greedy", seed=4, n_robots=12)
     _first_decision(model)
     record = model.decisions[-1]
     ctx = record.context
@@ -99,7 +99,9 @@ def test_decision_rows_and_html_use_rows() -> None:
 
 def test_messages_name_robots_by_row_even_when_ids_overlap_rows() -> None:
     # a small warehouse and a big fleet: Mesa ids of robots fall inside 0..N-1
-    model = RMFSModel(seed=2, n_robots=70, n_tasks=120, block_rows=2, block_cols=3, n_stations=2)
+    model = RMFSModel(
+        policy="greedy", seed=2, n_robots=70, n_tasks=120, block_rows=2, block_cols=3, n_stations=2
+    )
     uids = sorted(r.unique_id for r in model.robots)
     assert uids[0] < len(model.robots), "the test needs Mesa ids inside the row range"
     for _ in range(300):

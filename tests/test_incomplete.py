@@ -17,7 +17,7 @@ SMALL = {"n_robots": 3, "block_rows": 2, "block_cols": 3, "n_stations": 2, "n_ta
 
 
 def test_a_cycle_cut_by_max_ticks_reports_no_makespan_and_no_gap() -> None:
-    model = RMFSModel(seed=0, max_ticks=50)
+    model = RMFSModel(policy="greedy", seed=0, max_ticks=50)
     s = model.run()
     assert s["complete"] is False and s["open_tasks"] > 0
     assert s["makespan_s"] is None and s["gap"] is None
@@ -31,14 +31,14 @@ def test_a_cycle_cut_by_max_ticks_reports_no_makespan_and_no_gap() -> None:
 
 
 def test_a_complete_cycle_keeps_its_makespan_and_gap() -> None:
-    s = RMFSModel(seed=1, **SMALL).run()
+    s = RMFSModel(policy="greedy", seed=1, **SMALL).run()
     assert s["complete"] is True and s["incomplete_reason"] is None and s["stalled"] is False
     assert s["makespan_s"] > 0 and s["gap"] >= 0 and s["throughput_over"] == "makespan_s"
     assert s["elapsed_s"] >= s["makespan_s"]
 
 
 def test_a_stalled_cycle_says_so() -> None:
-    model = RMFSModel(seed=0, max_ticks=50)
+    model = RMFSModel(policy="greedy", seed=0, max_ticks=50)
     model.run()
     model.stalled = True  # what the motion layer sets when no task finished for traffic.stall_s
     s = compute_summary(model)
@@ -49,7 +49,7 @@ def test_a_stalled_cycle_says_so() -> None:
 def test_batch_run_reporters_of_an_incomplete_run() -> None:
     rows = batch_run(
         RMFSModel,
-        parameters={"seed": [0], "max_ticks": [50]},
+        parameters={"policy": ["greedy"], "seed": [0], "max_ticks": [50]},
         iterations=1,
         max_steps=1000,
         number_processes=1,

@@ -38,7 +38,7 @@ def _at(pixels: np.ndarray, renderer: GridRenderer, x: float, y: float) -> np.nd
 
 @pytest.fixture
 def model() -> RMFSModel:
-    return RMFSModel(n_robots=len(RobotState), n_tasks=30, seed=5)
+    return RMFSModel(policy="greedy", n_robots=len(RobotState), n_tasks=30, seed=5)
 
 
 def test_every_state_has_a_category_colour() -> None:
@@ -94,7 +94,7 @@ def test_background_kinds_and_shelves_away(model: RMFSModel) -> None:
 
 
 def test_renderer_frames_change_and_reuse_artists() -> None:
-    model = RMFSModel(n_robots=100, n_tasks=200, seed=2)
+    model = RMFSModel(policy="greedy", n_robots=100, n_tasks=200, seed=2)
     renderer = GridRenderer(model)
     first = renderer.to_array()
     scatter, image = renderer.robots, renderer.image
@@ -109,7 +109,7 @@ def test_renderer_frames_change_and_reuse_artists() -> None:
 
 
 def test_kpi_plotter_caches_until_new_data() -> None:
-    model = RMFSModel(seed=1)
+    model = RMFSModel(policy="greedy", seed=1)
     plotter = KpiPlotter()
     png = plotter.update(model).to_png()
     assert plotter.update(model).to_png() is png
@@ -121,7 +121,7 @@ def test_kpi_plotter_caches_until_new_data() -> None:
 
 
 def test_explain_mentions_layers_and_decision() -> None:
-    model = RMFSModel(seed=4)
+    model = RMFSModel(policy="greedy", seed=4)
     model.step()
     while not (model.decisions and model.decisions[-1].context.step == model.steps):
         model.step()
@@ -132,7 +132,7 @@ def test_explain_mentions_layers_and_decision() -> None:
 
 
 def test_decision_table_and_html() -> None:
-    model = RMFSModel(seed=4)
+    model = RMFSModel(policy="greedy", seed=4)
     while not model.decisions:
         model.step()
     record = model.decisions[-1]
@@ -169,7 +169,7 @@ def test_decision_table_shows_policy_info_arrays() -> None:
 
     from rmfs_agents.decision import Decision
 
-    model = RMFSModel(seed=4)
+    model = RMFSModel(policy="greedy", seed=4)
     while not model.decisions:
         model.step()
     record = model.decisions[-1]

@@ -83,6 +83,7 @@ def test_random_scenarios_keep_every_invariant(case: int) -> None:
 
 def test_low_batteries_charge_and_never_take_a_task_below_threshold() -> None:
     model = RMFSModel(
+        policy="greedy",
         n_robots=4,
         n_tasks=40,
         block_rows=3,
@@ -106,7 +107,12 @@ def test_low_batteries_charge_and_never_take_a_task_below_threshold() -> None:
 
 
 def test_faults_stop_robots_and_they_resume() -> None:
-    model = RMFSModel(seed=2, n_tasks=60, **{"faults.robot_rate_per_h": 20.0, "faults.robot_repair_s": 30.0})
+    model = RMFSModel(
+        policy="greedy",
+        seed=2,
+        n_tasks=60,
+        **{"faults.robot_rate_per_h": 20.0, "faults.robot_repair_s": 30.0},
+    )
     seen_fault = False
     while model.running and model.steps < 20_000:
         model.step()
@@ -124,7 +130,7 @@ def _free_neighbour(model: RMFSModel, c: int, skip: set[int]) -> int:
 @pytest.mark.parametrize("breach", ["shared", "jump", "swap", "battery"])
 def test_the_models_own_check_catches_each_breach(breach: str) -> None:
     """``check_invariants`` names each kind of breach once (forced into the registry behind its back)."""
-    model = RMFSModel(seed=0, n_tasks=20, n_robots=4)
+    model = RMFSModel(policy="greedy", seed=0, n_tasks=20, n_robots=4)
     try:
         for _ in range(5):
             model.step()

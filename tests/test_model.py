@@ -111,7 +111,7 @@ def test_same_seed_same_results_different_seed_differs(policy: str, small: dict)
 
 
 def test_step_by_step_inspection(small: dict) -> None:
-    model = RMFSModel(seed=1, **small)
+    model = RMFSModel(policy="greedy", seed=1, **small)
     model.step()
     text = model.explain()
     assert "processing layer" in text and "scheduling layer" in text and "execution layer" in text
@@ -177,11 +177,11 @@ def test_batch_run_on_override_names() -> None:
 
 def test_poisson_arrivals_and_batching_rules() -> None:
     base = {"n_robots": 4, "n_tasks": 40, "block_rows": 3, "block_cols": 4, "n_stations": 3, "seed": 4}
-    s = RMFSModel(**base, arrival="poisson", arrival_rate_per_h=400).run()
+    s = RMFSModel(policy="greedy", **base, arrival="poisson", arrival_rate_per_h=400).run()
     assert s["complete"] and s["makespan_s"] > 3600 * 0.5 * (s["n_orders"] / 400)
     loads = {}
     for rule in ("round_robin", "least_loaded", "shelf_affinity"):
-        m = RMFSModel(**base, batching=rule)
+        m = RMFSModel(policy="greedy", **base, batching=rule)
         m.run()
         loads[rule] = [o.station for o in m.info.orders.values()]
     assert loads["round_robin"][:6] == [0, 1, 2, 0, 1, 2]
@@ -189,14 +189,16 @@ def test_poisson_arrivals_and_batching_rules() -> None:
 
 
 def test_an_unfinished_cycle_reports_its_open_orders(small: dict) -> None:
-    model = RMFSModel(seed=1, **small)
+    model = RMFSModel(policy="greedy", seed=1, **small)
     s = model.run(max_ticks=50)
     assert not s["complete"] and s["open_tasks"] > 0 and 0 < s["open_orders"] <= s["n_orders"]
     assert s["completed_tasks"] + s["open_tasks"] == s["n_tasks"]
 
 
 def test_shelf_affinity_merges_lines_into_fewer_trips() -> None:
-    cfg = build_config(n_tasks=120, batching="shelf_affinity", seed=3, **{"orders.sku_popularity": "zipf"})
+    cfg = build_config(
+        policy="greedy", n_tasks=120, batching="shelf_affinity", seed=3, **{"orders.sku_popularity": "zipf"}
+    )
     m = RMFSModel(cfg)
     s = m.run()
     assert s["complete"] and s["n_tasks"] < s["n_order_lines"]

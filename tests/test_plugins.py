@@ -118,7 +118,6 @@ def test_module_class_builds_the_class_and_is_not_registered(plugin_dir) -> None
         ("rmfs_test_plugin:Missing", {}, ["rmfs_test_plugin:Missing", "no attribute 'Missing'"]),
         ("rmfs_test_plugin:NotAPolicy", {}, ["rmfs_test_plugin:NotAPolicy", "not a policy", "decide"]),
         ("rmfs_test_plugin:not_a_class", {}, ["not a policy", "42"]),
-        ("rmfs_test_plugin_raises:X", {}, ["rmfs_test_plugin_raises", "RuntimeError", "on purpose"]),
         (SPEC, {"speed": 3}, ["speed", "3", SPEC, "reverse"]),
         ("rmfs_test_plugin:", {}, ["unknown policy", "package.module:ClassName"]),
     ],
@@ -128,6 +127,15 @@ def test_bad_module_class_is_a_clear_error(plugin_dir, spec, kwargs, words) -> N
         make_policy(spec, **kwargs)
     for word in words:
         assert word in str(err.value)
+
+
+def test_a_plugin_raising_on_import_is_a_policy_error(plugin_dir) -> None:
+    with pytest.raises(base.PolicyError) as err:
+        make_policy("rmfs_test_plugin_raises:X")
+    for word in ("rmfs_test_plugin_raises", "import", "RuntimeError", "on purpose", "policy's code"):
+        assert word in str(err.value)
+    assert not isinstance(err.value, ValueError)  # not the user's bad input
+    assert isinstance(err.value.__cause__, RuntimeError) and err.value.call == "import"
 
 
 def test_module_class_in_the_model_a_config_file_and_batch_run(plugin_dir, tmp_path) -> None:
@@ -224,7 +232,7 @@ def test_entry_point_plugin_in_process(installed_plugin) -> None:
     assert not isinstance(make_policy("greedy"), rmfs_ep_plugin.EntryFirstFit)  # the built-in wins
     summary = RMFSModel(policy="first_fit", seed=1, **TINY).run()
     assert summary["complete"] and summary["policy"] == "first_fit"
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(base.PolicyError) as err:
         make_policy("broken_one")
     for word in ("broken_one = rmfs_ep_missing_module:Thing", ENTRY_POINT_GROUP, "myplugin 0.1", "No module"):
         assert word in str(err.value)
@@ -244,3 +252,33 @@ def test_entry_point_plugin_is_listed_by_rmfs_policies(installed_plugin, plugin_
     assert "UNUSABLE" in lines["broken_one"] and "rmfs_ep_missing_module:Thing" in lines["broken_one"]
     assert {"queue_aware", "hungarian", "market", "improved_dqn", "dqn"} <= set(lines)
     assert "broken_one" in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize(
+    ("source", "words"),
+    [
+        ("import sys\nsys.exit(0)\n", ["import", "SystemExit(0)", "sys.exit()"]),
+        ("raise KeyboardInterrupt\n", ["import", "KeyboardInterrupt"]),
+        (
+            "from policies.base import BasePolicy\n\n\nclass P(BasePolicy):\n"
+            "    def decide(self, ctx):\n        raise ValueError('not my input')\n",
+            ["decide()", "ValueError", "not my input"],
+        ),
+    ],
+    ids=["sys-exit-on-import", "keyboard-interrupt-on-import", "value-error-in-decide"],
+)
+def test_a_failing_plugin_exits_4_with_one_line_then_its_traceback(tmp_path, source, words) -> None:
+    """In a real process: not 0 (a plugin's sys.exit), not 2 (not the user's input), not a bare traceback."""
+    (tmp_path / "rmfs_failing_plugin.py").write_text(source)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    res = subprocess.run(
+        [sys.executable, "-m", "rmfs_agents.cli", "run", "--quiet", "--policy", "rmfs_failing_plugin:P",
+         *TINY_SET],
+        capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path,
+    )
+    assert res.returncode == 4, res.stderr
+    first, _, rest = res.stderr.partition("\n")
+    assert "rmfs_failing_plugin:P" in first and "Traceback" not in first
+    for word in words:
+        assert word in first, (word, first)
+    assert "Traceback" in rest and "rmfs_failing_plugin.py" in rest  # the plugin's own frames

@@ -163,7 +163,7 @@ def _run(params: dict[str, Any]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------------- the observer itself
 def test_observer_flags_two_robots_in_one_cell() -> None:
-    model = RMFSModel(seed=0, n_tasks=10)
+    model = RMFSModel(policy="greedy", seed=0, n_tasks=10)
     try:
         model.robots[1].c = model.robots[0].c
         with pytest.raises(AssertionError, match=r"tick 0: robots \d+, \d+ share"):
@@ -173,7 +173,7 @@ def test_observer_flags_two_robots_in_one_cell() -> None:
 
 
 def test_observer_flags_a_jump_a_swap_and_a_bad_battery() -> None:
-    model = RMFSModel(seed=0, n_tasks=10)
+    model = RMFSModel(policy="greedy", seed=0, n_tasks=10)
     try:
         prev = _robot_cells(model)
         x, _ = model.layout.xy(prev[0])
@@ -310,6 +310,7 @@ def test_traffic_issue_scenarios(params: dict[str, Any]) -> None:
 def test_robot_faults_arrive_at_a_constant_rate() -> None:
     rate, n_robots, repair_s, hours = 20.0, 30, 5.0, 3
     model = RMFSModel(
+        policy="greedy",
         seed=3,
         n_robots=n_robots,
         n_tasks=3000,

@@ -62,6 +62,7 @@ __all__ = [
     "MAX_HIDDEN_WIDTH",
     "MAX_REPLAY_BYTES",
     "CheckpointError",
+    "check_algo",
     "check_checkpoint",
     "check_optimizer_state",
     "check_replay_state",
@@ -347,6 +348,28 @@ def _check_weights(weights: Any, name: str, shapes: dict[str, tuple[int, ...]], 
             raise CheckpointError(f"{source}: {name}.{key} has dtype {t.dtype}, expected a float tensor")
         if not bool(torch.isfinite(t).all()):
             raise CheckpointError(f"{source}: {name}.{key} holds non-finite values (NaN or infinity)")
+
+
+def check_algo(state: dict[str, Any], policy: str, source: str = "checkpoint") -> None:
+    """Refuse a checkpoint trained by another algorithm than the policy ``policy`` that is to act on it.
+
+    ``--policy dqn`` with an improved-DQN checkpoint would act with the improved DQN's switches and be
+    reported as ``dqn``. A checkpoint of the plain learner (``dqn_learner``) fits either.
+
+    Args:
+        state: A loaded checkpoint (:func:`load_checkpoint`).
+        policy: The registered name of the learning policy (``"dqn"`` or ``"improved_dqn"``).
+        source: How to name the checkpoint in the message.
+
+    Raises:
+        CheckpointError: ``state["algo"]`` is another policy's; the message names both.
+    """
+    algo = state.get("algo")
+    if algo in ("dqn", "improved_dqn") and policy in ("dqn", "improved_dqn") and algo != policy:
+        raise CheckpointError(
+            f"{source} was trained by {algo} (its algo = {algo!r}), not by {policy}: use --policy {algo} "
+            f"(policy = {algo!r}) with it, or a checkpoint trained with rmfs train --algo {policy}"
+        )
 
 
 def check_checkpoint(state: Any, source: str = "checkpoint") -> None:

@@ -15,6 +15,7 @@ import numpy as np
 from mesa import Agent
 
 from rmfs_agents.bus import Message, Topic
+from rmfs_agents.config.scenario import AUTO_CANDIDATES, AUTO_PRUNE_MIN_PAIRS
 from rmfs_agents.decision import PAIR_MATRICES, Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Task, TaskState
 from rmfs_agents.epoch_costs import EpochCosts
@@ -44,6 +45,8 @@ class PickingAgent(Agent):
         self.busy_shelves: set[int] = set()
         self.decisions: deque[DecisionRecord] = deque(maxlen=history)
         self.epochs = 0
+        #: Epochs pruned automatically (``max_candidates_per_robot`` unset and a large epoch).
+        self.auto_pruned_epochs = 0
         self.conflicts = 0
         self.infeasible = 0
         self.completed = 0
@@ -232,7 +235,10 @@ class PickingAgent(Agent):
         holding = np.array([r.shelf for r in robots], dtype=np.int64)
         epoch = EpochCosts(model, self.table, info.pos[rows], info.battery[rows], holding, ids, busy_ids)
         k = cfg.max_candidates_per_robot
-        k = k if k and n_t > k else None
+        if k is None and len(rows) * n_t >= AUTO_PRUNE_MIN_PAIRS and n_t > AUTO_CANDIDATES:
+            k = AUTO_CANDIDATES  # auto (unset): only a large epoch is pruned
+            self.auto_pruned_epochs += 1
+        k = k if k and n_t > k else None  # 0: never pruned
         candidates = None
         if k and not layout.has_walls and len(rows) * n_t >= self.sparse_min_pairs:
             candidates = epoch.candidates(k)

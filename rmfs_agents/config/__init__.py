@@ -19,7 +19,8 @@ Import every name from this package (``from rmfs_agents.config import ScenarioCo
 are, from the bottom up (each imports only those above it):
 
 - ``base``: the strict base of the sections (``_Strict``), ``Cell``, :class:`ConfigError`.
-- ``values``: :func:`parse_value` (a ``--set`` value) and :func:`whole_number`, the one whole-number rule.
+- ``values``: :func:`parse_value` (a ``--set`` value), :func:`whole_number`, the one whole-number rule, and
+  :func:`check_nesting`, the depth and size limits of config files and ``policy_kwargs``.
 - ``schema_warehouse``, ``schema_operations``, ``schema_learning``: the sections of the scenario.
 - ``names``: :data:`FLAT_OVERRIDES`, :data:`RENAMED_KEYS`, :func:`did_you_mean`.
 - ``toml``: :func:`to_commented_toml`, the commented TOML file.
@@ -34,9 +35,18 @@ from rmfs_agents.config.base import Cell, ConfigError
 from rmfs_agents.config.base import _Strict as _Strict
 from rmfs_agents.config.describe import flat_keys_help
 from rmfs_agents.config.names import FLAT_OVERRIDES, RENAMED_KEYS, did_you_mean
-from rmfs_agents.config.scenario import ScenarioConfig, build_config, format_validation_error, setting_paths
+from rmfs_agents.config.scenario import (
+    MAX_CONFIG_BYTES,
+    MAX_PAIRS,
+    MAX_YAML_ALIASES,
+    ScenarioConfig,
+    build_config,
+    format_validation_error,
+    setting_paths,
+)
 from rmfs_agents.config.schema_learning import RewardConfig, TrainingConfig
 from rmfs_agents.config.schema_operations import (
+    MAX_TASKS,
     ChargerOutage,
     EnergyConfig,
     FaultConfig,
@@ -47,6 +57,7 @@ from rmfs_agents.config.schema_operations import (
     TrafficConfig,
 )
 from rmfs_agents.config.schema_warehouse import (
+    MAX_BLOCK_WIDTH,
     MAX_CELLS,
     PAPER_ROBOTS,
     PAPER_STATIONS,
@@ -55,12 +66,30 @@ from rmfs_agents.config.schema_warehouse import (
     StationConfig,
 )
 from rmfs_agents.config.toml import to_commented_toml
-from rmfs_agents.config.values import MAX_WHOLE, parse_value, whole_number
+from rmfs_agents.config.values import (
+    MAX_DEPTH,
+    MAX_ITEMS,
+    MAX_KWARGS_DEPTH,
+    MAX_KWARGS_ITEMS,
+    MAX_WHOLE,
+    check_nesting,
+    parse_value,
+    whole_number,
+)
 
 __all__ = [
     "FLAT_OVERRIDES",
+    "MAX_BLOCK_WIDTH",
     "MAX_CELLS",
+    "MAX_CONFIG_BYTES",
+    "MAX_DEPTH",
+    "MAX_ITEMS",
+    "MAX_KWARGS_DEPTH",
+    "MAX_KWARGS_ITEMS",
+    "MAX_PAIRS",
+    "MAX_TASKS",
     "MAX_WHOLE",
+    "MAX_YAML_ALIASES",
     "PAPER_ROBOTS",
     "PAPER_STATIONS",
     "RENAMED_KEYS",
@@ -81,6 +110,7 @@ __all__ = [
     "TrafficConfig",
     "TrainingConfig",
     "build_config",
+    "check_nesting",
     "did_you_mean",
     "flat_keys_help",
     "format_validation_error",

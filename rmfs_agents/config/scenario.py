@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from rmfs_agents.config.base import ConfigError, _Strict
 from rmfs_agents.config.names import FLAT_OVERRIDES, _alternatives, _model_at, did_you_mean
@@ -21,6 +21,24 @@ from rmfs_agents.config.schema_learning import RewardConfig, TrainingConfig
 from rmfs_agents.config.schema_operations import EnergyConfig, FaultConfig, OrderConfig, TrafficConfig
 from rmfs_agents.config.schema_warehouse import FleetConfig, LayoutConfig, StationConfig
 from rmfs_agents.config.toml import _drop_none, to_commented_toml
+from rmfs_agents.config.values import MAX_KWARGS_DEPTH, MAX_KWARGS_ITEMS, check_nesting
+
+#: The shortest tick: below a millisecond every duration of the scenario (stall and watchdog limits,
+#: picks, charging) becomes billions of ticks.
+MIN_TICK_S = 1e-3
+#: Robot-task pairs one decision epoch may weigh when every robot is offered every task
+#: (``max_candidates_per_robot`` unset): several cost matrices of this many entries are built per epoch.
+MAX_PAIRS = 20_000_000
+#: ``max_candidates_per_robot`` unset (auto): an epoch of at least this many free-robot x open-task pairs
+#: offers each free robot only its :data:`AUTO_CANDIDATES` nearest open tasks; smaller epochs (the paper's
+#: scenario: at most 10 x 180 = 1,800 pairs) offer every task, as before.
+AUTO_PRUNE_MIN_PAIRS = 200_000
+#: The candidates per robot of an automatically pruned epoch.
+AUTO_CANDIDATES = 16
+#: The largest config file read (bytes): the largest map (MAX_CELLS) and fleet fit easily.
+MAX_CONFIG_BYTES = 16 * 2**20
+#: YAML aliases (``*name``) a config file may use: each may expand a whole subtree again (an alias bomb).
+MAX_YAML_ALIASES = 100
 
 
 class ScenarioConfig(_Strict):
@@ -28,7 +46,9 @@ class ScenarioConfig(_Strict):
 
     name: str = Field("paper", description="Free label of the scenario.")
     seed: int = Field(0, ge=0, le=2**63 - 1, description="The one seed all randomness flows from.")
-    tick_s: float = Field(1.0, gt=0, le=3600, description="Simulated time per tick (s).")
+    tick_s: float = Field(
+        1.0, ge=MIN_TICK_S, le=3600, description="Simulated time per tick; at least 1 ms (MIN_TICK_S) (s)."
+    )
     max_ticks: int = Field(
         200_000,
         gt=0,
@@ -36,7 +56,7 @@ class ScenarioConfig(_Strict):
         description="Safety stop: a run ends here even if tasks are open, reported, never silent (ticks).",
     )
     policy: str = Field(
-        "greedy",
+        "improved_dqn",
         description="Allocation policy: a name from rmfs policies (built-in or an installed plugin) or a "
         "class of your own as package.module:ClassName (docs/plugins.md); checked when the model is built.",
     )
@@ -45,9 +65,10 @@ class ScenarioConfig(_Strict):
     )
     max_candidates_per_robot: int | None = Field(
         None,
-        gt=0,
+        ge=0,
         description="Offer each free robot only its N open tasks nearest by empty drive (to the shelf); "
-        "unset: all (tasks).",
+        f"0: every open task; unset: auto, every open task unless an epoch has at least "
+        f"{AUTO_PRUNE_MIN_PAIRS:,} free-robot x open-task pairs, then the {AUTO_CANDIDATES} nearest (tasks).",
     )
     layout: LayoutConfig = Field(
         default_factory=LayoutConfig,
@@ -72,6 +93,31 @@ class ScenarioConfig(_Strict):
         5000, ge=0, le=10_000_000, description="Messages the bus keeps for inspection (messages)."
     )
     collect_every: int = Field(10, gt=0, le=1_000_000, description="DataCollector period (ticks).")
+
+    @field_validator("policy_kwargs", mode="before")
+    @classmethod
+    def _kwargs_bounded(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            check_nesting(
+                value,
+                "the keyword arguments",
+                MAX_KWARGS_DEPTH,
+                MAX_KWARGS_ITEMS,
+                limits=("MAX_KWARGS_DEPTH", "MAX_KWARGS_ITEMS"),
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _pairs_bounded(self) -> ScenarioConfig:
+        pairs = self.fleet.n_robots * self.orders.n_tasks
+        if not self.max_candidates_per_robot and pairs > MAX_PAIRS:
+            raise ValueError(
+                f"fleet.n_robots = {self.fleet.n_robots} with orders.n_tasks = {self.orders.n_tasks}: "
+                f"{pairs:,} robot-task pairs per decision epoch, at most {MAX_PAIRS:,} (MAX_PAIRS) when "
+                "every robot is offered every task; set max_candidates_per_robot (e.g. 8) or make the cycle "
+                "smaller"
+            )
+        return self
 
     @model_validator(mode="after")
     def _fault_targets(self) -> ScenarioConfig:
@@ -154,39 +200,151 @@ class ScenarioConfig(_Strict):
     def load(cls, path: str | Path, **overrides: Any) -> ScenarioConfig:
         """Read a TOML, YAML or JSON config, then apply flat or dotted overrides.
 
+        The file must be a regular file of UTF-8 text (a byte-order mark is allowed) of at most
+        :data:`MAX_CONFIG_BYTES`; its data may nest :data:`~rmfs_agents.config.MAX_DEPTH` levels and hold
+        :data:`~rmfs_agents.config.MAX_ITEMS` values, and a YAML file may use :data:`MAX_YAML_ALIASES`
+        aliases.
+
         Raises:
-            ConfigError: the file is missing or malformed, or a value is invalid.
+            ConfigError: the file is missing, not a regular file (a folder, a named pipe, a device), too
+                large, not UTF-8 text, malformed, nested too deep, or a value is invalid; the message names
+                the file.
         """
         path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        text = path.read_text()
-        suffix = path.suffix.lower()
-        try:
-            if suffix == ".json":
-                data = json.loads(text)
-            elif suffix in (".yaml", ".yml"):
-                import yaml
-
-                data = yaml.safe_load(text)
-            elif suffix == ".toml":
-                import tomllib
-
-                data = tomllib.loads(text)
-            else:
-                raise ConfigError(
-                    f"config file {str(path)!r}: unsupported suffix {path.suffix!r} (use .toml, .yaml or "
-                    ".json)"
-                )
-        except ConfigError:
-            raise
-        except Exception as exc:  # each parser has its own error type
-            raise ConfigError(f"config file {str(path)!r} is malformed: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(
-                f"config file {str(path)!r} must hold a mapping at the top level, got {type(data).__name__}"
-            )
+        data = _parse_file(path, _read_text(path))
         return build_config(data, **overrides)
+
+
+def _read_text(path: Path) -> str:
+    """The text of the config file ``path``, checked: a regular file, not too large, UTF-8.
+
+    A named pipe or a device is never opened (opening a pipe blocks until someone writes into it).
+    """
+    import stat
+
+    name = f"config file {str(path)!r}"
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ConfigError(f"{name} does not exist") from None
+    except OSError as exc:
+        raise ConfigError(f"{name} cannot be read: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(mode):
+        raise ConfigError(f"{name} is a folder, not a file; give the scenario file in it")
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a named pipe (FIFO)"
+            if stat.S_ISFIFO(mode)
+            else "a socket"
+            if stat.S_ISSOCK(mode)
+            else "a device"
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "not a regular file"
+        )
+        raise ConfigError(f"{name} is {kind}; give a .toml, .yaml or .json file")
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".yaml", ".yml", ".toml"):
+        raise ConfigError(f"{name}: unsupported suffix {path.suffix!r} (use .toml, .yaml or .json)")
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"{name} cannot be read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"{name} is larger than {MAX_CONFIG_BYTES:,} bytes (MAX_CONFIG_BYTES); a scenario file is a few "
+            "KB, even with a large hand-drawn map"
+        )
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(f"{name} is UTF-16 text; save it as UTF-8")
+    if b"\x00" in raw:
+        raise ConfigError(f"{name} holds NUL bytes: it is a binary file, not a text file (or UTF-16/32 text)")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{name} is not UTF-8 text: byte {raw[exc.start]:#04x} at offset {exc.start} cannot be decoded; "
+            "save it as UTF-8"
+        ) from None
+
+
+def _yaml_load(text: str) -> Any:
+    """``yaml.safe_load`` that refuses an alias bomb while the file is composed, before any expansion.
+
+    Refused: more than :data:`MAX_YAML_ALIASES` aliases, or aliases that expand to more than
+    :data:`~rmfs_agents.config.MAX_ITEMS` values.
+    """
+    import yaml
+
+    from rmfs_agents.config.values import MAX_ITEMS
+
+    sizes: dict[int, int] = {}
+
+    def size(node: Any) -> int:  # values a node expands to, aliases included (memoized: shared nodes)
+        if id(node) not in sizes:
+            value = node.value
+            if isinstance(node, yaml.MappingNode):
+                sizes[id(node)] = 1 + sum(size(k) + size(v) for k, v in value)
+            elif isinstance(node, yaml.SequenceNode):
+                sizes[id(node)] = 1 + sum(size(v) for v in value)
+            else:
+                sizes[id(node)] = 1
+        return sizes[id(node)]
+
+    class _Loader(yaml.SafeLoader):
+        aliases = 0
+        expanded = 0
+
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            if self.check_event(yaml.AliasEvent):
+                self.aliases += 1
+                if self.aliases > MAX_YAML_ALIASES:
+                    raise ConfigError(
+                        f"uses more than {MAX_YAML_ALIASES} YAML aliases (MAX_YAML_ALIASES); write the "
+                        "values out, a scenario needs few"
+                    )
+                anchor = self.peek_event().anchor
+                if anchor in self.anchors:  # what this alias repeats: refused before it is expanded
+                    self.expanded += size(self.anchors[anchor])
+                    if self.expanded > MAX_ITEMS:
+                        raise ConfigError(
+                            f"has YAML aliases that expand to more than {MAX_ITEMS:,} values (MAX_ITEMS), "
+                            "an alias bomb; write the values out, a scenario needs far fewer"
+                        )
+            return super().compose_node(parent, index)
+
+    loader = _Loader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _parse_file(path: Path, text: str) -> dict[str, Any]:
+    """The data of a config file's ``text``, by ``path``'s suffix, checked: a mapping, bounded nesting."""
+    name = f"config file {str(path)!r}"
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".json":
+            data = json.loads(text)
+        elif suffix in (".yaml", ".yml"):
+            data = _yaml_load(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except ConfigError as exc:
+        raise ConfigError(f"{name} {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{name} is nested too deep to read; a scenario needs a few levels") from None
+    except MemoryError:
+        raise ConfigError(f"{name} expands to more data than fits in memory") from None
+    except Exception as exc:  # each parser has its own error type
+        raise ConfigError(f"{name} is malformed: {' '.join(str(exc).split())}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{name} must hold a mapping at the top level, got {type(data).__name__}")
+    check_nesting(data, name)
+    return data
 
 
 _TOP_LEVEL = set(ScenarioConfig.model_fields)
@@ -277,5 +435,24 @@ def format_validation_error(exc: ValidationError) -> str:
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key" + _unknown_key_hint(tuple(err["loc"]))
-        parts.append(f"{loc} = {err.get('input')!r}: {msg}")
+        parts.append(f"{loc} = {_short_repr(err.get('input'))}: {msg}")
     return "invalid scenario: " + "; ".join(parts) + "."
+
+
+#: The longest value a message quotes in full.
+_MAX_QUOTE = 300
+
+
+def _short_repr(value: Any) -> str:
+    """``repr(value)``, shortened for a value too long or too deep to quote (messages stay one paragraph)."""
+    import reprlib
+
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = None
+    if text is not None and len(text) <= _MAX_QUOTE:
+        return text
+    short = reprlib.Repr()
+    short.maxlevel, short.maxstring, short.maxother = 3, 80, 80
+    return short.repr(value)

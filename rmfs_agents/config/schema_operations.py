@@ -11,6 +11,10 @@ from pydantic import Field, model_validator
 
 from rmfs_agents.config.base import Cell, _Strict
 
+#: The most tasks (and order lines of one burst) a cycle may hold: the first tick releases and offers every
+#: task of a batch cycle, about 0.1 ms each (a million would take minutes before tick 1).
+MAX_TASKS = 100_000
+
 
 class EnergyConfig(_Strict):
     """Battery and charging, in percent of a full battery."""
@@ -143,10 +147,11 @@ class OrderConfig(_Strict):
     n_tasks: int = Field(
         180,
         gt=0,
-        le=1_000_000,
-        description="Picking tasks (shelf trips) per allocation cycle, exactly (paper: 180). Orders are "
-        "drawn until their lines make this many tasks; with merge_lines a cycle may hold more order lines "
-        "(tasks).",
+        le=MAX_TASKS,
+        description="Picking tasks (shelf trips) per allocation cycle, exactly (paper: 180; at most "
+        "MAX_TASKS = 100,000: every task is released, offered and tracked, about 0.1 ms each per epoch). "
+        "Orders are drawn until their lines make this many tasks; with merge_lines a cycle may hold more "
+        "order lines (tasks).",
     )
     lines_per_order_min: int = Field(1, gt=0, le=100, description="Fewest order lines in one order (lines).")
     lines_per_order_max: int = Field(3, gt=0, le=100, description="Most order lines in one order (lines).")
@@ -263,7 +268,7 @@ class OrderBurst(_Strict):
     """Extra orders with ``n_lines`` order lines in total, all arriving at ``start_s``."""
 
     start_s: float = Field(ge=0, description="Arrival of the burst in simulated time (s).")
-    n_lines: int = Field(gt=0, le=1_000_000, description="Order lines of the burst in total (lines).")
+    n_lines: int = Field(gt=0, le=MAX_TASKS, description="Order lines of the burst in total (lines).")
 
 
 class FaultConfig(_Strict):

@@ -6,7 +6,9 @@ stations at (2,37) ... (22,37), 10 robots at (26,5) ... (26,23).
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from typing import Any
+
+from pydantic import Field, field_validator, model_validator
 
 from rmfs_agents.config.base import Cell, _Strict
 
@@ -15,6 +17,10 @@ PAPER_STATIONS: list[Cell] = [(2, 37), (6, 37), (10, 37), (14, 37), (18, 37), (2
 #: The paper's ten robots in their parking column (Section 5.1).
 PAPER_ROBOTS: list[Cell] = [(26, y) for y in range(5, 24, 2)]
 
+
+#: The widest shelf block: with 3 shelves or more along x the middle ones have no aisle beside them, and a
+#: loaded robot (which drives only on aisles, never under other shelves) could not reach them.
+MAX_BLOCK_WIDTH = 2
 
 #: The largest grid a scenario may build: about 200 x 200 blocks of 2 x 4 shelves (10 s, 0.6 GB here).
 MAX_CELLS = 1_000_000
@@ -25,7 +31,13 @@ class LayoutConfig(_Strict):
 
     block_rows: int = Field(7, gt=0, le=500, description="Shelf blocks along y (count).")
     block_cols: int = Field(8, gt=0, le=500, description="Shelf blocks along x (count).")
-    block_width: int = Field(2, gt=0, le=20, description="Shelves per block along x, one cell each (cells).")
+    block_width: int = Field(
+        2,
+        gt=0,
+        le=MAX_BLOCK_WIDTH,
+        description="Shelves per block along x, one cell each; at most 2, so that every shelf has an aisle "
+        "beside it (cells).",
+    )
     block_depth: int = Field(4, gt=0, le=20, description="Shelves per block along y, one cell each (cells).")
     aisle_width: int = Field(1, gt=0, le=10, description="Aisle between two blocks (cells).")
     margin_left: int = Field(1, ge=1, le=50, description="Aisle left of the first block column (cells).")
@@ -45,7 +57,8 @@ class LayoutConfig(_Strict):
     ascii_map: str | None = Field(
         None,
         description="A hand-drawn map instead of the generator ('S' shelf, 'P' station, 'C' charger, "
-        "'R' robot, '#' wall, '.' floor, arrows for one-way aisles; see rmfs_agents.warehouse.layout); "
+        "'R' robot start (closed to loaded robots), '#' wall, '.' floor, arrows for one-way aisles; see "
+        "rmfs_agents.warehouse.layout and docs/scenario.md); "
         "unset: the block generator.",
     )
 
@@ -55,6 +68,27 @@ class LayoutConfig(_Strict):
         width = self.margin_left + cols * self.block_width + (cols - 1) * aisle + self.margin_right
         height = self.margin_bottom + rows * self.block_depth + (rows - 1) * aisle + self.margin_top
         return width, height
+
+    @field_validator("block_width", mode="before")
+    @classmethod
+    def _block_width(cls, value: Any) -> Any:
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > MAX_BLOCK_WIDTH:
+            raise ValueError(
+                f"at most {MAX_BLOCK_WIDTH} shelves per block along x (MAX_BLOCK_WIDTH): a loaded robot "
+                "drives only on the aisles, so with 3 or more the middle shelves could not be reached; use "
+                "more block_cols instead, or draw the map (layout.ascii_map)"
+            )
+        return value
+
+    @field_validator("ascii_map")
+    @classmethod
+    def _map_drawn(cls, value: str | None) -> str | None:
+        if value is not None and not value.strip():
+            raise ValueError(
+                "the map is empty (or only blanks): draw one with at least a row of cells, or leave "
+                "layout.ascii_map unset for the block generator"
+            )
+        return value
 
     @model_validator(mode="after")
     def _bounded(self) -> LayoutConfig:

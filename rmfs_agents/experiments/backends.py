@@ -26,11 +26,13 @@ from rmfs_agents.overrides import UsageError
 
 __all__ = [
     "BACKENDS",
+    "parse_seeds",
     "RAY_INSTALL",
     "LocalBackend",
     "RayBackend",
     "check_address",
     "check_backend",
+    "die_with_parent",
     "make_backend",
 ]
 
@@ -41,6 +43,90 @@ RAY_INSTALL = "pip install -e '.[distributed]' (in the repository root, on every
 _ADDRESS = re.compile(r"^(?:ray://)?(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(?P<port>\d{1,5})$")
 
 Callback = Callable[[int, Any], None]
+
+#: Linux ``prctl`` option: the signal a process gets when the thread that started it dies.
+_PR_SET_PDEATHSIG = 1
+#: Seconds between two looks of a worker's watchdog at its parent.
+PARENT_POLL_S = 1.0
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """Make this worker process end when its parent ends, even by ``kill -9`` (a worker initializer).
+
+    On Linux the kernel sends the worker ``SIGKILL`` when its parent dies (``prctl(PR_SET_PDEATHSIG)``,
+    through ctypes); everywhere, a daemon thread looks every :data:`PARENT_POLL_S` seconds whether the
+    parent is still the one that started it, and ends the worker if not. Without this the actors of a
+    killed ``rmfs train --actors N`` (hundreds of MB each) or the workers of a killed comparison kept
+    running.
+
+    Args:
+        parent_pid: The PID of the process that started this one (``None``: the current parent).
+    """
+    import os
+    import sys
+    import threading
+    import time
+
+    parent = os.getppid() if parent_pid is None else int(parent_pid)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no libc prctl: the watchdog still works
+            pass
+    if os.getppid() != parent:  # the parent died before the kernel was told
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="rmfs-parent-watchdog", daemon=True).start()
+
+
+_SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+
+
+def parse_seeds(text: str, option: str = "--seeds") -> list[int]:
+    """The seeds of a ``--seeds`` value, one meaning in every command: a list and/or ranges.
+
+    ``"0,1,2"`` is seeds 0, 1 and 2; ``"0-19"`` is seeds 0 to 19 (both ends included); they mix:
+    ``"0-4,10,12-13"``. ``rmfs compare``, ``rmfs train-sweep`` and ``rmfs protocol`` read ``--seeds`` so.
+
+    Args:
+        text: The value.
+        option: The option's name, for the message.
+
+    Returns:
+        The seeds, in the order given.
+
+    Raises:
+        UsageError: Not whole numbers >= 0, a range that runs backwards, a seed listed twice, or none.
+    """
+    seeds: list[int] = []
+    for item in str(text).split(","):
+        if not item.strip():
+            continue
+        m = _SEED_ITEM.match(item)
+        if not m:
+            raise UsageError(
+                f"{option} {text!r}: expected seeds as a list and/or ranges of whole numbers >= 0, "
+                "e.g. 0,1,2 or 0-19 or 0-4,10"
+            )
+        lo, hi = int(m[1]), int(m[2]) if m[2] is not None else int(m[1])
+        if hi < lo:
+            raise UsageError(f"{option} {text!r}: the range {item.strip()!r} runs backwards; write {hi}-{lo}")
+        seeds.extend(range(lo, hi + 1))
+    if not seeds:
+        raise UsageError(f"{option} {text!r}: no seeds; e.g. 0,1,2 or 0-19")
+    if len(set(seeds)) != len(seeds):
+        twice = sorted({s for s in seeds if seeds.count(s) > 1})
+        raise UsageError(f"{option} {text!r}: seed(s) {twice} listed twice")
+    return seeds
 
 
 class LocalBackend:
@@ -75,12 +161,24 @@ class LocalBackend:
                     on_result(i, out[-1])
             return out
         import multiprocessing
+        import os
 
-        with multiprocessing.get_context("spawn").Pool(min(self.jobs, len(jobs))) as pool:
+        pool = multiprocessing.get_context("spawn").Pool(
+            min(self.jobs, len(jobs)), initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        try:
             for i, result in enumerate(pool.imap(fn, jobs)):
                 out.append(result)
                 if on_result is not None:
                     on_result(i, result)
+        except BaseException:
+            pool.terminate()  # a failed job or Ctrl-C: stop the others now
+            pool.join()
+            raise
+        # close + join (not the context manager's terminate): the workers exit on their own and release
+        # their semaphores, so no "leaked semaphore" warning ends the command
+        pool.close()
+        pool.join()
         return out
 
     def close(self) -> None:

@@ -41,7 +41,9 @@ Python::
     from rmfs_agents.experiments.compare import run_compare
     res = run_compare(["market", "greedy", "hungarian"], [60, 120], range(3), "out", jobs=2)
 
-CLI: ``rmfs compare --policies market,greedy --tasks 60,120,180,240,300 --seeds 5 --out DIR --jobs 4``.
+CLI: ``rmfs compare --policies market,greedy --tasks 60,120,180,240,300 --seeds 0-4 --out DIR --jobs 4``
+(``--seeds``: a list ``0,1,2`` and/or ranges ``0-19``, as in ``rmfs train-sweep`` and ``rmfs protocol``;
+``--n-seeds N`` from ``--seed-start``).
 """
 
 from __future__ import annotations
@@ -294,6 +296,27 @@ def finished_runs(out_dir: str | Path, jobs: list[dict[str, Any]]) -> dict[int, 
     return found
 
 
+#: The files of a comparison in its folder: one of them there means the folder holds a comparison.
+_COMPARISON_FILES = ("runs.csv", "summary.csv", "summary.md", "figure8.png", PARTIAL_NAME)
+
+
+def _refuse_other_comparison(out_dir: Path) -> None:
+    """Refuse, without ``resume``, a folder that already holds a comparison (its files would be replaced).
+
+    Raises:
+        UsageError: ``out_dir`` holds one of :data:`_COMPARISON_FILES`; the message names the folder and them.
+    """
+    from rmfs_agents.overrides import UsageError
+
+    found = [name for name in _COMPARISON_FILES if (out_dir / name).exists()]
+    if found:
+        raise UsageError(
+            f"compare: --out (out_dir) {str(out_dir)!r} holds another comparison ({', '.join(found)}); it is "
+            "left as it is: pass --resume (resume=True) to continue it, keeping its finished runs, or use a "
+            "new --out"
+        )
+
+
 def check_compare(
     policies: Sequence[str],
     tasks: Sequence[int],
@@ -384,7 +407,8 @@ def run_compare(
         jobs: Local processes (1: serial, in this process); with ``backend="ray"`` and no ``address``,
             the CPUs of the local Ray started (1: all of them).
         base_overrides: Flat or dotted config overrides applied to every run (``n_robots=20``).
-        progress: Show the batch runner's progress bar.
+        progress: Show the progress on stderr, one step per finished run (a bar on a terminal, a line
+            every few seconds elsewhere: :mod:`rmfs_agents.experiments.progress`).
         max_steps: Step limit per run (default: the config's ``max_ticks``).
         reference: The policy the paired differences are taken against; it must be among ``policies``
             (``None``: ``market`` if it is compared, else the first policy).
@@ -426,6 +450,8 @@ def run_compare(
         out_dir = check_output_dir(out_dir, "out_dir")
     if not isinstance(resume, bool):
         raise ValueError(f"compare: resume = {resume!r}: expected True or False")
+    if out_dir is not None and not resume:
+        _refuse_other_comparison(Path(out_dir))
     params = _grid(policies, tasks, seeds, base)
     limit = max_steps or build_config(None, **base).max_ticks
     grid = [
@@ -453,23 +479,19 @@ def run_compare(
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             partial = Path(out_dir) / PARTIAL_NAME
             write_csv_atomic(partial, RUN_COLUMNS, [done[i] for i in sorted(done)], extrasaction="ignore")
-        bar = None
-        if progress and todo:
-            from tqdm.auto import tqdm
+        from rmfs_agents.experiments.progress import Progress
 
-            bar = tqdm(total=len(todo), unit="run", desc="runs")
+        bar = Progress(len(todo), "rmfs compare", "runs", enabled=bool(progress and todo))
 
         def finished(k: int, row: dict[str, Any]) -> None:
             runs_by_index[todo[k]] = row
             if partial is not None:  # as each run finishes: what a resumed comparison keeps
                 with partial.open("a", newline="") as f:
                     csv.DictWriter(f, fieldnames=RUN_COLUMNS, extrasaction="ignore").writerow(row)
-            if bar is not None:
-                bar.update()
+            bar.update(1, last=f"{row['policy']}/{row['n_tasks']}/s{row['seed']}")
 
         backend.map(run_one, [grid[i] for i in todo], on_result=finished)
-        if bar is not None:
-            bar.close()
+        bar.close()
     finally:
         if owned:
             backend.close()
@@ -527,9 +549,21 @@ def make_parser() -> argparse.ArgumentParser:
         help="comma-separated tasks per cycle (orders.n_tasks; default 60,120,180,240,300)",
     )
     p.add_argument(
-        "--seeds", type=positive_int, default=5, help="number of seeds per combination (default 5)"
+        "--seeds",
+        default=None,
+        metavar="SEEDS",
+        help="the seeds of every combination, as in train-sweep and protocol: a list 0,1,2 and/or ranges "
+        "0-19 (default 0-4). A single number N alone is still read as a count (seeds --seed-start ... "
+        "--seed-start+N-1), with a deprecation warning: write --n-seeds N or a range",
     )
-    p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
+    p.add_argument(
+        "--n-seeds",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="instead of --seeds: N seeds from --seed-start on",
+    )
+    p.add_argument("--seed-start", type=int, default=0, help="first seed of --n-seeds (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument(
         "--jobs",
@@ -574,8 +608,46 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="config override applied to every run (repeatable), e.g. --set n_robots=20",
     )
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (else a bar on a terminal, a line every few seconds in a log)",
+    )
     return p
+
+
+def compare_seeds(args: argparse.Namespace) -> list[int]:
+    """The seeds of ``rmfs compare``: ``--seeds`` (a list and/or ranges) or ``--n-seeds``.
+
+    ``--seeds N`` (one number alone) keeps its old meaning, a count, for one more release; the
+    deprecation note is left in ``args.seeds_note`` (``rmfs compare`` prints it on stderr at the end of a
+    comparison that ran, so a refused command still says one thing only).
+
+    Raises:
+        ValueError: Both ``--seeds`` and ``--n-seeds``, or a bad value.
+    """
+    from rmfs_agents.experiments.backends import parse_seeds
+
+    if args.seeds is not None and args.n_seeds is not None:
+        raise ValueError(f"compare: --seeds {args.seeds!r} and --n-seeds {args.n_seeds}: give one of them")
+    text = None if args.seeds is None else str(args.seeds).strip()
+    if text is not None and text.isdigit():  # the old count
+        n = int(text)
+        if n < 1:
+            raise ValueError(f"compare: --seeds {text}: a count of seeds must be >= 1 (or write a list: 0,1)")
+        last = args.seed_start + n - 1
+        args.seeds_note = (
+            f"rmfs compare: --seeds {text} as a count is deprecated; it ran seeds {args.seed_start}-{last}. "
+            f"Write --seeds {args.seed_start}-{last} (a range, as in train-sweep and protocol) or "
+            f"--n-seeds {text}"
+        )
+        return list(range(args.seed_start, last + 1))
+    if text is not None:
+        if args.seed_start:
+            raise ValueError("compare: --seed-start goes with --n-seeds, not with a list of --seeds")
+        return parse_seeds(text, "compare: --seeds")
+    n = 5 if args.n_seeds is None else args.n_seeds
+    return list(range(args.seed_start, args.seed_start + n))
 
 
 def compare_main(argv: list[str]) -> int:
@@ -592,7 +664,7 @@ def compare_main(argv: list[str]) -> int:
     if args.seed_start < 0:
         raise ValueError(f"compare: --seed-start = {args.seed_start}: seeds are whole numbers >= 0")
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    seeds = range(args.seed_start, args.seed_start + args.seeds)
+    seeds = compare_seeds(args)
     res = run_compare(
         policies,
         args.tasks,
@@ -613,4 +685,6 @@ def compare_main(argv: list[str]) -> int:
     print(f"wrote {', '.join(str(p) for p in res['files'].values())}")
     if res["warning"]:
         print(f"rmfs compare: {res['warning']}", file=sys.stderr)
+    if getattr(args, "seeds_note", None):
+        print(args.seeds_note, file=sys.stderr)
     return 0

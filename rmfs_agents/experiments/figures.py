@@ -245,6 +245,7 @@ def plot_protocol(
     out_dir: str | Path | None = None,
     window: int = 100,
     baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Draw Figures 5-7 and write the convergence table of a sweep folder (see the module docstring).
 
@@ -256,6 +257,8 @@ def plot_protocol(
             ``max(1, window // eval_every)`` evaluations (at least 1, at most a third of them).
         baselines: Policies run on each run's held-out seeds (:func:`run_baselines`); their columns
             and lines appear when every run has evaluations and a stored scenario.
+        progress: Count the runs whose baselines are done on stderr
+            (:mod:`rmfs_agents.experiments.progress`).
 
     Returns:
         ``{"files": [paths], "convergence": [rows], "points": {figure: {variant: finite points drawn}},
@@ -267,12 +270,18 @@ def plot_protocol(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from rmfs_agents.experiments.progress import Progress
+
     runs = load_sweep(sweep_dir)
     memo: dict = {}
-    per_run = {
-        v: {seed: run_baselines(Path(sweep_dir) / f"{v}_s{seed}", tuple(baselines), memo) for seed in seeds}
-        for v, seeds in runs.items()
-    }
+    per_run: dict[str, dict[int, dict[str, float]]] = {}
+    n_runs = sum(len(seeds) for seeds in runs.values())
+    with Progress(n_runs, "rmfs figures: baselines", "runs", enabled=progress and bool(baselines)) as bar:
+        for v, seeds in runs.items():
+            per_run[v] = {}
+            for seed in seeds:
+                per_run[v][seed] = run_baselines(Path(sweep_dir) / f"{v}_s{seed}", tuple(baselines), memo)
+                bar.update(1, last=f"{v}_s{seed}")
     names = [b for b in baselines if all(b in d for sd in per_run.values() for d in sd.values())]
     by_seed = {seed: d for sd in per_run.values() for seed, d in sd.items()}  # same cycles per seed
     reference = {b: float(np.mean([d[b] for d in by_seed.values()])) for b in names}
@@ -386,7 +395,12 @@ def _parser(prog: str, protocol: bool) -> argparse.ArgumentParser:
     p = CommandParser(prog=prog, description=__doc__.split("\n\n")[0])
     if protocol:
         p.add_argument("--episodes", type=positive_int, default=6000, help="episodes per run (Table 1: 6000)")
-        p.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds (default 0,1,2)")
+        p.add_argument(
+            "--seeds",
+            default="0,1,2",
+            help="training seeds: a list 0,1,2 and/or ranges 0-19, as in compare and train-sweep "
+            "(default 0,1,2)",
+        )
         p.add_argument("--out", required=True, metavar="DIR", help="the sweep's folder")
         p.add_argument(
             "--eval-every", type=positive_int, default=50, help="episodes between held-out evaluations (50)"
@@ -402,6 +416,11 @@ def _parser(prog: str, protocol: bool) -> argparse.ArgumentParser:
         p.add_argument("--jobs", type=positive_int, default=None, help="parallel runs (default: backend's)")
     else:
         p.add_argument("sweep", metavar="DIR", help="a folder of <variant>_s<seed>/ training runs")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (else a bar on a terminal, a line every few seconds in a log)",
+    )
     p.add_argument("--figures", default=None, metavar="DIR", help="where the figures go (default: the sweep)")
     p.add_argument("--window", type=positive_int, default=100, help="moving-average episodes (default 100)")
     p.add_argument(
@@ -434,21 +453,21 @@ def main(argv: list[str] | None = None) -> int:
     Bad input raises ``ValueError`` (the CLI prints one paragraph and exits with status 2).
     """
     args = _parser("rmfs figures", protocol=False).parse_args(argv)
-    _report(plot_protocol(args.sweep, args.figures, args.window, _baselines(args.baselines)))
+    baselines = _baselines(args.baselines)
+    _report(plot_protocol(args.sweep, args.figures, args.window, baselines, progress=not args.no_progress))
     return 0
 
 
 def protocol_main(argv: list[str] | None = None) -> int:
     """``rmfs protocol``: train every variant x seed with held-out evaluations, then draw Figures 5-7."""
-    from rmfs_agents.experiments.backends import make_backend
+    from rmfs_agents.experiments.backends import make_backend, parse_seeds
     from rmfs_agents.experiments.sweep import run_sweep, sweep_jobs
+    from rmfs_agents.experiments.training import require_torch
     from rmfs_agents.overrides import parse_overrides
 
     args = _parser("rmfs protocol", protocol=True).parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        raise UsageError(f"rmfs protocol: --seeds {args.seeds!r}: expected whole numbers") from None
+    require_torch("rmfs protocol")
+    seeds = parse_seeds(args.seeds, "rmfs protocol: --seeds")
     overrides = parse_overrides(args.set)
     overrides.setdefault("training.eval_every", args.eval_every)
     variants = [v for v in args.algos.split(",") if v.strip()]
@@ -457,8 +476,8 @@ def protocol_main(argv: list[str] | None = None) -> int:
         _check_baseline(name)
     jobs = sweep_jobs(variants, seeds, args.episodes, args.out, overrides)  # every run checked first
     with make_backend(args.backend, args.address, args.jobs) as backend:
-        run_sweep(jobs, backend)
-    _report(plot_protocol(args.out, args.figures, args.window, baselines))
+        run_sweep(jobs, backend, progress=not args.no_progress, desc="rmfs protocol")
+    _report(plot_protocol(args.out, args.figures, args.window, baselines, progress=not args.no_progress))
     return 0
 
 

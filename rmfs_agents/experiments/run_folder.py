@@ -20,6 +20,12 @@ must fit this run (:meth:`RunFolder.check_resume`); the CSV files must have this
 a training writes ``DIR`` it holds the lock file ``DIR/.rmfs-train.lock`` (its PID and host): a second
 training on the same folder is refused while that process lives, and the lock of a dead process is taken
 over. A resumed run drops the CSV rows written after its checkpoint (:meth:`RunFolder.write_rows`).
+
+A training killed before its first checkpoint (``kill -9``, a power cut) leaves its lock, ``history.csv``
+and maybe ``eval.csv``, but no checkpoint. Such a folder (the stale lock of a dead process on this host,
+no ``checkpoint.pt``, no other result file) is recognised as that unfinished run's start, not as results
+of another run: a plain rerun and ``--resume`` both start it again from episode 0 and say so on stderr
+(:data:`UNFINISHED_START_FILES`).
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ __all__ = [
     "EVAL_FIELDS",
     "LOCK_NAME",
     "RESULT_FILES",
+    "UNFINISHED_START_FILES",
     "RunFolder",
     "check_compatible",
     "check_rng_states",
@@ -94,6 +101,9 @@ RESULT_FILES = (
     "eval.png",
     "eval_baselines.csv",
 )
+#: The files a training writes before its first checkpoint: with its stale lock and nothing else of a run,
+#: they are the start of a run killed early, which a rerun starts again (not results of another run).
+UNFINISHED_START_FILES = ("history.csv", "eval.csv")
 #: Fields a checkpoint needs to be resumed (a slim ``policy.pt`` lacks them).
 _TRAINING_STATE = ("episode", "rng_states", "optimizer", "replay")
 #: Config keys that may differ between a checkpoint and the run resuming it.
@@ -297,6 +307,9 @@ class RunFolder:
         self.source = f"checkpoint {str(self.checkpoint)!r}"
         self._lock: Path | None = None
         self._created: list[Path] = []
+        #: The stale lock found by :meth:`lock` (a dead training's PID and host), or None.
+        self.stale_lock: dict[str, Any] | None = None
+        self._restart = False
 
     # ------------------------------------------------------------------------------ lock
     def lock(self) -> None:
@@ -307,6 +320,10 @@ class RunFolder:
         """
         self._created = [p for p in (self.path, *self.path.parents) if not p.exists()]
         self.path.mkdir(parents=True, exist_ok=True)
+        holder = _read_lock(self.path / LOCK_NAME)
+        here = holder is not None and holder.get("host") in (None, socket.gethostname())
+        if here and not _pid_alive(holder["pid"]):
+            self.stale_lock = holder  # a training that died here; taken over below
         self._lock = _acquire_lock(self.path, self.option)
 
     def unlock(self, refused: bool = False) -> None:
@@ -338,12 +355,31 @@ class RunFolder:
             )
         if not self.checkpoint.exists():
             results = [name for name in RESULT_FILES if (self.path / name).exists()]
+            if results and self.unfinished_start(results):
+                import sys
+
+                print(
+                    f"train: {option} {str(self.path)!r} holds the start of a training that was killed "
+                    f"before its first checkpoint (PID {self.stale_lock['pid']}, {', '.join(results)}); it "
+                    "is started again from episode 0",
+                    file=sys.stderr,
+                )
+                self._restart = True  # its rows are dropped, not read
+                return
             if results:
                 raise UsageError(
                     f"train: {option} {str(self.path)!r} holds results of another run ({', '.join(results)}) "
                     f"but no checkpoint.pt to resume; they are left as they are: use a new {option} or move "
                     "them away"
                 )
+
+    def unfinished_start(self, results: Sequence[str]) -> bool:
+        """Whether ``results`` (result files found, no checkpoint) are the start of a run killed early.
+
+        True when :meth:`lock` took over the stale lock of a dead training on this host and every file is
+        one a training writes before its first checkpoint (:data:`UNFINISHED_START_FILES`).
+        """
+        return self.stale_lock is not None and set(results) <= set(UNFINISHED_START_FILES)
 
     def check_resume(
         self, state: dict[str, Any], config: ScenarioConfig, algo: str, episodes: int
@@ -392,7 +428,7 @@ class RunFolder:
                 left as it is.
         """
         csv_path = self.history
-        if not csv_path.is_file():
+        if self._restart or not csv_path.is_file():
             return []
         with open(csv_path, newline="") as fh:
             reader = csv.DictReader(fh)
@@ -439,7 +475,7 @@ class RunFolder:
             UsageError: The file has other columns; it is left as it is.
         """
         path = self.eval_csv
-        if not path.is_file():
+        if self._restart or not path.is_file():
             return []
         with open(path, newline="") as fh:
             reader = csv.DictReader(fh)

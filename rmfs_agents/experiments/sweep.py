@@ -22,8 +22,14 @@ from pathlib import Path
 from typing import Any
 
 from rmfs_agents.config import whole_number
-from rmfs_agents.experiments.backends import BACKENDS, LocalBackend, RayBackend, check_backend, make_backend
-from rmfs_agents.experiments.run_folder import finished_run
+from rmfs_agents.experiments.backends import (
+    BACKENDS,
+    LocalBackend,
+    RayBackend,
+    check_backend,
+    make_backend,
+    parse_seeds,
+)
 from rmfs_agents.files import atomic_write
 from rmfs_agents.overrides import UsageError
 
@@ -36,6 +42,17 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "utilitarian_only": ("improved_dqn", {"training.prioritized": False}),
     "per_only": ("improved_dqn", {"training.utilitarian": False}),
 }
+
+
+def finished_run(out_dir: str | Path, episodes: int) -> bool:
+    """Whether ``out_dir`` holds a finished training of ``episodes`` episodes (a sweep skips it).
+
+    :func:`rmfs_agents.experiments.run_folder.finished_run`, imported on first use (it imports torch), so
+    that ``rmfs train-sweep --help`` and ``rmfs protocol --help`` start at once.
+    """
+    from rmfs_agents.experiments.run_folder import finished_run as finished
+
+    return finished(out_dir, episodes)
 
 
 def _sweep_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -56,7 +73,8 @@ def _sweep_job(job: dict[str, Any]) -> dict[str, Any]:
         out = Path(job["out"])
         if finished_run(out, job["episodes"]):
             return {**base, "skipped": True, "wall_s": None}
-        res = train(cfg, job["algo"], job["episodes"], out, resume=True, progress=False, option="--out")
+        bar = _EPISODES.get("bar") or False  # in this process (serial): the sweep's bar counts episodes
+        res = train(cfg, job["algo"], job["episodes"], out, resume=True, progress=bar, option="--out")
         return {**base, "skipped": False, "wall_s": float(res.get("wall_s", float("nan")))}
     with tempfile.TemporaryDirectory(prefix="rmfs-sweep-") as tmp:
         out = Path(tmp) / Path(job["out"]).name
@@ -107,12 +125,31 @@ def sweep(
     return run_sweep(sweep_jobs(variants, seeds, episodes, out_dir, overrides, config), backend)
 
 
-def run_sweep(jobs: list[dict[str, Any]], backend: LocalBackend | RayBackend | None = None) -> list[dict]:
+#: The progress of a sweep run in this process, which its trainings count their episodes on.
+_EPISODES: dict[str, Any] = {}
+
+
+def run_sweep(
+    jobs: list[dict[str, Any]],
+    backend: LocalBackend | RayBackend | None = None,
+    progress: bool = False,
+    desc: str = "rmfs train-sweep",
+) -> list[dict]:
     """Run the jobs of :func:`sweep_jobs`; a folder with a finished run is skipped without a dispatch.
+
+    Args:
+        jobs: The jobs.
+        backend: Where they run (default: serial, in this process).
+        progress: Show the progress on stderr in training episodes of the runs to do (a bar on a
+            terminal, a line every few seconds elsewhere: :mod:`rmfs_agents.experiments.progress`): episode
+            by episode when the runs are in this process, a run's episodes as it finishes otherwise.
+        desc: The start of the progress lines.
 
     Returns:
         One row per job, in job order (see :func:`sweep`).
     """
+    from rmfs_agents.experiments.progress import Progress
+
     rows: list[dict[str, Any] | None] = [None] * len(jobs)
     todo = []
     for i, job in enumerate(jobs):
@@ -135,13 +172,31 @@ def run_sweep(jobs: list[dict[str, Any]], backend: LocalBackend | RayBackend | N
             )
         sent.append(job)
 
+    serial = isinstance(backend, LocalBackend) and (backend.jobs == 1 or len(sent) <= 1)
+    bar = Progress(sum(jobs[i]["episodes"] for i in todo), desc, "episodes", enabled=bool(progress and todo))
+    runs_done = 0
+
     def finished(k: int, row: dict[str, Any]) -> None:  # as each run finishes: a killed sweep keeps it
+        nonlocal runs_done
         files = row.pop("files", None)
         if files is not None:
             _write_files(Path(jobs[todo[k]]["out"]), files)
         rows[todo[k]] = row
+        runs_done += 1
+        job = jobs[todo[k]]
+        run = f"{runs_done}/{len(todo)}"
+        if serial:  # its episodes were counted one by one
+            bar.update(0, runs=run)
+        else:
+            bar.set(bar.n + job["episodes"], runs=run, last=f"{job['variant']}_s{job['seed']}")
 
-    backend.map(_sweep_job, sent, on_result=finished)
+    if serial:
+        _EPISODES["bar"] = bar if bar.enabled else None
+    try:
+        backend.map(_sweep_job, sent, on_result=finished)
+    finally:
+        _EPISODES.pop("bar", None)
+        bar.close()
     return rows
 
 
@@ -221,9 +276,9 @@ def make_sweep_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--seeds",
-        type=lambda t: _list(t, int),
+        type=lambda t: parse_seeds(t, "train-sweep: --seeds"),
         default=[0, 1, 2],
-        help="comma-separated seeds (default 0,1,2)",
+        help="training seeds: a list 0,1,2 and/or ranges 0-19, as in compare and protocol (default 0,1,2)",
     )
     p.add_argument("--episodes", type=positive_int, required=True, help="episodes per training")
     p.add_argument("--out", required=True, metavar="DIR", help="the sweep's folder")
@@ -249,15 +304,22 @@ def make_sweep_parser() -> argparse.ArgumentParser:
         default=None,
         help="local worker processes (default 1); with --backend ray and no --address, the local Ray's CPUs",
     )
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (else a bar on a terminal, a line every few seconds in a log)",
+    )
     return p
 
 
 def sweep_main(argv: list[str]) -> int:
     """Entry point of ``rmfs train-sweep`` (bad input raises ``ValueError``: one paragraph, exit status 2)."""
     from rmfs_agents.config import ScenarioConfig
+    from rmfs_agents.experiments.training import require_torch
     from rmfs_agents.overrides import parse_overrides
 
     args = make_sweep_parser().parse_args(argv)
+    require_torch("rmfs train-sweep")
     overrides = parse_overrides(args.set)
     config = ScenarioConfig.load(args.config) if args.config else None
     jobs = sweep_jobs(args.algos, args.seeds, args.episodes, args.out, overrides, config)  # before Ray starts
@@ -265,7 +327,7 @@ def sweep_main(argv: list[str]) -> int:
     if all(finished_run(j["out"], j["episodes"]) for j in jobs):  # nothing to run: no Ray to start
         args.backend, args.address = "local", None
     with make_backend(args.backend, args.address, args.jobs) as backend:
-        rows = run_sweep(jobs, backend)
+        rows = run_sweep(jobs, backend, progress=not args.no_progress)
     for r in rows:
         what = "already finished, skipped" if r["skipped"] else f"trained in {r['wall_s']:.1f} s"
         print(f"{r['variant']} seed {r['seed']}: {what} -> {r['out']}")

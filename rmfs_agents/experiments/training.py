@@ -33,30 +33,15 @@ are bounded (:func:`policies.learning.checkpoint.check_sizes`).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-import torch
 
-from policies.learning.checkpoint import CheckpointError, pack, unpack
-from policies.learning.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
-from policies.learning.networks import limit_blas_threads
 from rmfs_agents.config import ConfigError, ScenarioConfig, build_config, whole_number
-from rmfs_agents.experiments.run_folder import (
-    CSV_FIELDS,
-    EVAL_FIELDS,
-    LOCK_NAME,
-    RESULT_FILES,
-    RunFolder,
-    check_compatible,
-    restore_rng_states,
-    rng_states,
-)
-from rmfs_agents.experiments.training_plots import plot_eval, plot_history
-from rmfs_agents.model import RMFSModel
 from rmfs_agents.overrides import (
     CLIError,
     CommandParser,
@@ -81,7 +66,122 @@ __all__ = [
     "train_main",
 ]
 
-ALGOS: dict[str, type[DQNLearner]] = {"improved_dqn": ImprovedDQNPolicy, "dqn": DQNPolicy}
+if TYPE_CHECKING:  # imported by _load() on first use, so that ``rmfs train --help`` starts in a blink
+    import torch
+
+    from policies.learning.checkpoint import CheckpointError, pack, unpack
+    from policies.learning.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
+    from policies.learning.networks import limit_blas_threads
+    from rmfs_agents.experiments.run_folder import (
+        CSV_FIELDS,
+        EVAL_FIELDS,
+        LOCK_NAME,
+        RESULT_FILES,
+        RunFolder,
+        check_compatible,
+        restore_rng_states,
+        rng_states,
+    )
+    from rmfs_agents.experiments.training_plots import plot_eval, plot_history
+    from rmfs_agents.model import RMFSModel
+
+    #: The learning policies by algorithm name (set by :func:`_load`).
+    ALGOS: dict[str, type[DQNLearner]] = {"improved_dqn": ImprovedDQNPolicy, "dqn": DQNPolicy}
+
+#: The algorithms ``train`` takes (the keys of :data:`ALGOS`, known without importing torch).
+ALGO_NAMES = ("dqn", "improved_dqn")
+#: The names :func:`_load` puts into this module (torch, the learners, the model, the run folder).
+_LAZY = frozenset(
+    {
+        "torch",
+        "CheckpointError",
+        "pack",
+        "unpack",
+        "DQNLearner",
+        "DQNPolicy",
+        "ImprovedDQNPolicy",
+        "load_checkpoint",
+        "limit_blas_threads",
+        "CSV_FIELDS",
+        "EVAL_FIELDS",
+        "LOCK_NAME",
+        "RESULT_FILES",
+        "RunFolder",
+        "check_compatible",
+        "restore_rng_states",
+        "rng_states",
+        "plot_eval",
+        "plot_history",
+        "RMFSModel",
+        "ALGOS",
+    }
+)
+
+
+def _load() -> None:
+    """Import what a training needs (torch, mesa, the learners) into this module, once.
+
+    Importing this module stays cheap (``rmfs train --help``, bad flags refused at once); every entry point
+    that trains calls this first.
+    """
+    if "ALGOS" in globals():
+        return
+    import torch
+
+    from policies.learning.checkpoint import CheckpointError, pack, unpack
+    from policies.learning.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint
+    from policies.learning.networks import limit_blas_threads
+    from rmfs_agents.experiments import run_folder, training_plots
+    from rmfs_agents.model import RMFSModel
+
+    names = dict(
+        torch=torch,
+        CheckpointError=CheckpointError,
+        pack=pack,
+        unpack=unpack,
+        DQNLearner=DQNLearner,
+        DQNPolicy=DQNPolicy,
+        ImprovedDQNPolicy=ImprovedDQNPolicy,
+        load_checkpoint=load_checkpoint,
+        limit_blas_threads=limit_blas_threads,
+        plot_eval=training_plots.plot_eval,
+        plot_history=training_plots.plot_history,
+        RMFSModel=RMFSModel,
+    )
+    for name in ("CSV_FIELDS", "EVAL_FIELDS", "LOCK_NAME", "RESULT_FILES", "RunFolder", "check_compatible"):
+        names[name] = getattr(run_folder, name)
+    names["restore_rng_states"] = run_folder.restore_rng_states
+    names["rng_states"] = run_folder.rng_states
+    names["ALGOS"] = {"improved_dqn": ImprovedDQNPolicy, "dqn": DQNPolicy}
+    globals().update(names)
+
+
+def require_torch(command: str) -> None:
+    """Load what a training needs, or refuse ``command`` with the install command of torch.
+
+    Raises:
+        CLIError: torch is not installed (one paragraph naming the ``learn`` extra and the CPU index).
+    """
+    try:
+        _load()
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").partition(".")[0] != "torch":
+            raise
+        from policies.base import TORCH_INSTALL
+
+        raise CLIError(
+            f"{command}: this command needs torch (the 'learn' extra), which is not installed. "
+            f"Install it: {TORCH_INSTALL}"
+        ) from None
+
+
+def __getattr__(name: str) -> Any:
+    """The lazily imported names (:data:`ALGOS`, :data:`CSV_FIELDS`, ...), loaded on first use."""
+    if name in _LAZY:
+        _load()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: The weights and learner step count an episode in flight acts with (``--actors``), by episode.
 Snapshots = dict[int, tuple[dict[str, np.ndarray], int]]
@@ -117,7 +217,7 @@ def train(
     episodes: int,
     out_dir: str | Path,
     resume: bool = False,
-    progress: bool = True,
+    progress: bool | Any = True,
     *,
     checkpoint_every: int = 10,
     option: str = "out_dir",
@@ -131,7 +231,9 @@ def train(
         episodes: Total episodes of the run (a whole number >= 1).
         out_dir: Output folder (CSV, checkpoints, plots); locked while the training writes it.
         resume: Continue from ``out_dir/checkpoint.pt`` if it exists.
-        progress: Show a progress bar (episode, revenue, loss, greedy probability, ETA).
+        progress: Show the progress on stderr (episode, revenue, loss, greedy probability, ETA): a bar on a
+            terminal, a line every few seconds elsewhere (:mod:`rmfs_agents.experiments.progress`); or a
+            :class:`~rmfs_agents.experiments.progress.Progress` of a caller to count the episodes with.
         checkpoint_every: Episodes between checkpoints (the final one is always written).
         option: How to name ``out_dir`` in messages (the CLI passes ``"--out"``).
 
@@ -145,8 +247,9 @@ def train(
             holds its lock; the checkpoint is corrupted or incompatible with ``config``/``algo``; the
             network or replay buffer is too large (the message names the field and value).
     """
-    if algo not in ALGOS:
-        raise UsageError(f"train: unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+    if algo not in ALGO_NAMES:
+        raise UsageError(f"train: unknown algo {algo!r}; choose one of {', '.join(ALGO_NAMES)}")
+    _load()
     episodes = whole_number(episodes, "episodes", 1)
     checkpoint_every = whole_number(checkpoint_every, "checkpoint_every", 1)
     if config is not None and not isinstance(config, ScenarioConfig | dict):
@@ -223,7 +326,7 @@ def _run(
     episodes: int,
     folder: RunFolder,
     begin: _Start,
-    progress: bool,
+    progress: bool | Any,
     checkpoint_every: int,
 ) -> dict[str, Any]:
     """Run the episodes from ``begin`` on: CSV rows, evaluations, checkpoints, plots; returns the summary."""
@@ -242,11 +345,14 @@ def _run(
         learner.save(folder.checkpoint, include_replay=True, rng_states=rng_states(), **extra)
         learner.save(folder.policy, include_replay=False, episode=episode, wall_s=wall)
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    from rmfs_agents.experiments.progress import Progress
 
-        bar = tqdm(total=episodes, initial=start, desc=f"train {algo}", unit="ep", dynamic_ncols=True)
+    if isinstance(progress, Progress):  # a caller's (rmfs train-sweep): it counts our episodes with its own
+        bar, own_bar = progress, False
+        bar.update(start, timed=False)
+    else:
+        bar = Progress(episodes, f"rmfs train {algo}", "episodes", enabled=bool(progress), initial=start)
+        own_bar = True
     t_run = time.perf_counter()
     last: dict[str, Any] = {}
     if config.training.actors:
@@ -261,15 +367,13 @@ def _run(
             evaluate(done, learner)
             if done % checkpoint_every == 0 or done == episodes:
                 checkpoint(done, prior_wall + time.perf_counter() - t_run)
-            if bar is not None:
-                bar.set_postfix(
-                    revenue=f"{last['total_revenue']:.1f}",
-                    loss=last["mean_loss"] or "-",
-                    greedy_prob=f"{last['greedy_prob']:.4f}",
-                    refresh=False,
-                )
-                bar.update(1)
-    if bar is not None:
+            bar.update(
+                1,
+                revenue=f"{last['total_revenue']:.1f}",
+                loss=last["mean_loss"] or "-",
+                greedy_prob=f"{last['greedy_prob']:.4f}",
+            )
+    if own_bar:
         bar.close()
     plots = plot_history(folder.history, folder.path, algo)
     if evaluate.rows:
@@ -330,7 +434,7 @@ def _episodes_actors(
         n,
         mp_context=multiprocessing.get_context(_START_METHOD),
         initializer=_actor_init,
-        initargs=(config, algo),
+        initargs=(config, algo, os.getpid()),
     ) as pool:
         futures = {
             e: pool.submit(_actor_episode, e, *snapshots[e])
@@ -385,15 +489,20 @@ _START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 _ACTOR: dict[str, Any] = {}
 
 
-def _actor_init(config: ScenarioConfig, algo: str) -> None:
+def _actor_init(config: ScenarioConfig, algo: str, parent_pid: int | None = None) -> None:
     """Worker-process set-up: one torch thread and a learner in actor mode (CPU, no replay use).
 
     A worker ignores Ctrl-C: the main process stops the pool (and says how to resume), so an interrupt
-    prints no traceback per worker.
+    prints no traceback per worker. It dies with the training process, even one killed with ``kill -9``
+    (:func:`~rmfs_agents.experiments.backends.die_with_parent`).
     """
     import signal
 
+    from rmfs_agents.experiments.backends import die_with_parent
+
+    die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _load()  # a spawned worker imports this module afresh
     torch.set_num_threads(config.training.torch_threads)
     limit_blas_threads(config.training.torch_threads)
     training = config.training.model_copy(update={"device": "cpu"})
@@ -463,12 +572,49 @@ class _Evaluator:
 
 
 # ---------------------------------------------------------------------------------- command line
+#: ``rmfs train`` with no flags runs the recipe of the shipped checkpoint (``rmfs_agents/data/README.md``,
+#: "How they were made"): this algorithm, ...
+RECIPE_ALGO = "improved_dqn"
+#: ... these episodes (per algorithm: the shipped improved DQN 300, the shipped DQN 600), ...
+RECIPE_EPISODES = {"improved_dqn": 300, "dqn": 600}
+#: ... these settings, each unless ``--set`` or the ``--config`` file gives it (on ``--resume``: the
+#: resumed run's own value), ...
+RECIPE_SETTINGS: dict[str, Any] = {
+    "training.warm_start_episodes": 50,
+    "training.work_conserving": True,
+    "training.eval_every": 50,
+    "training.eval_seeds": 4,
+}
+#: ... and a checkpoint every 50 episodes; the seed is the config's (0). ``train()`` in Python keeps the
+#: config's defaults (the paper's Table 1).
+RECIPE_CHECKPOINT_EVERY = 50
+#: Where ``rmfs train`` writes without ``--out``.
+DEFAULT_OUT = "runs/train_{algo}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``rmfs train`` argument parser (errors are one paragraph, exit status 2)."""
-    p = CommandParser(prog="rmfs train", description="Train DQN / improved DQN inside the RMFS model.")
-    p.add_argument("--algo", required=True, choices=sorted(ALGOS), help="learning policy")
+    p = CommandParser(
+        prog="rmfs train",
+        description="Train DQN / improved DQN inside the RMFS model. With no flags: the recipe of the "
+        f"shipped checkpoint (rmfs_agents/data/README.md): --algo {RECIPE_ALGO} --episodes "
+        f"{RECIPE_EPISODES[RECIPE_ALGO]} --checkpoint-every {RECIPE_CHECKPOINT_EVERY} "
+        + " ".join(f"--set {k}={str(v).lower()}" for k, v in RECIPE_SETTINGS.items())
+        + "; a --set or --config setting replaces the recipe's.",
+    )
     p.add_argument(
-        "--episodes", type=positive_int, default=None, help="total episodes (default: training.episodes)"
+        "--algo",
+        default=RECIPE_ALGO,
+        choices=ALGO_NAMES,
+        help=f"learning policy (default {RECIPE_ALGO})",
+    )
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="total episodes (default: training.episodes if --set or --config gives it, else the recipe's: "
+        + ", ".join(f"{n} for {a}" for a, n in RECIPE_EPISODES.items())
+        + ")",
     )
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the config's)")
     p.add_argument("--config", type=Path, default=None, help="scenario file (TOML, YAML or JSON)")
@@ -481,10 +627,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a setting, e.g. training.learning_rate=0.0005 or n_robots=20",
     )
     p.add_argument(
-        "--out", type=Path, required=True, help="output folder (locked while the training writes it)"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (locked while training writes it; default {DEFAULT_OUT.format(algo='ALGO')})",
     )
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--checkpoint-every", type=positive_int, default=10, help="episodes between checkpoints")
+    p.add_argument(
+        "--checkpoint-every",
+        type=positive_int,
+        default=RECIPE_CHECKPOINT_EVERY,
+        help=f"episodes between checkpoints (default {RECIPE_CHECKPOINT_EVERY})",
+    )
     p.add_argument(
         "--actors",
         type=int,
@@ -498,26 +652,70 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="where the learner trains (default: training.device, cpu)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress on stderr (else a bar on a terminal, a line every few seconds in a log)",
+    )
     return p
+
+
+def _stored_settings(out: Path) -> dict[str, Any]:
+    """The recipe settings of the run in ``out`` that ``--resume`` continues (``{}``: none readable)."""
+    _load()
+    try:
+        scenario = load_checkpoint(out / "checkpoint.pt").get("scenario") or {}
+    except Exception:  # noqa: BLE001 - an unusable checkpoint is reported by train(), with its reason
+        return {}
+    stored = {}
+    for key in RECIPE_SETTINGS:
+        section, _, field = key.partition(".")
+        if field in (scenario.get(section) or {}):
+            stored[key] = scenario[section][field]
+    return stored
+
+
+def recipe_config(args: argparse.Namespace) -> tuple[ScenarioConfig, int]:
+    """The config and episodes of ``rmfs train``: the flags, the ``--config`` file, then the recipe.
+
+    A setting of :data:`RECIPE_SETTINGS` that neither ``--set`` nor the file gives takes the recipe's
+    value (or, with ``--resume`` of a run in ``--out``, that run's own); ``--episodes`` defaults to
+    ``training.episodes`` if ``--set`` or the file gives it, else to :data:`RECIPE_EPISODES`.
+
+    Returns:
+        ``(config, episodes)``.
+    """
+    overrides = parse_overrides(args.sets)
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    if args.actors is not None:
+        overrides["training.actors"] = args.actors
+    if args.device is not None:
+        overrides["training.device"] = args.device
+    config = ScenarioConfig.load(args.config, **overrides) if args.config else build_config(None, **overrides)
+    given = {f"training.{f}" for f in config.training.model_fields_set}
+    stored = _stored_settings(Path(args.out)) if args.resume else {}
+    recipe = {k: stored.get(k, v) for k, v in RECIPE_SETTINGS.items() if k not in given}
+    if recipe:
+        config = build_config(config, **recipe)
+    if args.episodes is not None:
+        episodes = args.episodes
+    elif "training.episodes" in given:
+        episodes = config.training.episodes
+    else:
+        episodes = RECIPE_EPISODES[args.algo]
+    return config, episodes
 
 
 def train_main(argv: list[str] | None = None) -> int:
     """``rmfs train`` entry point; returns the exit status (2 on a usage or config error, one paragraph)."""
     try:
         args = build_parser().parse_args(argv)
+        require_torch("rmfs train")
+        if args.out is None:
+            args.out = Path(DEFAULT_OUT.format(algo=args.algo))
         check_output_dir(args.out, "--out")
-        overrides = parse_overrides(args.sets)
-        if args.seed is not None:
-            overrides["seed"] = args.seed
-        if args.actors is not None:
-            overrides["training.actors"] = args.actors
-        if args.device is not None:
-            overrides["training.device"] = args.device
-        config = (
-            ScenarioConfig.load(args.config, **overrides) if args.config else build_config(None, **overrides)
-        )
-        episodes = args.episodes if args.episodes is not None else config.training.episodes
+        config, episodes = recipe_config(args)
         result = train(
             config,
             args.algo,

@@ -147,6 +147,7 @@ def compute_summary(model: Warehouse) -> dict[str, Any]:
         **energy_kpis(model, makespan),
         **_bound_and_gap(model, makespan),
         **lateness_kpis(model),
+        **pruning_kpis(model),
     }
 
 
@@ -219,6 +220,29 @@ def rollout_cost(model: Warehouse) -> float:
         if t.state is not TaskState.DONE
     )
     return float(model.time_s + work / max(1, len(model.robots)) + payback)
+
+
+def pruning_kpis(model: Warehouse) -> dict[str, Any]:
+    """Say so when candidate pruning turned on by itself (``max_candidates_per_robot`` unset).
+
+    Returns:
+        ``{}`` if no epoch was pruned automatically (the summary is as before); else
+        ``auto_pruned_epochs`` (how many epochs) and ``candidate_pruning`` (the rule, in words).
+    """
+    from rmfs_agents.config.scenario import AUTO_CANDIDATES, AUTO_PRUNE_MIN_PAIRS
+
+    picking = model.picking
+    n = int(getattr(picking, "auto_pruned_epochs", 0))
+    if not n:
+        return {}
+    return {
+        "auto_pruned_epochs": n,
+        "candidate_pruning": (
+            f"auto: {AUTO_CANDIDATES} nearest open tasks per free robot in {n} of {picking.epochs} epochs "
+            f"(those of at least {AUTO_PRUNE_MIN_PAIRS:,} robot x task pairs; max_candidates_per_robot "
+            "unset; 0 turns it off)"
+        ),
+    }
 
 
 def lateness_kpis(model: Warehouse) -> dict[str, Any]:
