@@ -68,7 +68,10 @@ class Facility(FixedAgent):
         ``at_once`` admits it now even past capacity: it stands at a station already (a chained task) or
         was sent here by a closure elsewhere, and waiting for a call would keep it in the way.
         """
-        if robot in self.admitted or robot in self.waiting:
+        if robot in self.waiting:
+            return
+        if robot in self.admitted:  # it asks again for the place it holds: call it again (idempotent)
+            self.model.bus.publish(self._grant_topic, self.unique_id, robot, index=self.index)
             return
         if at_once:
             self.admitted[robot] = service_s

@@ -70,6 +70,7 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     (_S.FAULT, Topic.STATION_GRANTED): "_station_granted",
     (_S.TO_SHELF, Topic.TASK_REROUTED): "_ask_again",
     (_S.STATION_WAIT, Topic.TASK_REROUTED): "_ask_again",
+    (_S.FAULT, Topic.TASK_REROUTED): "_rerouted_while_down",
     (_S.CARRYING, ARRIVED): "_arrive_station",
     (_S.CARRYING, Topic.TASK_REROUTED): "_carry_to_station",
     (_S.QUEUEING, Topic.TASK_REROUTED): "_carry_to_station",
@@ -614,6 +615,19 @@ class RobotAgent(CellAgent):
             Topic.ROBOT_FAULT, self.unique_id, robot=self.idx, state=state.name, reason="energy"
         )
         self._work(RobotState.FAULT, model.ticks(model.config.faults.robot_repair_s))
+
+    def _rerouted_while_down(self, msg: Message) -> None:
+        """Its task's station closed while this robot is broken down: give that place back now.
+
+        Carrying the shelf, it takes a place at the new station at once and heads there once repaired;
+        waiting at its shelf (an energy stop), it asks the new station when repaired. A place kept at the
+        closed station would never be given back (the robot is picked elsewhere).
+        """
+        self._return_place()
+        if self.fault_resume is RobotState.CARRYING:
+            self._ask_station(at_once=True)
+            self.place = self.task.station
+            self.goal = int(self.model.layout.station_cells[self.task.station])
 
     def _charger_down_while_down(self, msg: Message) -> None:
         """Its charger went out of service while this robot is broken down: ask again once repaired."""
