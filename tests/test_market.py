@@ -160,3 +160,39 @@ def test_market_is_deterministic():
     a = RMFSModel(policy="market", seed=7, **SMALL).run()
     b = RMFSModel(policy="market", seed=7, **SMALL).run()
     assert a["makespan_s"] == b["makespan_s"] and a["total_revenue"] == b["total_revenue"]
+
+
+def test_a_robot_whose_planned_task_is_not_feasible_now_gets_a_new_plan_not_a_wait_for_ever() -> None:
+    """Found by the second generator (benchmarks/stress_gen2.py, seed 7, draw 487): one robot, one
+    candidate task per robot (max_candidates_per_robot = 1), starting below its charge threshold. Its
+    plan's next task was not among its candidates, the plan was never redone, and the robot refused its
+    one feasible task every tick until the cycle stalled."""
+    model = RMFSModel(
+        policy="market",
+        seed=1750767348,
+        n_robots=1,
+        block_rows=1,
+        block_cols=1,
+        block_width=3,
+        block_depth=2,
+        n_stations=1,
+        n_chargers=1,
+        n_tasks=67,
+        batching="round_robin",
+        max_candidates_per_robot=1,
+        max_ticks=40_000,
+        **{
+            "stations.queue_length": 2,
+            "energy.charger_queue_length": 2,
+            "energy.threshold_pct": 57.2,
+            "energy.initial_min_pct": 37.0,
+            "energy.initial_max_pct": 39.5,
+            "energy.move_pct": 0.04522,
+            "energy.move_loaded_pct": 0.08159,
+            "energy.lift_pct": 0.25822,
+            "energy.charge_pct_per_s": 0.0885,
+        },
+    )
+    s = model.run()
+    assert s["complete"] and not s["stalled"], s.get("incomplete_reason")
+    assert model.policy.replans > 0

@@ -135,8 +135,18 @@ class SequencePlanner(BasePolicy):
         if stale:
             self._replan(fleet, ctx)
         col = {int(t): k for k, t in enumerate(ctx.task_ids)}
+        accepts = self._heads(ctx, col)
+        if not stale and self._blocked(ctx, col, accepts):
+            # a free robot whose next planned task is not feasible now (its battery, a pruned candidate
+            # list) while others are: plan again with this epoch's feasibility instead of waiting for ever
+            self._replan(fleet, ctx)
+            accepts = self._heads(ctx, col)
+        return Decision(accepts)
+
+    def _heads(self, ctx: DecisionContext, col: dict[int, int]) -> list[tuple[int, int]]:
+        """Every free robot accepts the first task of its sequence if it is feasible now (and pops it)."""
         accepts = []
-        for i, row in enumerate(rows):
+        for i, row in enumerate(ctx.robot_rows):
             seq = self.plans.get(int(row))
             if not seq:
                 continue
@@ -145,7 +155,18 @@ class SequencePlanner(BasePolicy):
                 accepts.append((i, k))
                 seq.pop(0)
                 self._planned.discard(int(ctx.task_ids[k]))
-        return Decision(accepts)
+        return accepts
+
+    def _blocked(self, ctx: DecisionContext, col: dict[int, int], accepts: list[tuple[int, int]]) -> bool:
+        """Whether a free robot got nothing although its plan has a head and it has feasible tasks."""
+        served = {i for i, _ in accepts}
+        for i, row in enumerate(ctx.robot_rows):
+            seq = self.plans.get(int(row))
+            if i not in served and seq and ctx.feasible[i].any():
+                k = col.get(seq[0])
+                if k is None or not ctx.feasible[i, k]:
+                    return True
+        return False
 
     # ----------------------------------------------------------------------------- planning
     def instance(

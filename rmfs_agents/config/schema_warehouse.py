@@ -6,8 +6,6 @@ stations at (2,37) ... (22,37), 10 robots at (26,5) ... (26,23).
 
 from __future__ import annotations
 
-from typing import Any
-
 from pydantic import Field, field_validator, model_validator
 
 from rmfs_agents.config.base import Cell, _Strict
@@ -18,8 +16,9 @@ PAPER_STATIONS: list[Cell] = [(2, 37), (6, 37), (10, 37), (14, 37), (18, 37), (2
 PAPER_ROBOTS: list[Cell] = [(26, y) for y in range(5, 24, 2)]
 
 
-#: The widest shelf block: with 3 shelves or more along x the middle ones have no aisle beside them, and a
-#: loaded robot (which drives only on aisles, never under other shelves) could not reach them.
+#: The widest shelf block deeper than 2 shelves: with 3 or more along x and along y the middle ones have no
+#: aisle beside them, and a loaded robot (which drives only on aisles, never under other shelves) could not
+#: reach them. A block 1 or 2 shelves deep may be wider (every shelf touches the aisle above or below).
 MAX_BLOCK_WIDTH = 2
 
 #: The largest grid a scenario may build: about 200 x 200 blocks of 2 x 4 shelves (10 s, 0.6 GB here).
@@ -34,9 +33,9 @@ class LayoutConfig(_Strict):
     block_width: int = Field(
         2,
         gt=0,
-        le=MAX_BLOCK_WIDTH,
-        description="Shelves per block along x, one cell each; at most 2, so that every shelf has an aisle "
-        "beside it (cells).",
+        le=20,
+        description="Shelves per block along x, one cell each; at most 2 in blocks deeper than 2, so that "
+        "every shelf has an aisle beside it (cells).",
     )
     block_depth: int = Field(4, gt=0, le=20, description="Shelves per block along y, one cell each (cells).")
     aisle_width: int = Field(1, gt=0, le=10, description="Aisle between two blocks (cells).")
@@ -69,17 +68,6 @@ class LayoutConfig(_Strict):
         height = self.margin_bottom + rows * self.block_depth + (rows - 1) * aisle + self.margin_top
         return width, height
 
-    @field_validator("block_width", mode="before")
-    @classmethod
-    def _block_width(cls, value: Any) -> Any:
-        if isinstance(value, int | float) and not isinstance(value, bool) and value > MAX_BLOCK_WIDTH:
-            raise ValueError(
-                f"at most {MAX_BLOCK_WIDTH} shelves per block along x (MAX_BLOCK_WIDTH): a loaded robot "
-                "drives only on the aisles, so with 3 or more the middle shelves could not be reached; use "
-                "more block_cols instead, or draw the map (layout.ascii_map)"
-            )
-        return value
-
     @field_validator("ascii_map")
     @classmethod
     def _map_drawn(cls, value: str | None) -> str | None:
@@ -92,6 +80,13 @@ class LayoutConfig(_Strict):
 
     @model_validator(mode="after")
     def _bounded(self) -> LayoutConfig:
+        if self.ascii_map is None and self.block_width > MAX_BLOCK_WIDTH and self.block_depth > 2:
+            raise ValueError(
+                f"layout.block_width = {self.block_width} with layout.block_depth = {self.block_depth}: at "
+                f"most {MAX_BLOCK_WIDTH} shelves per block along x (MAX_BLOCK_WIDTH) in blocks deeper than 2 "
+                "(a loaded robot drives only on the aisles, so the middle shelves could not be reached); use "
+                "more block_cols, a block_depth of 1 or 2, or draw the map (layout.ascii_map)"
+            )
         if self.ascii_map is not None:
             lines = self.ascii_map.splitlines()
             cells = len(lines) * max((len(ln) for ln in lines), default=0)
