@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 SMALL = {"n_robots": 4, "n_tasks": 30, "block_rows": 3, "block_cols": 4, "n_stations": 3}
@@ -38,3 +40,20 @@ def first_epoch():  # noqa: ANN201
         return model.picking.pending.robot_rows
 
     return pause
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory) -> Path:
+    """One real 1-episode training to derive checkpoints and run folders from (the bad-input corpus)."""
+    from test_bad_input_common import train_assets  # torch: imported only by the tests that need it
+
+    return train_assets(tmp_path_factory)
+
+
+@pytest.fixture()
+def plugin_path(tmp_path, monkeypatch) -> Path:
+    """The case folder, on ``sys.path``, for plugin modules (the bad-input corpus)."""
+    from test_bad_input_common import forget_plugins, plugin_folder
+
+    yield plugin_folder(tmp_path, monkeypatch)
+    forget_plugins()

@@ -16,17 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_bad_input_common import TINY, TRAIN, train_assets
+from test_bad_input_common import TINY, TRAIN
 from test_bad_input_common import make_checkpoint as _make_checkpoint
 from test_bad_input_common import make_run as _make_run
 
 from policies.learning.checkpoint import MAGIC, CheckpointError, load_checkpoint, upgrade_legacy
-
-
-@pytest.fixture(scope="module")
-def assets(tmp_path_factory) -> Path:
-    """One real 1-episode training to derive checkpoints and run folders from."""
-    return train_assets(tmp_path_factory)
 
 
 # ------------------------------------------------------------------------------------------ checksums

@@ -9,7 +9,6 @@ policy and the call, then the plugin's traceback).
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pytest
 from test_bad_input_common import (
@@ -19,24 +18,8 @@ from test_bad_input_common import (
     RUN,
     TRAIN,
     check_cli,
-    forget_plugins,
-    plugin_folder,
     prepare,
-    train_assets,
 )
-
-
-@pytest.fixture(scope="module")
-def assets(tmp_path_factory) -> Path:
-    """One real 1-episode training to derive checkpoints and run folders from."""
-    return train_assets(tmp_path_factory)
-
-
-@pytest.fixture()
-def plugin_path(tmp_path, monkeypatch) -> Path:
-    """The case folder, on ``sys.path``, for plugin modules."""
-    yield plugin_folder(tmp_path, monkeypatch)
-    forget_plugins()
 
 
 def _c(case_id: str, argv: list[str], words: list[str], prep: tuple = (), status: int = 2) -> tuple:

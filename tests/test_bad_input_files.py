@@ -8,7 +8,6 @@ paragraph, no traceback, every file in the case folder byte-for-byte unchanged, 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 from test_bad_input_common import (
@@ -16,14 +15,7 @@ from test_bad_input_common import (
     RUN,
     check_cli,
     prepare,
-    train_assets,
 )
-
-
-@pytest.fixture(scope="module")
-def assets(tmp_path_factory) -> Path:
-    """One real 1-episode training to derive checkpoints and run folders from."""
-    return train_assets(tmp_path_factory)
 
 
 def _c(case_id: str, argv: list[str], words: list[str], prep: tuple = (), status: int = 2) -> tuple:

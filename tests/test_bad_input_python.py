@@ -18,27 +18,12 @@ from test_bad_input_common import (
     SHIPPED,
     TINY,
     forget_plugins,
-    plugin_folder,
     prepare,
     snapshot,
-    train_assets,
 )
 
 from policies.base import PolicyError
 from policies.learning.checkpoint import CheckpointError, load_checkpoint
-
-
-@pytest.fixture(scope="module")
-def assets(tmp_path_factory) -> Path:
-    """One real 1-episode training to derive checkpoints and run folders from."""
-    return train_assets(tmp_path_factory)
-
-
-@pytest.fixture()
-def plugin_path(tmp_path, monkeypatch) -> Path:
-    """The case folder, on ``sys.path``, for plugin modules."""
-    yield plugin_folder(tmp_path, monkeypatch)
-    forget_plugins()
 
 
 def _api_cases() -> list[tuple[str, list[Any], Callable[[Path], Any], list[str], type]]:
