@@ -19,6 +19,11 @@ default) adds an earliest-due-first pull weighted by priority::
 ``w_k`` is ``ctx.task_priority``, ``due_k`` is ``ctx.task_due_s`` and ``H`` the largest finite slack of the
 epoch (a task without a due time counts as ``H``, the least urgent; a late task as 0, the most urgent).
 
+The option ``energy_weight`` (0, off, by default) prices the task's energy ``G_k`` at what charging it back
+costs the energy-neutral makespan (:func:`rmfs_agents.mdp.energy_price_s`, robot-seconds)::
+
+    cost(i, k) += energy_weight * G_ik * robots / (charge_pct_per_s * chargers)
+
 On a context built from candidate pairs (a large pruned epoch, ``ctx.candidates``) the same matching is
 solved on the pairs only, as a sparse assignment (as many robots matched as possible, then the least
 total cost: the dense assignment's optimum), without building any robot x task matrix.
@@ -32,6 +37,7 @@ from scipy.optimize import linear_sum_assignment
 from policies.base import BasePolicy, register_policy
 from policies.learning.selection import sparse_min_cost_assignment
 from rmfs_agents.decision import Decision, DecisionContext
+from rmfs_agents.mdp import energy_price_s
 
 
 @register_policy("queue_aware")
@@ -48,18 +54,25 @@ class QueueAwarePolicy(BasePolicy):
         ValueError: ``wait_weight`` or ``due_weight`` is negative or not a number.
     """
 
-    def __init__(self, wait_weight: float = 1.0, due_weight: float = 0.0) -> None:
-        for name, value in (("wait_weight", wait_weight), ("due_weight", due_weight)):
+    def __init__(self, wait_weight: float = 1.0, due_weight: float = 0.0, energy_weight: float = 0.0) -> None:
+        for name, value in (
+            ("wait_weight", wait_weight),
+            ("due_weight", due_weight),
+            ("energy_weight", energy_weight),
+        ):
             if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
                 raise ValueError(f"queue_aware: {name} must be a number >= 0, got {value!r}")
         self.wait_weight = float(wait_weight)
         self.due_weight = float(due_weight)
+        self.energy_weight = float(energy_weight)
 
     def costs(self, ctx: DecisionContext) -> np.ndarray:
         """The cost of each pair in seconds, shape (R, T); infinite where the pair is infeasible."""
         cost = ctx.to_shelf_s + self.wait_weight * ctx.wait_s
         if self.due_weight:  # earliest due first, weighted by priority (module docstring)
             cost = cost + self._due_cost(ctx)[None, :]
+        if self.energy_weight:  # the charger time the task's energy costs (module docstring)
+            cost = cost + self.energy_weight * energy_price_s(ctx)
         return np.where(ctx.feasible, cost, np.inf)
 
     def _due_cost(self, ctx: DecisionContext) -> np.ndarray:
@@ -77,6 +90,10 @@ class QueueAwarePolicy(BasePolicy):
         cost = ctx.at("to_shelf_s", rows, cols) + self.wait_weight * wait
         if self.due_weight:
             cost = cost + self._due_cost(ctx)[cols]
+        if self.energy_weight:
+            cost = cost + self.energy_weight * ctx.at("energy", rows, cols) * float(
+                ctx.info.get("payback_robot_s_per_pct", 0.0)
+            )
         return cost
 
     def decide(self, ctx: DecisionContext) -> Decision:

@@ -152,14 +152,27 @@ def predicted_lateness_s(ctx: DecisionContext) -> np.ndarray:
     return np.maximum(0.0, end - due[None, :])  # due = inf: end - inf = -inf, so 0
 
 
-def priority_time_cost_s(ctx: DecisionContext, weight: float) -> np.ndarray:
-    """:func:`time_cost_s` plus a priority-weighted lateness penalty, shape (R, T), in seconds.
+def priority_time_cost_s(ctx: DecisionContext, weight: float, energy_weight: float = 0.0) -> np.ndarray:
+    """:func:`time_cost_s` plus a priority-weighted lateness penalty and an energy price, (R, T), in seconds.
 
-    ``cost = to_shelf_s + wait_s + lambda * w_k * predicted_lateness_s`` with ``lambda`` the
-    ``reward.priority_weight`` and ``w_k`` the task's priority; ``lambda = 0`` is :func:`time_cost_s`
-    exactly. An accept under ``objective = "time"`` would earn ``-cost / tau_s`` (``docs/learning.md``).
+    ``cost = to_shelf_s + wait_s + lambda * w_k * predicted_lateness_s + mu * energy_price_s`` with
+    ``lambda`` the ``reward.priority_weight``, ``w_k`` the task's priority, ``mu`` the
+    ``reward.energy_weight`` and :func:`energy_price_s`; ``lambda = mu = 0`` is :func:`time_cost_s` exactly.
+    An accept under ``objective = "time"`` would earn ``-cost / tau_s`` (``docs/learning.md``).
     """
     cost = time_cost_s(ctx)
-    if not weight:
-        return cost
-    return cost + weight * ctx.task_priority[None, :] * predicted_lateness_s(ctx)
+    if weight:
+        cost = cost + weight * ctx.task_priority[None, :] * predicted_lateness_s(ctx)
+    if energy_weight:
+        cost = cost + energy_weight * energy_price_s(ctx)
+    return cost
+
+
+def energy_price_s(ctx: DecisionContext) -> np.ndarray:
+    """What the energy ``G_k`` of an accept costs the energy-neutral makespan, in robot-seconds, (R, T).
+
+    Every % of battery a cycle uses must be charged back before the next cycle starts as this one did: at
+    best all chargers at once, ``1 / (charge_pct_per_s * chargers)`` seconds of energy-neutral makespan
+    per %, i.e. ``robots / (charge_pct_per_s * chargers)`` robot-seconds (the unit of the time cost).
+    """
+    return ctx.energy * float(ctx.info.get("payback_robot_s_per_pct", 0.0))

@@ -104,3 +104,45 @@ def test_compare_writes_energy_neutral_columns_first_and_draws_them(tmp_path) ->
 
     img = imread(png)
     assert img[..., :3].std() > 0.05  # lines and bands are drawn, not an empty canvas
+
+
+def test_the_energy_price_is_the_charger_time_of_the_energy_in_robot_seconds(first_epoch) -> None:
+    from policies.queue_aware import QueueAwarePolicy
+    from rmfs_agents.mdp import energy_price_s, priority_time_cost_s, time_cost_s
+
+    model = RMFSModel(policy="queue_aware", seed=4, n_tasks=20, **SMALL)
+    first_epoch(model)
+    ctx = model.picking.pending
+    per_pct = len(model.robots) / (model.config.energy.charge_pct_per_s * len(model.chargers))
+    assert ctx.info["payback_robot_s_per_pct"] == pytest.approx(per_pct)
+    np.testing.assert_allclose(energy_price_s(ctx), ctx.energy * per_pct)
+    np.testing.assert_array_equal(priority_time_cost_s(ctx, 0.0), time_cost_s(ctx))  # off: as before
+    np.testing.assert_allclose(
+        priority_time_cost_s(ctx, 0.0, 0.5), time_cost_s(ctx) + 0.5 * ctx.energy * per_pct
+    )
+    plain, priced = QueueAwarePolicy().costs(ctx), QueueAwarePolicy(energy_weight=2.0).costs(ctx)
+    ok = ctx.feasible
+    np.testing.assert_allclose(priced[ok] - plain[ok], 2.0 * (ctx.energy * per_pct)[ok])
+    model.close()
+
+
+def test_the_learner_pays_the_energy_price_under_the_time_objective() -> None:
+    pytest.importorskip("torch")
+    from policies.learning.dqn import ImprovedDQNPolicy
+
+    rewards = {}
+    for weight in (0.0, 1.0):
+        policy = ImprovedDQNPolicy(learning=True, seed=0)
+        model = RMFSModel(policy=policy, seed=3, n_tasks=12, **SMALL, **{"reward.energy_weight": weight})
+        seen: list[float] = []
+
+        def spy(pending, *args, _seen=seen, _close=policy._close, **kwargs):  # noqa: ANN001, ANN202
+            if pending.action == 1:  # accepts: their reward is the time cost (+ the energy price)
+                _seen.append(pending.reward)
+            return _close(pending, *args, **kwargs)
+
+        policy._close = spy
+        model.run()
+        rewards[weight] = seen
+    assert rewards[0.0] and rewards[1.0]
+    assert np.mean(rewards[1.0]) < np.mean(rewards[0.0])  # every accept also pays for its energy

@@ -69,7 +69,7 @@ _DEMONSTRATOR = QueueAwarePolicy()
 #: through :mod:`importlib.resources` so that an installed wheel finds them too.
 PRETRAINED_DIR = importlib.resources.files("rmfs_agents") / "data"
 
-_REWARD_KEYS = ("alpha", "beta", "priority_weight")  # Q-values are in units of the reward
+_REWARD_KEYS = ("alpha", "beta", "priority_weight", "energy_weight")  # Q-values are in units of the reward
 
 
 def _training_config(training: Any) -> TrainingConfig:
@@ -195,6 +195,7 @@ class QPolicy(BasePolicy):
         self.updates = 0
         self.episodes = 0
         self.priority_weight = 0.0
+        self.energy_weight = 0.0
         self.objective = "paper"  # set from the scenario in reset()
         self.tau_s = 100.0
         self._idle: dict[int, int] = {}  # robot id -> consecutive epochs refusing everything
@@ -231,7 +232,7 @@ class QPolicy(BasePolicy):
         pass ``cost`` where it is already computed); the network adds the discounted value of what follows.
         """
         if cost is None:
-            cost = priority_time_cost_s(ctx, self.priority_weight)
+            cost = priority_time_cost_s(ctx, self.priority_weight, self.energy_weight)
         return (-cost / self.tau_s).astype(np.float32)
 
     def selection_values(self, q_refuse: np.ndarray, q_accept: np.ndarray) -> np.ndarray:
@@ -380,6 +381,7 @@ class QPolicy(BasePolicy):
         reward = scenario.config.reward
         self.objective, self.tau_s = reward.objective, float(reward.tau_s)
         self.priority_weight = float(reward.priority_weight)
+        self.energy_weight = float(reward.energy_weight)
         if self.training.q_residual and self.objective != "time":
             raise ConfigError(
                 f"training.q_residual = true needs reward.objective = 'time' (the known part of Q(accept) is "

@@ -181,7 +181,9 @@ class DQNLearner(QPolicy):
             values = self.selection_values(q_refuse, q_accept)
         self._cache = None
         chosen = chosen_tasks(record.decision.accepts)  # the robot's own choice (first accept of its row)
-        cost = priority_time_cost_s(ctx, self.priority_weight) if self.objective == "time" else None
+        cost = None
+        if self.objective == "time":
+            cost = priority_time_cost_s(ctx, self.priority_weight, self.energy_weight)
         known = self.known_q(ctx, cost) if self.training.q_residual else None
         joint = self._greedy_joint(ctx, values) if self.training.joint_target and self.utilitarian else {}
         batch: list[Transition] = []

@@ -279,6 +279,9 @@ class PickingAgent(Agent):
                 "energy_scale": model.energy_scale,
                 "revenue_max": cfg.orders.revenue_max,
                 "priority_weight": cfg.reward.priority_weight,
+                # robot-seconds of energy-neutral makespan per % of battery used (docs/learning.md)
+                "payback_robot_s_per_pct": len(model.robots)
+                / (cfg.energy.charge_pct_per_s * max(1, len(model.chargers))),
             },
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,

@@ -38,6 +38,15 @@ class RewardConfig(_Strict):
         le=1e6,
         description="Normalised loss index beta; G_k is in percent of battery (dimensionless).",
     )
+    energy_weight: float = Field(
+        0.0,
+        ge=0,
+        le=100,
+        description="'time' objective: an accept also pays energy_weight * the charger time its energy G_k "
+        "costs the fleet (G_k / (charge_pct_per_s * chargers) seconds of energy-neutral makespan, counted in "
+        "robot-seconds: times the number of robots); 1: the energy-neutral makespan's own price, 0: off, the "
+        "rewards as before (dimensionless).",
+    )
     priority_weight: float = Field(
         0.0,
         ge=0,
