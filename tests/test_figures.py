@@ -111,3 +111,16 @@ def test_bad_input_exits_2_with_one_paragraph(argv, words, capsys, tmp_path, mon
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert all(w in err for w in words) and "Traceback" not in err
+
+
+def test_a_curve_in_its_band_from_the_first_point_is_reported_as_converged_by_not_at_it() -> None:
+    from rmfs_agents.experiments.figures import _md_cell
+
+    x = np.arange(5) * 25.0 + 25.0
+    flat = np.full((3, 5), -2.0)
+    at, _, _ = convergence_episode(flat, x, window=1)
+    assert at == 25.0  # the first evaluation point
+    row = {"converged_at": int(at), "at_first_point": at == float(x[0])}
+    assert _md_cell(row, "converged_at") == "<= 25"
+    assert _md_cell({"converged_at": 50, "at_first_point": False}, "converged_at") == "50"
+    assert _md_cell({"converged_at": "", "at_first_point": False}, "converged_at") == "not yet"

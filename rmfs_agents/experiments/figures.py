@@ -57,6 +57,7 @@ CONVERGENCE_FIELDS = (
     "episodes",
     "basis",
     "converged_at",
+    "at_first_point",
     "final_return",
     "band",
     "final_makespan_s",
@@ -358,6 +359,8 @@ def plot_protocol(
                 "episodes": int(min(len(h["episode"]) for h in hist)),
                 "basis": basis,
                 "converged_at": "" if at is None else int(at),
+                # converged at the first evaluation: no earlier point was measured, so "at" means "by"
+                "at_first_point": at is not None and len(x) > 0 and at == float(x[0]),
                 "final_return": round(final, 3),
                 "band": round(band, 3),
                 "final_makespan_s": round(float(np.mean([np.nanmean(m) for m in last])), 1),
@@ -382,10 +385,27 @@ def plot_protocol(
         writer.writeheader()
         writer.writerows(rows)
     md = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
-    md += ["| " + " | ".join(str(r[f]) if r[f] != "" else "not yet" for f in fields) + " |" for r in rows]
+    md += ["| " + " | ".join(_md_cell(r, f) for f in fields) + " |" for r in rows]
+    if any(r["at_first_point"] for r in rows):
+        md += [
+            "",
+            "`<= N` (at_first_point): the curve is in its final band from the first evaluation on; no "
+            "earlier point was measured, so it converged *by* episode N, not at it. Evaluate more often "
+            "early on (training.eval_every) to see where.",
+        ]
     (out / "convergence.md").write_text("\n".join(md) + "\n")
     files += [out / "convergence.csv", out / "convergence.md"]
     return {"files": [str(p) for p in files], "convergence": rows, "points": points, "baselines": reference}
+
+
+def _md_cell(row: dict[str, Any], field: str) -> str:
+    """One cell of ``convergence.md``: "not yet" for a curve still outside its band, "<= N" if censored."""
+    value = row[field]
+    if field == "converged_at":
+        if value == "":
+            return "not yet"
+        return f"<= {value}" if row["at_first_point"] else str(value)
+    return str(value)
 
 
 # ------------------------------------------------------------------------------------------------ CLI
