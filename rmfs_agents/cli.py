@@ -186,6 +186,29 @@ def _kpi_table(summary: dict[str, Any]) -> str:
         *(
             [
                 (
+                    "energy-neutral makespan",
+                    f"{_seconds(summary['energy_neutral_makespan_s'])} (the fleet ends "
+                    f"{summary['energy_borrowed_pct']:.1f} battery-%-points short: "
+                    f"{summary['energy_payback_s']:.0f} s at the chargers to give back)",
+                )
+            ]
+            if summary.get("energy_neutral_makespan_s") is not None
+            else []
+        ),
+        *(
+            [
+                (
+                    "breakdowns / energy stops",
+                    f"{summary['breakdowns']} / {summary['energy_stops']} "
+                    f"({summary['fault_robot_h']:.2f} robot-hours lost)",
+                )
+            ]
+            if summary.get("breakdowns") or summary.get("energy_stops")
+            else []
+        ),
+        *(
+            [
+                (
                     "late lines",
                     f"{summary['late_lines']} / {summary['lines_with_due']} "
                     f"({100 * (summary['late_share'] or 0):.1f} %), "

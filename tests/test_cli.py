@@ -45,6 +45,22 @@ def test_run_writes_summary_json(tmp_path, capsys) -> None:
     assert "makespan" in capsys.readouterr().out
 
 
+def test_run_shows_the_energy_neutral_makespan_and_the_faults_it_counted(tmp_path, capsys) -> None:
+    out = tmp_path / "s.json"
+    argv = ["run", "--policy", "greedy", "--seed", "2", "--json", str(out), *SMALL]
+    assert main([*argv, "--set", "faults.robot_rate_per_h=20"]) == 0
+    data = json.loads(out.read_text())
+    text = capsys.readouterr().out
+    assert data["breakdowns"] > 0
+    neutral = f"{data['energy_neutral_makespan_s']:.0f} s"
+    assert re.search(
+        rf"energy-neutral makespan\s+{neutral} \(the fleet ends {data['energy_borrowed_pct']:.1f} ", text
+    )
+    assert re.search(rf"breakdowns / energy stops\s+{data['breakdowns']} / {data['energy_stops']} ", text)
+    assert main(argv) == 0
+    assert "breakdowns / energy stops" not in capsys.readouterr().out  # shown only when something broke
+
+
 def test_run_shows_late_lines_only_when_lines_have_due_times(tmp_path, capsys) -> None:
     out = tmp_path / "s.json"
     argv = ["run", "--policy", "greedy", "--seed", "1", "--json", str(out), *SMALL]
