@@ -91,9 +91,7 @@ class QueueAwarePolicy(BasePolicy):
         if self.due_weight:
             cost = cost + self._due_cost(ctx)[cols]
         if self.energy_weight:
-            cost = cost + self.energy_weight * ctx.at("energy", rows, cols) * float(
-                ctx.info.get("payback_robot_s_per_pct", 0.0)
-            )
+            cost = cost + self.energy_weight * energy_price_s(ctx, ctx.at("energy", rows, cols))
         return cost
 
     def decide(self, ctx: DecisionContext) -> Decision:

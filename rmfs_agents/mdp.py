@@ -168,11 +168,16 @@ def priority_time_cost_s(ctx: DecisionContext, weight: float, energy_weight: flo
     return cost
 
 
-def energy_price_s(ctx: DecisionContext) -> np.ndarray:
-    """What the energy ``G_k`` of an accept costs the energy-neutral makespan, in robot-seconds, (R, T).
+def energy_price_s(ctx: DecisionContext, energy: np.ndarray | None = None) -> np.ndarray:
+    """What the energy ``G_k`` of an accept costs the energy-neutral makespan, in robot-seconds.
 
     Every % of battery a cycle uses must be charged back before the next cycle starts as this one did: at
     best all chargers at once, ``1 / (charge_pct_per_s * chargers)`` seconds of energy-neutral makespan
     per %, i.e. ``robots / (charge_pct_per_s * chargers)`` robot-seconds (the unit of the time cost).
+
+    Args:
+        ctx: The epoch.
+        energy: The energies to price (e.g. at candidate pairs only); default ``ctx.energy``, (R, T).
     """
-    return ctx.energy * float(ctx.info.get("payback_robot_s_per_pct", 0.0))
+    energy = ctx.energy if energy is None else energy
+    return energy * float(ctx.info.get("payback_robot_s_per_pct", 0.0))

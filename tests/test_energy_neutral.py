@@ -123,6 +123,8 @@ def test_the_energy_price_is_the_charger_time_of_the_energy_in_robot_seconds(fir
     plain, priced = QueueAwarePolicy().costs(ctx), QueueAwarePolicy(energy_weight=2.0).costs(ctx)
     ok = ctx.feasible
     np.testing.assert_allclose(priced[ok] - plain[ok], 2.0 * (ctx.energy * per_pct)[ok])
+    rows, cols = np.nonzero(ok)  # the sparse route (candidate pairs) prices them the same
+    np.testing.assert_allclose(QueueAwarePolicy(energy_weight=2.0).pair_costs(ctx, rows, cols), priced[ok])
     model.close()
 
 
