@@ -5,7 +5,10 @@ planner builds a few alternatives to it - for one free robot at a time, that rob
 best tasks by the base policy's own scores instead, the others keep the base's tasks - and simulates each
 candidate on its own copy of the model (:meth:`RMFSModel.snapshot <rmfs_agents.model.RMFSModel.snapshot>`),
 the epoch answered with the candidate and every later epoch by the base policy, to the end of the cycle
-(or ``horizon_s`` ahead). It takes the candidate with the lowest simulated cost, the base's on a tie::
+(or ``horizon_s`` ahead). With charging as a decision (``energy.charge_options_pct``) the candidates
+also send the ``charge_robots`` free robots with the lowest batteries to "charge now to T", one
+candidate per robot and target T (the robot's base task, if any, left for the next epoch). It takes
+the candidate with the lowest simulated cost, the base's on a tie::
 
     cost(candidate) = energy-neutral makespan of the simulated cycle       (horizon_s = None)
                     = t_H + remaining work / robots + energy payback        (horizon_s = H, an estimate)
@@ -47,6 +50,8 @@ class RolloutPolicy(BasePolicy):
             whose scores are closest to the base choice first).
         horizon_s: Simulate this many seconds ahead and score by an estimate (module docstring);
             ``None`` simulates to the end of the cycle and scores exactly.
+        charge_robots: With ``energy.charge_options_pct``, how many free robots (lowest battery first)
+            are tried with each "charge now" target; these candidates come on top of ``max_candidates``.
 
     Raises:
         ValueError: A count below its minimum, or a horizon that is not a positive number.
@@ -61,8 +66,13 @@ class RolloutPolicy(BasePolicy):
         alternatives: int = 2,
         max_candidates: int = 4,
         horizon_s: float | None = None,
+        charge_robots: int = 1,
     ) -> None:
-        for name, value, low in (("alternatives", alternatives, 0), ("max_candidates", max_candidates, 1)):
+        for name, value, low in (
+            ("alternatives", alternatives, 0),
+            ("max_candidates", max_candidates, 1),
+            ("charge_robots", charge_robots, 0),
+        ):
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"rollout: {name} must be a whole number >= {low}, got {value!r}")
         if horizon_s is not None and (
@@ -78,6 +88,7 @@ class RolloutPolicy(BasePolicy):
         self.alternatives = alternatives
         self.max_candidates = max_candidates
         self.horizon_s = None if horizon_s is None else float(horizon_s)
+        self.charge_robots = charge_robots
         #: Set by the picking agent before each decision: ``look_ahead(policy) -> Snapshot``.
         self.look_ahead: Any = None
         #: Epochs decided, epochs where a candidate other than the base's won, copies simulated.
@@ -120,12 +131,31 @@ class RolloutPolicy(BasePolicy):
         out.sort(key=lambda gc: gc[0])
         return [pairs] + [alt for _, alt in out[: self.max_candidates - 1]]
 
+    def charge_candidates(self, ctx: DecisionContext, base: Decision) -> list[Decision]:
+        """Candidates that charge: the base's decision, one robot charging now to T instead.
+
+        For each of the ``charge_robots`` free robots with the lowest batteries that may charge
+        (:meth:`DecisionContext.may_charge`) and each target T: that robot charges to T, the others keep
+        the base's tasks.
+        """
+        if not self.charge_robots or not ctx.charge_options_pct:
+            return []
+        may = np.zeros(ctx.n_robots, dtype=bool)
+        for target in ctx.charge_options_pct:
+            may |= ctx.may_charge(target)
+        order = [int(i) for i in np.argsort(ctx.robot_battery, kind="stable") if may[i]]
+        out = []
+        for i in order[: self.charge_robots]:
+            rest = [(int(j), int(k)) for j, k in base.accepts if int(j) != i]
+            out += [Decision(rest, charges=[(i, t)]) for t in ctx.charge_options_pct if ctx.may_charge(t)[i]]
+        return out
+
     # ----------------------------------------------------------------------------- scoring
-    def simulate(self, snapshot: Any, accepts: list[tuple[int, int]]) -> float:
-        """The cost of answering the epoch with ``accepts`` and the base policy after (module docstring)."""
+    def simulate(self, snapshot: Any, decision: Decision | list[tuple[int, int]]) -> float:
+        """The cost of answering the epoch with ``decision`` and the base policy after (module docstring)."""
         sim = snapshot.restore()
         self.simulated += 1
-        sim.resume(Decision(accepts))
+        sim.resume(decision if isinstance(decision, Decision) else Decision(decision))
         tick = sim.config.tick_s
         limit = sim.config.max_ticks
         if self.horizon_s is not None:
@@ -141,8 +171,10 @@ class RolloutPolicy(BasePolicy):
         """The base's decision, or the candidate whose simulated cycle costs least."""
         self.epochs += 1
         base = self.base.decide(ctx)
-        cands = self.candidates(ctx, base)
-        if len(cands) == 1 or self.look_ahead is None:
+        if self.look_ahead is None:
+            return base
+        cands = [Decision(c) for c in self.candidates(ctx, base)] + self.charge_candidates(ctx, base)
+        if len(cands) == 1:
             return base
         snapshot = self.look_ahead(self.base)
         costs = [self.simulate(snapshot, c) for c in cands]
@@ -150,4 +182,6 @@ class RolloutPolicy(BasePolicy):
         if best == 0:
             return Decision(base.accepts, scores=base.scores, info={"rollout_costs": costs})
         self.changed += 1
-        return Decision(cands[best], scores=base.scores, info={"rollout_costs": costs, "candidate": best})
+        win = cands[best]
+        info = {"rollout_costs": costs, "candidate": best}
+        return Decision(win.accepts, scores=base.scores, info=info, charges=win.charges)

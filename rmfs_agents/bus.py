@@ -37,6 +37,7 @@ class Topic(StrEnum):
     PICK_DONE = "pick_done"
     SHELF_RETURNED = "shelf_returned"
     TASK_COMPLETED = "task_completed"
+    CHARGE_ORDERED = "charge_ordered"
     BATTERY_LOW = "battery_low"
     CHARGE_REQUESTED = "charge_requested"
     CHARGE_GRANTED = "charge_granted"

@@ -68,6 +68,11 @@ DELEGATES: dict[str, tuple[str, str, str]] = {
         "sweep_main",
         "train variants x seeds, locally or on Ray",
     ),
+    "charging-rules": (
+        "rmfs_agents.experiments.charging_rules",
+        "charging_rules_main",
+        "each heuristic's best fixed charging rule on validation seeds, then every policy on test seeds",
+    ),
     "protocol": (
         "rmfs_agents.experiments.figures",
         "protocol_main",

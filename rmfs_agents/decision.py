@@ -7,6 +7,10 @@ mask (``B_i >= G_k``, Eq. 4). A policy answers with a :class:`Decision`: the (ro
 *accepts*; every other offered pair is *refused* (Eq. 1 and Eq. 5). The scheduling layer enforces
 Eq. 2-4 on whatever the policy answers, so a policy cannot break the constraints.
 
+Charging as a decision (``energy.charge_options_pct``, beyond the paper): a policy may also send a free
+robot above its threshold to "charge now to T" for a target T of :attr:`DecisionContext.charge_options_pct`
+(:attr:`Decision.charges`); such a robot takes no task this epoch.
+
 All arrays are indexed by position in ``robot_ids`` (rows, ``i``) and ``task_ids`` (columns, ``k``).
 
 A large pruned epoch (``max_candidates_per_robot``) is built from its candidate pairs
@@ -109,6 +113,8 @@ class DecisionContext:
         task_pos: Grid cell (x, y) of each task's shelf, shape (T, 2) (``None`` in a hand-made context).
         battery_threshold_pct: The charging threshold: below it a robot takes no task (% of battery).
         fleet_size: Robots in the fleet, free or not (0 in a hand-made context).
+        charge_options_pct: The targets of "charge now to T" a decision may order
+            (``energy.charge_options_pct``; empty: charging is not part of the decision).
         candidates: The feasible pairs with their values, for a context built from them (None: a
             dense context). Such a context is given ``None`` for each of :data:`PAIR_MATRICES`.
         matrices: Builds the dense :data:`PAIR_MATRICES` of a context built from candidate pairs, on
@@ -151,6 +157,7 @@ class DecisionContext:
     task_pos: np.ndarray | None = None
     battery_threshold_pct: float = 0.0
     fleet_size: int = 0
+    charge_options_pct: tuple[float, ...] = ()
     candidates: CandidatePairs | None = field(default=None, repr=False, compare=False)
     matrices: Callable[[], dict[str, np.ndarray]] | None = field(default=None, repr=False, compare=False)
 
@@ -265,6 +272,16 @@ class DecisionContext:
         per_task = np.maximum(np.nanmedian(energy, axis=1), 1e-9)
         return spare / per_task
 
+    def may_charge(self, target_pct: float) -> np.ndarray:
+        """Free robots that may be ordered to "charge now to ``target_pct``", shape (R,) bool.
+
+        The target must be one of :attr:`charge_options_pct`; the robot must hold no shelf and be below
+        the target. (Robots offered are above the threshold: below it they charge by the rule.)
+        """
+        if target_pct not in self.charge_options_pct:
+            return np.zeros(self.n_robots, dtype=bool)
+        return (self.robot_shelf < 0) & (self.robot_battery < target_pct)
+
     @property
     def open_tasks_per_robot(self) -> float:
         """The remaining work per robot: open tasks over the fleet size (the free robots if it is unknown)."""
@@ -298,11 +315,15 @@ class Decision:
         scores: Optional (R, T) matrix the policy based its choice on (Q advantages, negated bids,
             negated travel times), shown by the inspection helpers.
         info: Optional extras for inspection (Q-values, bids, ...).
+        charges: ``(i, target_pct)``: robot ``i`` charges now, to ``target_pct`` (charging as a decision;
+            see :meth:`DecisionContext.may_charge`). A robot both accepted for a task and ordered to
+            charge takes the task; an order the context does not allow is dropped and counted infeasible.
     """
 
     accepts: list[tuple[int, int]]
     scores: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    charges: list[tuple[int, float]] = field(default_factory=list)
 
 
 @dataclass
@@ -319,6 +340,7 @@ class DecisionRecord:
             zero for refused pairs (Eq. 7 "otherwise").
         policy: Name of the policy.
         seconds: Wall time the policy took to decide.
+        charged: ``(i, target_pct)`` charge orders that were carried out (robots sent to charge).
     """
 
     context: DecisionContext
@@ -329,6 +351,7 @@ class DecisionRecord:
     rewards: np.ndarray
     policy: str
     seconds: float
+    charged: list[tuple[int, float]] = field(default_factory=list)
 
     @property
     def total_reward(self) -> float:

@@ -86,7 +86,8 @@ class InformationManagementAgent(Agent):
         """The charger in service where ``robot`` would start charging soonest, among those it can reach.
 
         The time to the bay is the charge still owed to every robot ahead of it there (charging, called,
-        or holding a ticket: ``(charge_target_pct - battery) / charge_pct_per_s`` each) plus the drive;
+        or holding a ticket: ``(charge target - battery) / charge_pct_per_s`` each, the target
+        ``charge_target_pct`` or the level a decision ordered) plus the drive;
         a charger farther than the battery reaches (with ``energy.energy_margin``) is not chosen while
         one within reach is. Ties go to the lower index.
 
@@ -99,7 +100,7 @@ class InformationManagementAgent(Agent):
         owed = np.zeros(len(model.chargers))
         for r in model.robots:
             if r.charger >= 0 and r is not robot:
-                owed[r.charger] += max(0.0, e.charge_target_pct - r.battery) / e.charge_pct_per_s
+                owed[r.charger] += max(0.0, r.charge_target - r.battery) / e.charge_pct_per_s
         best, best_key = -1, (True, float("inf"))
         for j, ch in enumerate(model.chargers):
             if not ch.in_service:
@@ -132,7 +133,10 @@ class InformationManagementAgent(Agent):
             free = [
                 j
                 for j, ch in enumerate(model.chargers)
-                if ch.in_service and ch.charging is None and not ch.queue and not ch.admitted
+                if ch.in_service
+                and ch.charging is None
+                and not ch.queue
+                and not ch.admitted
                 and j not in bound
             ]
             self._free_chargers = (model.steps, free)

@@ -53,6 +53,9 @@ class PickingAgent(Agent):
         self.total_reward = 0.0
         self.decision_seconds = 0.0
         self.last_completion_s = 0.0
+        #: Charge orders carried out (charging as a decision, ``energy.charge_options_pct``).
+        self.charge_orders = 0
+        self._charge_options = tuple(float(t) for t in model.config.energy.charge_options_pct)
         ints = ("shelf", "station", "items")
         self.table: dict[str, np.ndarray] = {
             c: np.zeros(0, dtype=np.int64 if c in ints else np.float64) for c in self._COLUMNS
@@ -288,6 +291,7 @@ class PickingAgent(Agent):
             task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
             battery_threshold_pct=cfg.energy.threshold_pct,
             fleet_size=len(model.robots),
+            charge_options_pct=self._charge_options,
             candidates=candidates,
             matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
             **matrices,
@@ -357,6 +361,8 @@ class PickingAgent(Agent):
             bus.publish(Topic.TASK_ACCEPTED, rid, self.unique_id, task=task.id, reward=round(task.reward, 4))
             bus.publish(Topic.TASK_ASSIGNED, self.unique_id, rid, task=task.id, robot=int(ctx.robot_rows[i]))
         accepted_rows = {i for i, _ in assigned}
+        charged, n_bad = self._order_charges(ctx, decision.charges, accepted_rows)
+        n_infeasible += n_bad
         for i in range(ctx.n_robots):
             if i not in accepted_rows:
                 bus.publish(Topic.TASK_REFUSED, int(ctx.robot_ids[i]), self.unique_id, step=step)
@@ -373,9 +379,38 @@ class PickingAgent(Agent):
             rewards=rewards,
             policy=getattr(self.policy, "name", type(self.policy).__name__),
             seconds=seconds,
+            charged=charged,
         )
         self.decisions.append(record)
         return record
+
+    def _order_charges(
+        self, ctx: DecisionContext, charges: list[tuple[int, float]], assigned_rows: set[int]
+    ) -> tuple[list[tuple[int, float]], int]:
+        """Send the robots of a decision's charge orders to charge (charging as a decision).
+
+        A robot assigned a task keeps it (the order is dropped as a conflict, not counted); an order the
+        context does not allow (:meth:`DecisionContext.may_charge`: a target not offered, a robot holding a
+        shelf or already at the target) or a second order for one robot is dropped and counted infeasible.
+
+        Returns:
+            The orders carried out, and how many were infeasible.
+        """
+        done: list[tuple[int, float]] = []
+        bad = 0
+        ordered: set[int] = set()
+        for i, target in charges:
+            i, target = int(i), float(target)
+            if i in assigned_rows:
+                continue
+            if not 0 <= i < ctx.n_robots or i in ordered or not ctx.may_charge(target)[i]:
+                bad += 1
+                continue
+            ordered.add(i)
+            done.append((i, target))
+            self.model.bus.publish(Topic.CHARGE_ORDERED, self.unique_id, int(ctx.robot_ids[i]), target=target)
+        self.charge_orders += len(done)
+        return done, bad
 
     def __repr__(self) -> str:
         return (

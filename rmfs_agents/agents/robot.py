@@ -83,6 +83,8 @@ TRANSITIONS: dict[tuple[RobotState, Topic | str], str] = {
     (_S.IDLE, LOW_BATTERY): "_request_charge",
     (_S.IDLE, CHARGE_AHEAD): "_charge_by_choice",
     (_S.IDLE, STARVED): "_request_charge",
+    (_S.IDLE, Topic.CHARGE_ORDERED): "_charge_ordered",
+    (_S.PARKING, Topic.CHARGE_ORDERED): "_charge_ordered",
     (_S.CHARGE_QUEUE, Topic.CHARGE_GRANTED): "_called_to_charger",
     (_S.FAULT, Topic.CHARGE_GRANTED): "_called_while_down",
     (_S.TO_CHARGER, ARRIVED): "_start_charging",
@@ -135,6 +137,9 @@ class RobotAgent(CellAgent):
         self.charger = -1
         #: Whether the current charging trip is opportunistic (may end early when work waits).
         self.by_choice = False
+        #: The level at which the current (or next) charge ends: ``energy.charge_target_pct`` unless a
+        #: scheduling decision ordered "charge now to T" (``energy.charge_options_pct``).
+        self.charge_target = float(model.config.energy.charge_target_pct)
         #: The station whose place this robot holds for its task (-1: none yet), and the one it asked.
         self.place = -1
         self.place_asked = -1
@@ -264,7 +269,7 @@ class RobotAgent(CellAgent):
         elif st is RobotState.CHARGING:
             e = model.config.energy
             self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
-            if self.battery >= e.charge_target_pct or (
+            if self.battery >= self.charge_target or (
                 self.by_choice and self.battery >= e.opportunistic_resume_pct and self._work_waits()
             ):
                 self.on(WORK_DONE)
@@ -356,9 +361,11 @@ class RobotAgent(CellAgent):
         task = self.task
         station = model.stations[task.station]
         self.place_asked = task.station
-        drive_s = model.ticks(model.config.fleet.lift_s) * model.config.tick_s + model.layout.distance(
-            int(model.layout.shelf_cells[task.shelf]), station.c, True
-        ) * model.config.tick_s
+        drive_s = (
+            model.ticks(model.config.fleet.lift_s) * model.config.tick_s
+            + model.layout.distance(int(model.layout.shelf_cells[task.shelf]), station.c, True)
+            * model.config.tick_s
+        )
         model.bus.publish(
             Topic.STATION_REQUESTED,
             self.unique_id,
@@ -525,6 +532,19 @@ class RobotAgent(CellAgent):
         )
         self._wait_for_charger()
 
+    def _charge_ordered(self, msg: Message) -> None:
+        """The scheduling layer decided "charge now to ``msg.target``" (charging as a decision).
+
+        The robot takes a ticket at the best charger like a robot below its threshold, but its charge
+        ends at the ordered level. With every charger out of service the order lapses (it stays free).
+        """
+        charger = self.model.info.choose_charger(self)
+        if charger < 0:
+            return
+        self.charger = charger
+        self.charge_target = float(msg.payload["target"])
+        self._wait_for_charger()
+
     def _work_waits(self) -> bool:
         """Whether a robot charging by choice is needed: tasks wait for robots, or a robot for its bay."""
         model = self.model
@@ -548,6 +568,7 @@ class RobotAgent(CellAgent):
         )
         self.charger = -1
         self.by_choice = False
+        self.charge_target = float(model.config.energy.charge_target_pct)
         self._go(model.env.park(self, self.home), RobotState.PARKING)
 
     def _charger_down(self, msg: Message) -> None:
@@ -555,6 +576,7 @@ class RobotAgent(CellAgent):
         self.charger = -1
         if self.battery >= self.model.config.energy.threshold_pct and self.state is RobotState.CHARGING:
             self.by_choice = False
+            self.charge_target = float(self.model.config.energy.charge_target_pct)
             self._go(self.model.env.park(self, self.home), RobotState.PARKING)
         else:
             self._request_charge()

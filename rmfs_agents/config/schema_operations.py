@@ -89,6 +89,13 @@ class EnergyConfig(_Strict):
         description="Opportunistic charging: a robot charging by choice leaves at this level once tasks wait "
         "for robots or another robot queues for its charger (% of battery).",
     )
+    charge_options_pct: list[float] = Field(
+        default_factory=list,
+        max_length=5,
+        description="Charging as a decision: the charge targets a scheduling decision may send a free robot "
+        "above the threshold to ('charge now to T'), each above threshold_pct, at most 5; the documented "
+        "set is [50, 80, 95]; empty: robots charge only by the rule of 'charging' (% of battery).",
+    )
     energy_margin: float = Field(
         1.25,
         ge=1,
@@ -109,6 +116,14 @@ class EnergyConfig(_Strict):
                 f"charge_target_pct ({self.charge_target_pct}) must exceed threshold_pct "
                 f"({self.threshold_pct})"
             )
+        for target in self.charge_options_pct:
+            if not self.threshold_pct < target <= 100:
+                raise ValueError(
+                    f"charge_options_pct: each target must exceed threshold_pct ({self.threshold_pct}) "
+                    f"and not exceed 100, got {target}"
+                )
+        if len(set(self.charge_options_pct)) != len(self.charge_options_pct):
+            raise ValueError(f"charge_options_pct: the targets must differ, got {self.charge_options_pct}")
         if self.charging == "opportunistic" and not (
             self.threshold_pct < self.opportunistic_resume_pct <= self.charge_target_pct
         ):

@@ -131,6 +131,7 @@ def compute_summary(model: Warehouse) -> dict[str, Any]:
         "energy_used_pct": float(sum(r.energy_used for r in model.robots)),
         "min_battery_pct": float(model.info.battery.min()),
         "charging_events": int(sum(r.charging_events for r in model.robots)),
+        "charge_orders": int(picking.charge_orders),
         "station_idle_share": float(np.mean(station_idle)) if station_idle else 0.0,
         "total_revenue": float(picking.total_reward),
         "sum_omega": float(sum(t.revenue for t in done)),
