@@ -6,7 +6,8 @@ candidate decision simulated on a copy of the model under ``queue_aware``) run t
 reported with a paired 95 % t interval over the seeds, beside the plain makespan, the lower bound and the
 planner's decision time. The regimes (issue 24): the paper scenario, a dense fleet (30 robots on the paper
 layout), a larger warehouse (60 robots, 12 x 14 blocks, 10 stations) and Poisson arrivals with due
-times and breakdowns.
+times and breakdowns; and the paper scenario with charging as a decision (``paper_charging``: the planner
+may also send its lowest-battery free robot to "charge now" to 50, 80 or 95 %).
 
 Run: ``.venv/bin/python benchmarks/headroom.py --regimes paper,dense --seeds 700-704 --out
 runs/headroom.json`` (the results are appended run by run: an interrupted run keeps what it measured, and
@@ -30,6 +31,8 @@ from rmfs_agents.model import RMFSModel
 #: The regimes: overrides, and the planner's settings there (a horizon where full rollouts cost hours).
 REGIMES: dict[str, dict[str, Any]] = {
     "paper": {"overrides": {}, "planner": {}},
+    # charging as a decision (issue 24, item 3): the planner may also send a robot to "charge now to T"
+    "paper_charging": {"overrides": {"energy.charge_options_pct": [50.0, 80.0, 95.0]}, "planner": {}},
     "dense": {"overrides": {"n_robots": 30}, "planner": {}},
     "large": {
         "overrides": {"n_robots": 60, "n_tasks": 360, "block_rows": 12, "block_cols": 14, "n_stations": 10},
