@@ -171,3 +171,14 @@ def test_the_cli_refuses_shared_seeds_and_unknown_policies(tmp_path, capsys) -> 
     assert "nope" in capsys.readouterr().err
     assert main(["charging-rules", "--set", "energy.charge_options_pct=[5]", "--out", out]) == 2
     assert "charge_options_pct" in capsys.readouterr().err
+
+
+def test_explain_names_a_robot_ordered_to_charge() -> None:
+    class Orders(ChargeBelow):
+        def decide(self, ctx):
+            return Decision([], charges=[(0, 95.0)])
+
+    model = _model(Orders(0, 95.0), 0, **{"energy.initial_max_pct": 60.0})
+    model.step()
+    text = model.explain()
+    assert "CHARGES NOW to 95%" in text

@@ -217,6 +217,7 @@ def _decision_lines(rec: Any, budget: int | None) -> list[str]:
         f"({n_offers} offers, {int(ctx.feasible.sum())} feasible); {len(rec.assigned)} assigned"
     ]
     assigned = dict(rec.assigned)
+    charged = dict(getattr(rec, "charged", []))
     robot_lines = []
     for i in sorted(range(ctx.n_robots), key=lambda i: (i not in assigned, rows[i])):
         who = f"{robot_label(rows[i])} (battery {ctx.robot_battery[i]:.1f}%)"
@@ -228,6 +229,8 @@ def _decision_lines(rec: Any, budget: int | None) -> list[str]:
                 f"    {who} ACCEPTS task {int(ctx.task_ids[k])}: {why}travel {travel:.0f}s, "
                 f"G_k {energy:.2f}%, Eq.7 reward {rec.rewards[i, k]:.3f}"
             )
+        elif i in charged:
+            robot_lines.append(f"    {who} CHARGES NOW to {charged[i]:.0f}% (charging as a decision)")
         else:
             robot_lines.append(f"    {who} refuses all {int(ctx.feasible[i].sum())} feasible offers")
     tail = []
