@@ -76,6 +76,9 @@ class BasePolicy:
     learning: bool = False
     #: Whether the policy simulates copies of the model before deciding (see the class docstring).
     plans_ahead: bool = False
+    #: Whether the policy decides charging (``energy.charge_options_pct``): it is then also asked, with a
+    #: context of no tasks, when free robots that may charge have no task to take (a charge-only epoch).
+    decides_charging: bool = False
 
     def reset(self, scenario: ScenarioView) -> None:
         """Called once when a model starts using this policy (layout, timing, the seeded generator)."""

@@ -58,6 +58,7 @@ class RolloutPolicy(BasePolicy):
     """
 
     plans_ahead = True
+    decides_charging = True
 
     def __init__(
         self,
@@ -170,7 +171,7 @@ class RolloutPolicy(BasePolicy):
     def decide(self, ctx: DecisionContext) -> Decision:
         """The base's decision, or the candidate whose simulated cycle costs least."""
         self.epochs += 1
-        base = self.base.decide(ctx)
+        base = self.base.decide(ctx) if ctx.n_tasks else Decision([])  # a charge-only epoch: no task
         if self.look_ahead is None:
             return base
         cands = [Decision(c) for c in self.candidates(ctx, base)] + self.charge_candidates(ctx, base)

@@ -182,3 +182,40 @@ def test_explain_names_a_robot_ordered_to_charge() -> None:
     model.step()
     text = model.explain()
     assert "CHARGES NOW to 95%" in text
+
+
+class IdleCharger(ChargeBelow):
+    """Decides charging: on a charge-only epoch (no task) every robot that may charge goes to 95 %."""
+
+    decides_charging = True
+
+    def decide(self, ctx):
+        if ctx.n_tasks:
+            return self.base.decide(ctx)
+        self.seen.append(tuple(int(r) for r in ctx.robot_rows))
+        return Decision([], charges=[(int(i), 95.0) for i in np.flatnonzero(ctx.may_charge(95.0))])
+
+
+def test_a_policy_that_decides_charging_is_asked_when_free_robots_have_no_task() -> None:
+    policy = IdleCharger(0, 95.0)
+    model = _model(policy, 1, **{"energy.initial_max_pct": 70.0})
+    s = model.run()
+    assert s["complete"] and model.violations == []
+    assert policy.seen, "no charge-only epoch was offered"
+    # asked once per set of free robots, not every tick while the same robots wait
+    assert len(policy.seen) < s["ticks"] / 10
+    assert s["charge_orders"] > 0
+    # no task was offered at those epochs: the bus has no offers without tasks
+    assert all(m.payload["tasks"] for m in model.bus.history(topic=Topic.TASK_OFFERED))
+
+
+def test_a_policy_that_does_not_decide_charging_never_sees_a_charge_only_epoch() -> None:
+    seen = []
+
+    class Plain(ChargeBelow):
+        def decide(self, ctx):
+            seen.append(ctx.n_tasks)
+            return self.base.decide(ctx)
+
+    _model(Plain(0, 95.0), 1, **{"energy.initial_max_pct": 70.0}).run()
+    assert seen and min(seen) > 0

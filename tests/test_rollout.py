@@ -98,7 +98,7 @@ def test_candidates_start_with_the_base_and_deviate_one_robot_at_a_time(first_ep
 
 def test_rollout_answers_a_plain_decision_without_a_model() -> None:
     planner = make_policy("rollout")
-    ctx_free = type("Ctx", (), {})()  # look_ahead unset: outside a model the planner is its base
+    ctx_free = type("Ctx", (), {"n_tasks": 2})()  # look_ahead unset: outside a model the planner is its base
     planner.look_ahead = None
     planner.base = type(
         "Fixed", (), {"decide": staticmethod(lambda ctx: Decision([(0, 0)], scores=np.zeros((1, 1))))}

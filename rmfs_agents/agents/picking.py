@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mesa import Agent
@@ -56,6 +56,7 @@ class PickingAgent(Agent):
         #: Charge orders carried out (charging as a decision, ``energy.charge_options_pct``).
         self.charge_orders = 0
         self._charge_options = tuple(float(t) for t in model.config.energy.charge_options_pct)
+        self._charge_only_rows: tuple[int, ...] | None = None  # free robots of the last charge-only epoch
         ints = ("shelf", "station", "items")
         self.table: dict[str, np.ndarray] = {
             c: np.zeros(0, dtype=np.int64 if c in ints else np.float64) for c in self._COLUMNS
@@ -190,11 +191,16 @@ class PickingAgent(Agent):
         tick pauses until :meth:`answer` is given the decision (``RMFSModel.resume`` does that).
         """
         if not self.open_tasks:
-            return
-        rows = self.model.info.free_robots()
-        if len(rows) == 0:
-            return
-        ctx = self.build_context(rows)
+            ctx = self._charge_only_context()
+        else:
+            rows = self.model.info.free_robots()
+            if len(rows) == 0:
+                return
+            ctx = self.build_context(rows)
+            if ctx is None:
+                ctx = self._charge_only_context(rows)
+            else:
+                self._charge_only_rows = None  # a task epoch: the next charge-only epoch asks again
         if ctx is None:
             return
         if getattr(self.policy, "external", False):
@@ -276,16 +282,7 @@ class PickingAgent(Agent):
             feasible=feasible,
             task_priority=epoch.priority,
             task_due_s=table["due"][ids],
-            info={
-                "n_stations": len(model.stations),
-                "time_scale_s": model.time_scale_s,
-                "energy_scale": model.energy_scale,
-                "revenue_max": cfg.orders.revenue_max,
-                "priority_weight": cfg.reward.priority_weight,
-                # robot-seconds of energy-neutral makespan per % of battery used (docs/learning.md)
-                "payback_robot_s_per_pct": len(model.robots)
-                / (cfg.energy.charge_pct_per_s * max(1, len(model.chargers))),
-            },
+            info=self._context_info(),
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,
             task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
@@ -296,6 +293,73 @@ class PickingAgent(Agent):
             matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
             **matrices,
         )
+
+    def _charge_only_context(self, rows: np.ndarray | None = None) -> DecisionContext | None:
+        """A charge-only epoch: free robots that may charge and no task they can take (else ``None``).
+
+        Only for a policy that decides charging (``decides_charging``) with ``energy.charge_options_pct``;
+        asked once per set of free robots (not every tick while the same robots wait).
+        """
+        if not self._charge_options or not getattr(self.policy, "decides_charging", False):
+            return None
+        model = self.model
+        info = model.info
+        rows = info.free_robots() if rows is None else rows
+        robots = [model.robots[i] for i in rows]
+        top = max(self._charge_options)
+        if not any(r.shelf < 0 and r.battery < top for r in robots):
+            return None
+        key = tuple(int(i) for i in rows)
+        if key == self._charge_only_rows:
+            return None
+        self._charge_only_rows = key
+        layout, cfg = model.layout, model.config
+        n_r = len(rows)
+        pos = info.pos[rows]
+        none_f, none_i = np.zeros(0), np.zeros(0, dtype=np.int64)
+        pairs = {name: np.zeros((n_r, 0)) for name in PAIR_MATRICES}
+        return DecisionContext(
+            step=model.steps,
+            time_s=model.time_s,
+            robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
+            robot_rows=rows,
+            robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
+            robot_battery=info.battery[rows].astype(np.float64),
+            robot_free=np.ones(n_r, dtype=np.int8),
+            robot_shelf=np.array([r.shelf for r in robots], dtype=np.int64),
+            task_ids=none_i,
+            task_revenue=none_f,
+            task_station=none_i,
+            task_shelf=none_i,
+            task_items=none_i,
+            task_pick_s=none_f,
+            task_age_s=none_f,
+            station_queue=none_f,
+            feasible=np.zeros((n_r, 0), dtype=bool),
+            info=self._context_info(),
+            snapshot=info.fleet_snapshot,
+            forecast=info.station_forecast,
+            task_pos=np.zeros((0, 2), dtype=np.int64),
+            battery_threshold_pct=cfg.energy.threshold_pct,
+            fleet_size=len(model.robots),
+            charge_options_pct=self._charge_options,
+            **pairs,
+        )
+
+    def _context_info(self) -> dict[str, Any]:
+        """The ``info`` extras of every context (normalisation scales, the energy payback rate)."""
+        model = self.model
+        cfg = model.config
+        return {
+            "n_stations": len(model.stations),
+            "time_scale_s": model.time_scale_s,
+            "energy_scale": model.energy_scale,
+            "revenue_max": cfg.orders.revenue_max,
+            "priority_weight": cfg.reward.priority_weight,
+            # robot-seconds of energy-neutral makespan per % of battery used (docs/learning.md)
+            "payback_robot_s_per_pct": len(model.robots)
+            / (cfg.energy.charge_pct_per_s * max(1, len(model.chargers))),
+        }
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
         """Enforce Eq. 2-4 on the policy's answer, assign, publish and record the epoch."""
@@ -335,7 +399,7 @@ class PickingAgent(Agent):
         assigned.sort()
         rewards = np.zeros((ctx.n_robots, ctx.n_tasks))
         step = model.steps
-        for i in range(ctx.n_robots):
+        for i in range(ctx.n_robots if ctx.n_tasks else 0):  # a charge-only epoch offers no task
             offered = np.flatnonzero(ctx.feasible[i])
             bus.publish(
                 Topic.TASK_OFFERED,
@@ -363,7 +427,7 @@ class PickingAgent(Agent):
         accepted_rows = {i for i, _ in assigned}
         charged, n_bad = self._order_charges(ctx, decision.charges, accepted_rows)
         n_infeasible += n_bad
-        for i in range(ctx.n_robots):
+        for i in range(ctx.n_robots if ctx.n_tasks else 0):
             if i not in accepted_rows:
                 bus.publish(Topic.TASK_REFUSED, int(ctx.robot_ids[i]), self.unique_id, step=step)
         self.epochs += 1
