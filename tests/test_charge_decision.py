@@ -219,3 +219,23 @@ def test_a_policy_that_does_not_decide_charging_never_sees_a_charge_only_epoch()
 
     _model(Plain(0, 95.0), 1, **{"energy.initial_max_pct": 70.0}).run()
     assert seen and min(seen) > 0
+
+
+def test_the_cli_refuses_a_bad_checkpoint_before_any_run(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    out = tmp_path / "o"
+    code = main(
+        [
+            "charging-rules",
+            "--policies",
+            "queue_aware,improved_dqn",
+            "--checkpoint",
+            str(bad),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 2
+    assert "bad.pt" in capsys.readouterr().err
+    assert not (out / "validation.csv").exists()

@@ -47,9 +47,10 @@ CHARGING_RULES: dict[str, dict[str, Any]] = {
         "charge_target_pct": 80.0,
     },
 }
-#: Policies that decide charging themselves (``energy.charge_options_pct``) or carry a trained rule:
-#: they run under the paper's rule, with the scenario's charge options.
-DECIDES_CHARGING = ("rollout", "improved_dqn", "dqn", "formula")
+#: Policies that decide charging themselves (``energy.charge_options_pct``) and are too slow for a rule
+#: search: they run under the paper's rule, with the scenario's charge options. Every other policy, the
+#: learners included, gets its best fixed rule.
+DECIDES_CHARGING = ("rollout",)
 FIELDS = ("energy_neutral_makespan_s", "makespan_s", "energy_borrowed_pct", "charging_events", "complete")
 
 
@@ -57,14 +58,18 @@ def _rule_overrides(rule: str) -> dict[str, Any]:
     return {f"energy.{k}": v for k, v in CHARGING_RULES[rule].items()}
 
 
-def run_rule(job: tuple[str, str, int, int, dict[str, Any]]) -> dict[str, Any]:
-    """Run one (policy, rule, seed, order size) on the base overrides; its CSV row."""
+#: The learning policies a ``--checkpoint`` applies to.
+LEARNERS = ("improved_dqn", "dqn")
+
+
+def run_rule(job: tuple[str, str, int, int, dict[str, Any], str | None]) -> dict[str, Any]:
+    """Run one (policy, rule, seed, order size) on the base overrides (a learner from ``checkpoint``)."""
     from rmfs_agents.config import build_config
     from rmfs_agents.model import RMFSModel
 
-    policy, rule, seed, n_tasks, base = job
+    policy, rule, seed, n_tasks, base, checkpoint = job
     cfg = build_config(None, **{**base, "orders.n_tasks": n_tasks, **_rule_overrides(rule)})
-    model = RMFSModel(cfg, policy=policy, seed=seed)
+    model = RMFSModel(cfg, policy=policy, seed=seed, checkpoint=checkpoint if policy in LEARNERS else None)
     s = model.run()
     model.close()
     return {"policy": policy, "rule": rule, "seed": seed, "n_tasks": n_tasks} | {f: s[f] for f in FIELDS}
@@ -133,12 +138,14 @@ def charging_rules(
     reference: str | None = None,
     jobs: int = 1,
     progress: bool = True,
+    checkpoint: str | None = None,
 ) -> dict[str, Any]:
     """Choose each heuristic's best fixed rule on ``validation_seeds``, then run every line on ``seeds``.
 
     Args:
         policies: Registered policy names. Those of :data:`DECIDES_CHARGING` are not given rules: they
-            run under the paper's rule (with the scenario's ``energy.charge_options_pct``).
+            run under the paper's rule (with the scenario's ``energy.charge_options_pct``); every other
+            policy (the learners too) gets its best rule.
         validation_seeds: Seeds the rules are chosen on (never used for the results).
         seeds: Test seeds.
         out_dir: Where the CSV, JSON and Markdown files go.
@@ -147,6 +154,7 @@ def charging_rules(
         reference: The line the gains are measured against (default: the first heuristic's line).
         jobs: Worker processes.
         progress: Show the progress on stderr.
+        checkpoint: The learners' checkpoint (``improved_dqn`` / ``dqn``; default: the shipped one).
 
     Returns:
         ``{"rules", "validation", "runs", "markdown", "files"}``.
@@ -159,7 +167,10 @@ def charging_rules(
     out.mkdir(parents=True, exist_ok=True)
     heuristics = [p for p in policies if p not in DECIDES_CHARGING]
     val_jobs = [
-        (p, r, s, n_tasks, base) for p in heuristics for r in CHARGING_RULES for s in validation_seeds
+        (p, r, s, n_tasks, base, checkpoint)
+        for p in heuristics
+        for r in CHARGING_RULES
+        for s in validation_seeds
     ]
     bar = Progress(len(val_jobs), "charging rules: validation", "runs", enabled=progress)
     with LocalBackend(jobs) as backend:
@@ -169,7 +180,7 @@ def charging_rules(
         lines = [(p, rules[p]) for p in policies]
         if "market" in policies and rules["market"] != "paper":
             lines.append(("market", "paper"))  # the paper's mechanism under the paper's rule
-        test_jobs = [(p, r, s, n_tasks, base) for p, r in lines for s in seeds]
+        test_jobs = [(p, r, s, n_tasks, base, checkpoint) for p, r in lines for s in seeds]
         bar = Progress(len(test_jobs), "charging rules: test seeds", "runs", enabled=progress)
         runs = backend.map(run_rule, test_jobs, on_result=lambda i, r: bar.update())
         bar.close()
@@ -200,8 +211,8 @@ def make_parser() -> argparse.ArgumentParser:
         description="Fixed charging rules, fairly: pick each heuristic's best fixed rule (when and how far "
         "robots charge; rmfs_agents/experiments/charging_rules.py lists them) on validation seeds by the "
         "energy-neutral makespan, then run every policy with its rule on the test seeds, and market under "
-        "the paper's rule too. Policies that decide charging themselves (rollout, the learners) run under "
-        "the paper's rule with the scenario's energy.charge_options_pct.",
+        "the paper's rule too. The rollout planner, which decides charging itself, runs under the paper's "
+        "rule with the scenario's energy.charge_options_pct.",
     )
     p.add_argument("--policies", default="greedy,market,queue_aware", help="comma-separated policy names")
     p.add_argument("--validation-seeds", default="100-109", help="seeds the rules are chosen on (list/range)")
@@ -211,6 +222,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     p.add_argument("--jobs", type=positive_int, default=1, help="worker processes (default 1)")
     p.add_argument("--out", default="runs/charging_rules", help="output folder")
+    p.add_argument("--checkpoint", metavar="PATH", help="the learners' checkpoint (default: the shipped one)")
     p.add_argument("--no-progress", action="store_true", help="no progress on stderr")
     return p
 
@@ -240,8 +252,21 @@ def charging_rules_main(argv: list[str]) -> int:
             f"charging-rules: --seeds and --validation-seeds share {sorted(set(val) & set(seeds))}: the "
             "rules must be chosen on seeds the results do not use"
         )
+    for policy in (p for p in policies if p in LEARNERS):  # a bad checkpoint fails here, before any run
+        from rmfs_agents.model import RMFSModel
+
+        RMFSModel(build_config(None, **base), policy=policy, checkpoint=args.checkpoint).close()
     res = charging_rules(
-        policies, val, seeds, args.out, args.tasks, base, args.reference, args.jobs, not args.no_progress
+        policies,
+        val,
+        seeds,
+        args.out,
+        args.tasks,
+        base,
+        args.reference,
+        args.jobs,
+        not args.no_progress,
+        args.checkpoint,
     )
     print("chosen rules: " + ", ".join(f"{p}: {r}" for p, r in res["rules"].items()))
     print(res["markdown"], end="")
