@@ -51,7 +51,15 @@ CHARGING_RULES: dict[str, dict[str, Any]] = {
 #: search: they run under the paper's rule, with the scenario's charge options. Every other policy, the
 #: learners included, gets its best fixed rule.
 DECIDES_CHARGING = ("rollout",)
-FIELDS = ("energy_neutral_makespan_s", "makespan_s", "energy_borrowed_pct", "charging_events", "complete")
+FIELDS = (
+    "energy_neutral_makespan_s",
+    "makespan_s",
+    "energy_borrowed_pct",
+    "charging_events",
+    "charge_orders",
+    "decision_ms_per_epoch",
+    "complete",
+)
 
 
 def _rule_overrides(rule: str) -> dict[str, Any]:
