@@ -4,6 +4,7 @@ model.
 
 from __future__ import annotations
 
+import csv
 import os
 import signal
 import subprocess
@@ -191,3 +192,79 @@ def test_cli_reports_bad_settings(tmp_path, capsys):
         == 2
     )
     assert "training.gamma" in capsys.readouterr().err
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_early_evaluations_then_every_eval_every_on_the_energy_neutral_makespan(tmp_path):
+    cfg = tiny_config(
+        **{
+            "training.eval_every": 4,
+            "training.eval_early_every": 1,
+            "training.eval_early_until": 2,
+            "training.eval_seeds": 1,
+        }
+    )
+    train(cfg, "dqn", 4, tmp_path, progress=False)
+    rows = _csv(tmp_path / "eval.csv")
+    assert [int(r["episode"]) for r in rows] == [1, 2, 4]  # every episode up to 2, then every 4
+    for r in rows:
+        neutral, plain = float(r["energy_neutral_makespan_s"]), float(r["makespan_s"])
+        assert float(r["return"]) == -neutral and neutral >= plain > 0  # the payback is never negative
+        assert float(r["energy_borrowed_pct"]) == pytest.approx(
+            (neutral - plain) * _payback_rate(cfg), abs=1e-4
+        )
+    for r in _csv(tmp_path / "history.csv"):  # every training episode too, the plain makespan beside it
+        assert float(r["energy_neutral_makespan_s"]) >= float(r["makespan_s"]) > 0
+
+
+def _payback_rate(cfg) -> float:
+    """Battery %-points the chargers give back per second (the energy-neutral makespan's rate)."""
+    model = RMFSModel(cfg, policy="greedy", seed=0)
+    rate = cfg.energy.charge_pct_per_s * len(model.chargers)
+    model.close()
+    return rate
+
+
+@pytest.mark.parametrize(
+    ("sets", "words"),
+    [
+        ({"training.eval_early_every": 5}, ["eval_early_every = 5", "eval_early_until = 0"]),
+        ({"training.eval_early_until": 50}, ["eval_early_every = 0", "eval_early_until = 50"]),
+        (
+            {"training.eval_early_every": 60, "training.eval_early_until": 50},
+            ["eval_early_every = 60", "more than eval_early_until = 50"],
+        ),
+        ({"training.eval_early_every": -1, "training.eval_early_until": 5}, ["eval_early_every", "-1"]),
+    ],
+)
+def test_a_bad_evaluation_schedule_is_refused_naming_the_fields(sets, words):
+    with pytest.raises(ValueError) as err:
+        tiny_config(**sets)
+    assert all(w in str(err.value) for w in words)
+
+
+def test_a_run_folder_of_an_earlier_version_resumes_and_is_rewritten_with_the_new_columns(tmp_path):
+    from rmfs_agents.experiments.run_folder import ADDED_COLUMNS, EVAL_FIELDS
+
+    cfg = tiny_config(**{"training.eval_every": 1, "training.eval_seeds": 1})
+    train(cfg, "dqn", 2, tmp_path / "straight", progress=False)
+    train(cfg, "dqn", 1, tmp_path / "old", progress=False)
+    for name in ("history.csv", "eval.csv"):  # as an earlier version wrote them: no energy-neutral column
+        rows = _csv(tmp_path / "old" / name)
+        keep = [f for f in rows[0] if f not in ADDED_COLUMNS]
+        with open(tmp_path / "old" / name, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=keep, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+    out = train(cfg, "dqn", 2, tmp_path / "old", resume=True, progress=False)
+    assert out["resumed_from"] == 1
+    hist, evals = _csv(tmp_path / "old" / "history.csv"), _csv(tmp_path / "old" / "eval.csv")
+    assert list(hist[0]) == list(CSV_FIELDS) and list(evals[0]) == list(EVAL_FIELDS)
+    assert hist[0]["energy_neutral_makespan_s"] == "" and float(hist[1]["energy_neutral_makespan_s"]) > 0
+    assert evals[0]["energy_neutral_makespan_s"] == "" and float(evals[1]["energy_neutral_makespan_s"]) > 0
+    straight = _csv(tmp_path / "straight" / "history.csv")
+    assert hist[1]["mean_loss"] == straight[1]["mean_loss"]  # the same run, only the old cells are empty

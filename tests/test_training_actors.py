@@ -94,7 +94,10 @@ def test_eval_every_writes_eval_csv_and_plot_and_leaves_training_unchanged(tmp_p
     assert [int(r["episode"]) for r in rows] == [2, 4]
     for r in rows:
         assert int(r["seeds"]) == 2 and 0 <= int(r["complete"]) <= 2
-        assert float(r["return"]) == -float(r["makespan_s"]) < 0 and float(r["total_revenue"]) > 0
+        assert (
+            float(r["return"]) == -float(r["energy_neutral_makespan_s"]) < 0 and float(r["total_revenue"]) > 0
+        )
+        assert float(r["energy_neutral_makespan_s"]) >= float(r["makespan_s"]) > 0
     assert "eval.png" in {Path(p).name for p in out["plots"]}
     assert plain["eval_csv"] is None and not (tmp_path / "plain" / "eval.csv").exists()
     assert same_weights(tmp_path / "plain" / "checkpoint.pt", tmp_path / "eval" / "checkpoint.pt")

@@ -176,6 +176,21 @@ class TrainingConfig(_Strict):
         description="A greedy evaluation on the held-out seeds every this many training episodes, written "
         "to eval.csv; 0: none (episodes).",
     )
+    eval_early_every: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="A greedy evaluation every this many episodes up to episode eval_early_until as well "
+        "(e.g. 5 up to 50, then every eval_every), so that the early part of the learning curve is seen; "
+        "0: none besides eval_every's (episodes).",
+    )
+    eval_early_until: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="The last episode of the early evaluations every eval_early_every episodes; 0 with "
+        "eval_early_every = 0 (episodes).",
+    )
     eval_seeds: int = Field(
         5,
         gt=0,
@@ -190,6 +205,36 @@ class TrainingConfig(_Strict):
         if not v or any(h <= 0 for h in v):
             raise ValueError(f"hidden must be a non-empty list of positive sizes, got {v}")
         return v
+
+    @model_validator(mode="after")
+    def _eval_schedule(self) -> TrainingConfig:
+        early, until = self.eval_early_every, self.eval_early_until
+        if (early == 0) != (until == 0):
+            raise ValueError(
+                f"eval_early_every = {early} and eval_early_until = {until}: give both (an early evaluation "
+                "every eval_early_every episodes up to episode eval_early_until) or neither"
+            )
+        if early > until:
+            raise ValueError(
+                f"eval_early_every = {early} is more than eval_early_until = {until}: no early evaluation "
+                "would run"
+            )
+        return self
+
+    def evaluates_after(self, done: int) -> bool:
+        """Whether a greedy evaluation runs once ``done`` training episodes are done (eval_* fields)."""
+        if done <= 0:
+            return False
+        regular = self.eval_every > 0 and done % self.eval_every == 0
+        early = (
+            self.eval_early_every > 0 and done <= self.eval_early_until and done % self.eval_early_every == 0
+        )
+        return regular or early
+
+    @property
+    def evaluates(self) -> bool:
+        """Whether the run makes greedy evaluations at all (``eval.csv``)."""
+        return self.eval_every > 0 or self.eval_early_every > 0
 
     @model_validator(mode="after")
     def _joint_target(self) -> TrainingConfig:

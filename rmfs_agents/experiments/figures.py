@@ -1,30 +1,47 @@
 """The paper's Figures 5-7 from a training sweep, and the convergence protocol by one command.
 
-``rmfs protocol --episodes 6000 --seeds 0,1,2 --out DIR [--eval-every 50] [--set KEY=VALUE ...]
-[--backend local|ray] [--address ADDR]`` trains DQN, the improved DQN and both ablations (the variants of
-:data:`rmfs_agents.experiments.sweep.VARIANTS`) for every seed, each with a greedy evaluation on held-out
-seeds
-every ``--eval-every`` episodes (``training.eval_every``), then draws the figures; finished runs are
+``rmfs protocol --episodes 6000 --seeds 0,1,2 --out DIR [--eval-every 50] [--eval-early-every 5
+--eval-early-until 50] [--set KEY=VALUE ...] [--backend local|ray] [--address ADDR]`` trains DQN, the
+improved DQN and both ablations (the variants of :data:`rmfs_agents.experiments.sweep.VARIANTS`) for every
+seed, each with a greedy evaluation on held-out seeds every ``--eval-every`` episodes
+(``training.eval_every``) and, early on, every ``--eval-early-every`` episodes up to episode
+``--eval-early-until`` (``training.eval_early_every`` / ``eval_early_until``: by default every 5 episodes
+up to 50, so that the start of the learning curve is seen), then draws the figures; finished runs are
 skipped, so the same command resumes an interrupted protocol. ``rmfs figures DIR`` draws them again from
 the sweep's folders alone. Into ``DIR`` (or ``--figures DIR2``):
 
 * ``fig5_dqn_loss.png`` and ``fig6_improved_dqn_loss.png``: the training loss (Figures 5 and 6), mean
   over seeds of each episode's moving average, the band between the seeds' lowest and highest;
-* ``fig7_return.png``: the held-out greedy return (minus the makespan, top) and the training episodes'
-  Eq. 7 revenue (bottom, Figure 7's quantity), every variant, mean over seeds with the seeds' band;
-* ``convergence.csv`` / ``convergence.md``: per variant, the episode of convergence and the final values,
-  and how much faster than each baseline its final held-out makespan is (``vs_<policy>_pct``).
+* ``fig7_return.png``: the held-out greedy return (top: minus the **energy-neutral makespan**, solid with
+  the seeds' band, minus the plain makespan dotted) and the training episodes' Eq. 7 revenue (bottom,
+  Figure 7's quantity), every variant, mean over seeds; a box says which variants can be told apart;
+* ``convergence.csv`` / ``convergence.md``: per variant, the episode of convergence and the final values
+  with their 95 % t interval over the training seeds, and how much faster than each baseline its final
+  held-out makespan is (``vs_<policy>_pct`` energy-neutral, ``vs_<policy>_plain_pct`` plain);
+* ``separation.csv`` (and a section of ``convergence.md``): every pair of variants, the difference of their
+  final held-out makespans paired by training seed, its 95 % t interval, and whether the interval excludes
+  zero ("told apart") or not ("cannot be told apart").
+
+**Energy-neutral.** Every held-out figure is on the energy-neutral makespan (the makespan plus the charger
+time to give back what the cycle borrowed from the batteries), with the plain makespan beside it. A sweep
+with a run whose ``eval.csv`` predates that column (or whose ``history.csv`` does, for the training basis)
+is drawn on the plain makespan for every variant, and the ``basis`` column, the figure and the report say
+so.
 
 **Baselines** (``--baselines``, default ``market,queue_aware``; ``""`` for none): each run's held-out seeds
 are also run once with each baseline policy (the run's scenario, read from its ``policy.pt``), cached in
-the run's ``eval_baselines.csv``. Figure 7 draws them as dashed lines (mean over the sweep's seeds), and the
-table compares each variant's final smoothed held-out makespan with them seed by seed, on the same cycles.
+the run's ``eval_baselines.csv``. Figure 7 draws them as dashed lines (energy-neutral) and dotted ones
+(plain), mean over the sweep's seeds, and the table compares each variant's final smoothed held-out
+makespan with them seed by seed, on the same cycles.
 
 **Converged** (the learning issue's rule, in the spirit of Figure 7): the mean over seeds of the held-out
-return, smoothed by a moving average over ``window`` evaluations, stays from that evaluation on within the
-between-seed noise band of its final value; the band is the standard deviation across seeds of each seed's
-final smoothed return (with one seed: the standard deviation of the last ``window`` evaluations). A run
-without evaluations falls back to the training episodes' makespans (``basis = "training"``).
+return, smoothed by a trailing moving average over ``window`` episodes, stays from that evaluation on
+within the between-seed noise band of its final value; the band is the standard deviation across seeds of
+each seed's final smoothed return (with one seed: the standard deviation of its last points). Convergence
+is never reported at the first evaluation: a curve inside its band from the first point on was never seen
+outside it, so when it got there **cannot be told** (evaluate earlier, ``eval_early_every``); a curve
+that enters its band only at its last point is **not converged**. A run without evaluations falls back to the
+training episodes' makespans (``basis = "training"``).
 """
 
 from __future__ import annotations
@@ -34,7 +51,7 @@ import csv
 import re
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,12 +59,14 @@ from rmfs_agents.overrides import UsageError
 
 __all__ = [
     "DEFAULT_BASELINES",
+    "Convergence",
     "convergence_episode",
     "load_sweep",
     "main",
     "plot_protocol",
     "protocol_main",
     "run_baselines",
+    "separation",
 ]
 
 _RUN = re.compile(r"^(?P<variant>.+)_s(?P<seed>\d+)$")
@@ -57,17 +76,24 @@ CONVERGENCE_FIELDS = (
     "episodes",
     "basis",
     "converged_at",
-    "at_first_point",
+    "convergence",
     "final_return",
     "band",
+    "final_ci95",
+    "final_plain_return",
     "final_makespan_s",
+    "final_en_makespan_s",
     "final_revenue",
 )
+#: Columns of ``separation.csv``: a pair of variants, their final held-out makespans paired by seed.
+SEPARATION_FIELDS = ("a", "b", "seeds", "basis", "a_minus_b_s", "ci95_s", "verdict")
+#: Held-out makespan columns of ``eval.csv`` and ``eval_baselines.csv``: energy-neutral, plain.
+EN, PLAIN = "energy_neutral_makespan_s", "makespan_s"
 #: The policies run on every run's held-out seeds as references (``--baselines``).
 DEFAULT_BASELINES = ("market", "queue_aware")
 #: The per-run cache of the baselines' held-out results.
 BASELINE_FILE = "eval_baselines.csv"
-BASELINE_FIELDS = ("policy", "seed", "makespan_s", "total_revenue", "complete")
+BASELINE_FIELDS = ("policy", "seed", "makespan_s", "energy_neutral_makespan_s", "total_revenue", "complete")
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:
@@ -108,14 +134,15 @@ def load_sweep(sweep_dir: str | Path) -> dict[str, dict[int, dict[str, dict[str,
 
 def run_baselines(
     run_dir: str | Path, policies: tuple[str, ...] | list[str], _memo: dict | None = None
-) -> dict[str, float]:
-    """Mean makespan of each baseline policy on the held-out seeds of one training run.
+) -> dict[str, dict[str, float]]:
+    """Mean held-out makespans of each baseline policy on the held-out seeds of one training run.
 
     The seeds are those of the run's greedy evaluations
     (:func:`rmfs_agents.experiments.training.heldout_seeds` of
     the scenario stored in the run's ``policy.pt``, or ``checkpoint.pt``); an incomplete cycle counts with
-    its elapsed time, as in ``eval.csv``. Results are cached in ``run_dir/eval_baselines.csv``: a policy
-    and seed found there is not run again.
+    its elapsed time, as in ``eval.csv`` (:func:`~rmfs_agents.experiments.training.heldout_spans`). Results
+    are cached in ``run_dir/eval_baselines.csv``: a policy and seed found there is not run again (a row of
+    an older cache without the energy-neutral makespan is run again).
 
     Args:
         run_dir: A training run's folder (``rmfs train --set training.eval_every=...``).
@@ -124,14 +151,15 @@ def run_baselines(
             settings have the same baseline cycles.
 
     Returns:
-        ``{policy: mean makespan in s}``; empty if the run has no evaluations or no stored scenario.
+        ``{policy: {"makespan_s": mean s, "energy_neutral_makespan_s": mean s}}``; empty if the run has no
+        evaluations or no stored scenario.
 
     Raises:
         UsageError: A policy is not known (named with its value).
     """
     from policies.learning.checkpoint import load_checkpoint
     from rmfs_agents.config import build_config
-    from rmfs_agents.experiments.training import heldout_seeds
+    from rmfs_agents.experiments.training import heldout_seeds, heldout_spans
     from rmfs_agents.model import RMFSModel
 
     run = Path(run_dir)
@@ -148,7 +176,7 @@ def run_baselines(
     rows: dict[tuple[str, int], dict[str, Any]] = {}
     if cache.is_file():
         with cache.open(newline="") as fh:
-            rows = {(r["policy"], int(r["seed"])): r for r in csv.DictReader(fh)}
+            rows = {(r["policy"], int(r["seed"])): r for r in csv.DictReader(fh) if r.get(EN)}
     memo = {} if _memo is None else _memo
     cycles = repr({k: v for k, v in sorted(scenario.items()) if k not in ("training", "policy")})
     fresh = False
@@ -159,10 +187,12 @@ def run_baselines(
             memo_key = (cycles, name, s)
             if memo_key not in memo:
                 summary = RMFSModel(config, policy=name, policy_kwargs={}, seed=s).run()
+                span, neutral = heldout_spans(summary)
                 memo[memo_key] = {
                     "policy": name,
                     "seed": s,
-                    "makespan_s": summary["makespan_s"] if summary["complete"] else summary["elapsed_s"],
+                    PLAIN: span,
+                    EN: neutral,
                     "total_revenue": summary["total_revenue"],
                     "complete": bool(summary["complete"]),
                 }
@@ -173,7 +203,10 @@ def run_baselines(
             writer = csv.DictWriter(fh, fieldnames=BASELINE_FIELDS)
             writer.writeheader()
             writer.writerows(rows[k] for k in sorted(rows))
-    return {name: float(np.mean([float(rows[(name, s)]["makespan_s"]) for s in seeds])) for name in policies}
+    return {
+        name: {key: float(np.mean([float(rows[(name, s)][key]) for s in seeds])) for key in (PLAIN, EN)}
+        for name in policies
+    }
 
 
 def _check_baseline(name: str) -> None:
@@ -186,40 +219,114 @@ def _check_baseline(name: str) -> None:
         raise UsageError(f"--baselines: {name!r} is not a policy that can run here ({exc})") from None
 
 
-def _smooth(y: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving average (NaN-aware), same length as ``y``."""
+def _smooth(y: np.ndarray, window: float, x: np.ndarray | None = None) -> np.ndarray:
+    """Trailing moving average (NaN-aware), same length as ``y``.
+
+    Over the last ``window`` points, or, with ``x``, over the points less than ``window`` episodes before
+    each one (so that a schedule with early evaluations every 5 episodes and later ones every 50 averages
+    over the same span of training everywhere).
+    """
     y = np.asarray(y, dtype=np.float64)
+    xs = np.arange(len(y), dtype=np.float64) if x is None else np.asarray(x, dtype=np.float64)[: len(y)]
     out = np.empty_like(y)
     for i in range(len(y)):
-        part = y[max(0, i - window + 1) : i + 1]
+        part = y[(xs > xs[i] - window) & (xs <= xs[i])]
         out[i] = np.nanmean(part) if np.isfinite(part).any() else np.nan
     return out
 
 
-def convergence_episode(curves: np.ndarray, x: np.ndarray, window: int) -> tuple[float | None, float, float]:
+class Convergence(NamedTuple):
+    """What :func:`convergence_episode` tells of a curve."""
+
+    #: The episode of convergence; None when the curve is not converged or when it cannot be told.
+    episode: float | None
+    #: The mean smoothed curve's final value.
+    final: float
+    #: The between-seed band around it.
+    band: float
+    #: ``"converged"``, ``"not converged"`` (inside its band at its last point only: nothing shows that it
+    #: stays) or ``"cannot be told"`` (inside its band from the first point on: never seen outside it).
+    status: str
+
+
+def convergence_episode(
+    curves: np.ndarray, x: np.ndarray, window: float, *, by_episode: bool = False
+) -> Convergence:
     """Where the mean smoothed curve enters, for good, the between-seed band of its final value.
+
+    Convergence is never placed at the first point: a curve inside its band from its first point on was
+    never seen outside it, so when it got there cannot be told (``status = "cannot be told"``). Nor at the
+    last: a curve that enters its band only there is ``"not converged"``.
 
     Args:
         curves: One row per seed, one column per point (NaN where a seed has none).
         x: The episode of each point.
-        window: Points of the moving average.
+        window: Points of the moving average (with ``by_episode``: episodes, see :func:`_smooth`).
+        by_episode: Average over ``window`` episodes of ``x`` rather than ``window`` points.
 
     Returns:
-        ``(episode or None, final value, band)``; ``None`` if the curve leaves the band at its last point.
+        A :class:`Convergence` (episode, final value, band, status).
     """
-    smooth = np.array([_smooth(c, window) for c in np.atleast_2d(curves)])
+    grid = x if by_episode else None
+    rows = np.atleast_2d(curves)
+    smooth = np.array([_smooth(c, window, grid) for c in rows])
     mean = np.nanmean(smooth, axis=0)
     final = float(mean[-1])
     if len(smooth) > 1:
         band = float(np.nanstd(smooth[:, -1], ddof=1))
     else:
-        band = float(np.nanstd(np.atleast_2d(curves)[0, -window:], ddof=1)) if window > 1 else 0.0
+        tail = rows[0, -max(2, int(window)) :] if not by_episode else rows[0, np.asarray(x) > x[-1] - window]
+        band = float(np.nanstd(tail, ddof=1)) if np.isfinite(tail).sum() > 1 else 0.0
     inside = np.abs(mean - final) <= band + 1e-12
-    if not inside[-1]:
-        return None, final, band
     outside = np.flatnonzero(~inside)
-    first = 0 if len(outside) == 0 else int(outside[-1]) + 1
-    return float(x[first]), final, band
+    if len(outside) == 0:
+        return Convergence(None, final, band, "cannot be told")
+    first = int(outside[-1]) + 1
+    if first >= len(mean) - 1:  # in its band at its last point only (or not even there): nothing stays
+        return Convergence(None, final, band, "not converged")
+    return Convergence(float(x[first]), final, band, "converged")
+
+
+def separation(
+    finals: dict[str, dict[int, float]], basis: str = "energy-neutral", level: float = 0.95
+) -> list[dict[str, Any]]:
+    """Can the variants be told apart? Every pair's final held-out makespans, paired by training seed.
+
+    Runs of one training seed share their held-out seeds (:func:`~rmfs_agents.experiments.training.
+    heldout_seeds` depends on the seed only), so the difference is paired seed by seed on the same cycles.
+
+    Args:
+        finals: ``{variant: {training seed: final smoothed held-out makespan (s)}}``.
+        basis: What the makespans are (written into each row).
+        level: Confidence level of the t interval.
+
+    Returns:
+        One row per pair (:data:`SEPARATION_FIELDS`): ``a_minus_b_s`` (the mean of a's makespan minus
+        b's; negative: a is faster), ``ci95_s`` (the half-width; empty with fewer than 2 common seeds) and
+        ``verdict``: "told apart" when the interval excludes zero, else "cannot be told apart".
+    """
+    from rmfs_agents.experiments.compare_stats import t_interval
+
+    rows = []
+    names = sorted(finals)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            common = sorted(set(finals[a]) & set(finals[b]))
+            diffs = [finals[a][s] - finals[b][s] for s in common]
+            mean, half = t_interval(diffs, level) if diffs else (float("nan"), float("nan"))
+            told = bool(np.isfinite(half) and abs(mean) > half)
+            rows.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "seeds": len(common),
+                    "basis": basis,
+                    "a_minus_b_s": round(mean, 2) if np.isfinite(mean) else "",
+                    "ci95_s": round(half, 2) if np.isfinite(half) else "",
+                    "verdict": "told apart" if told else "cannot be told apart",
+                }
+            )
+    return rows
 
 
 def _stack(seq: list[np.ndarray]) -> np.ndarray:
@@ -230,15 +337,35 @@ def _stack(seq: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def _curve(runs: dict[int, dict[str, dict[str, np.ndarray]]]) -> tuple[str, np.ndarray, np.ndarray]:
-    """The return curves of one variant's seeds: held-out evaluations if every seed has them."""
-    if all("eval" in r and len(r["eval"].get("return", [])) for r in runs.values()):
-        evals = [r["eval"] for r in runs.values()]
-        x = max((e["episode"] for e in evals), key=len)
-        return "held-out", x, _stack([e["return"] for e in evals])
-    hist = [r["history"] for r in runs.values()]
-    x = max((h["episode"] for h in hist), key=len) + 1
-    return "training", x, _stack([-h["makespan_s"] for h in hist])
+def _has(cols: dict[str, np.ndarray], key: str) -> bool:
+    return key in cols and len(cols[key]) > 0 and bool(np.isfinite(cols[key]).all())
+
+
+def _basis(runs: dict[str, dict[int, dict[str, dict[str, np.ndarray]]]]) -> tuple[str, str]:
+    """The sweep's basis: ``(source, makespan column)``, the same for every variant.
+
+    Held-out evaluations if every run has them, else the training episodes; the energy-neutral makespan if
+    every run's file has it, else the plain one.
+    """
+    every = [r for seeds in runs.values() for r in seeds.values()]
+    source = "eval" if all("eval" in r and len(r["eval"].get("episode", [])) for r in every) else "history"
+    key = EN if all(_has(r[source], EN) for r in every) else PLAIN
+    return source, key
+
+
+def _basis_name(source: str, key: str) -> str:
+    where = "held-out" if source == "eval" else "training"
+    return where if key == EN else f"{where}, plain (no energy-neutral column)"
+
+
+def _curves(
+    seeds: dict[int, dict[str, dict[str, np.ndarray]]], source: str, key: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One variant's return curves (minus the basis makespan) and plain ones: ``(x, curves, plain)``."""
+    cols = [r[source] for r in seeds.values()]
+    offset = 0 if source == "eval" else 1  # a training row is episode e, done after e + 1 episodes
+    x = max((c["episode"] for c in cols), key=len) + offset
+    return x, _stack([-c[key] for c in cols]), _stack([-c[PLAIN] for c in cols])
 
 
 def plot_protocol(
@@ -248,34 +375,37 @@ def plot_protocol(
     baselines: tuple[str, ...] | list[str] = DEFAULT_BASELINES,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Draw Figures 5-7 and write the convergence table of a sweep folder (see the module docstring).
+    """Draw Figures 5-7 and write the convergence and separation tables of a sweep folder (module doc).
 
     Args:
         sweep_dir: A folder of ``<variant>_s<seed>/`` training runs (``rmfs train-sweep`` or
             ``rmfs protocol``).
         out_dir: Where the figures go (default: ``sweep_dir``).
-        window: Episodes of the loss and revenue moving averages; the return's moving average spans
-            ``max(1, window // eval_every)`` evaluations (at least 1, at most a third of them).
+        window: Episodes of the moving averages (loss, revenue and the return; the return's is at most a
+            third of the evaluated span).
         baselines: Policies run on each run's held-out seeds (:func:`run_baselines`); their columns
             and lines appear when every run has evaluations and a stored scenario.
         progress: Count the runs whose baselines are done on stderr
             (:mod:`rmfs_agents.experiments.progress`).
 
     Returns:
-        ``{"files": [paths], "convergence": [rows], "points": {figure: {variant: finite points drawn}},
-        "baselines": {policy: mean held-out makespan over the sweep's seeds}}`` (``fig7_revenue`` is
-        the lower panel of ``fig7_return.png``).
+        ``{"files": [paths], "convergence": [rows], "separation": [rows], "basis": str, "points":
+        {figure: {variant: finite points drawn}}, "baselines": {policy: {column: mean held-out makespan
+        over the sweep's seeds}}}`` (``fig7_revenue`` is the lower panel of ``fig7_return.png``).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from rmfs_agents.experiments.compare_stats import t_interval
     from rmfs_agents.experiments.progress import Progress
 
     runs = load_sweep(sweep_dir)
+    source, key = _basis(runs)
+    basis = _basis_name(source, key)
     memo: dict = {}
-    per_run: dict[str, dict[int, dict[str, float]]] = {}
+    per_run: dict[str, dict[int, dict[str, dict[str, float]]]] = {}
     n_runs = sum(len(seeds) for seeds in runs.values())
     with Progress(n_runs, "rmfs figures: baselines", "runs", enabled=progress and bool(baselines)) as bar:
         for v, seeds in runs.items():
@@ -285,15 +415,17 @@ def plot_protocol(
                 bar.update(1, last=f"{v}_s{seed}")
     names = [b for b in baselines if all(b in d for sd in per_run.values() for d in sd.values())]
     by_seed = {seed: d for sd in per_run.values() for seed, d in sd.items()}  # same cycles per seed
-    reference = {b: float(np.mean([d[b] for d in by_seed.values()])) for b in names}
-    fields = CONVERGENCE_FIELDS + tuple(f"vs_{b}_pct" for b in names)
+    reference = {
+        b: {k: float(np.mean([d[b][k] for d in by_seed.values()])) for k in (PLAIN, EN)} for b in names
+    }
+    fields = CONVERGENCE_FIELDS + tuple(f"vs_{b}{s}_pct" for b in names for s in ("", "_plain"))
     out = Path(out_dir or sweep_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
     points: dict[str, dict[str, int]] = {}  # figure -> variant -> finite points drawn
 
-    def band_plot(ax, x, curves, label, w, figure):
-        smooth = np.array([_smooth(c, w) for c in curves])
+    def band_plot(ax, x, curves, label, w, figure, plain=None):
+        smooth = np.array([_smooth(c, w, x) for c in curves])
         with np.errstate(all="ignore"):
             mean = np.nanmean(smooth, axis=0)
         (line,) = ax.plot(x[: len(mean)], mean, label=f"{label} ({len(curves)} seeds)")
@@ -305,6 +437,10 @@ def plot_protocol(
                 color=line.get_color(),
                 alpha=0.2,
             )
+        if plain is not None:
+            with np.errstate(all="ignore"):
+                pm = np.nanmean(np.array([_smooth(c, w, x) for c in plain]), axis=0)
+            ax.plot(x[: len(pm)], pm, color=line.get_color(), ls=":", lw=1)
         points.setdefault(figure, {})[label] = points.get(figure, {}).get(label, 0) + int(
             np.isfinite(mean).sum()
         )
@@ -331,48 +467,75 @@ def plot_protocol(
         plt.close(fig)
         files.append(out / name)
 
-    rows = []
-    fig, (ax_r, ax_v) = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
+    rows, finals = [], {}
+    fig, (ax_r, ax_v) = plt.subplots(2, 1, figsize=(7, 7.5), sharex=True)
     for v, seeds in sorted(runs.items()):
-        basis, x, curves = _curve(seeds)
-        step = float(np.median(np.diff(x))) if len(x) > 1 else 1.0
-        w = max(1, min(int(round(window / step)) if basis == "held-out" else window, max(1, len(x) // 3)))
-        band_plot(ax_r, x, curves, v, w, "fig7_return.png")
-        at, final, band = convergence_episode(curves, x, w)
-        ends = [-_smooth(c, w)[-1] for c in curves]  # each seed's final smoothed makespan
+        x, curves, plain = _curves(seeds, source, key)
+        first_step = float(x[1] - x[0]) if len(x) > 1 else 1.0
+        w = max(1e-9, min(float(window), (float(x[-1] - x[0]) + first_step) / 3))
+        band_plot(ax_r, x, curves, v, w, "fig7_return.png", plain if key == EN else None)
+        conv = convergence_episode(curves, x, w, by_episode=True)
+        ends = {seed: -_smooth(c, w, x)[-1] for seed, c in zip(seeds, curves, strict=True)}
+        plain_ends = {seed: -_smooth(c, w, x)[-1] for seed, c in zip(seeds, plain, strict=True)}
+        finals[v] = ends
         versus = {}
         for b in names:
-            gain = [
-                (per_run[v][seed][b] - m) / per_run[v][seed][b] * 100
-                for seed, m in zip(seeds, ends, strict=True)
-            ]
-            versus[f"vs_{b}_pct"] = round(float(np.mean(gain)), 2)
+            for suffix, col, got in (("", key, ends), ("_plain", PLAIN, plain_ends)):
+                gain = [(per_run[v][s][b][col] - m) / per_run[v][s][b][col] * 100 for s, m in got.items()]
+                versus[f"vs_{b}{suffix}_pct"] = round(float(np.mean(gain)), 2)
         hist = [r["history"] for r in seeds.values()]
         hx = max((h["episode"] for h in hist), key=len) + 1
         band_plot(ax_v, hx, _stack([h["total_revenue"] for h in hist]), v, window, "fig7_revenue")
-        last = [h["makespan_s"][-min(window, len(h["makespan_s"])) :] for h in hist]
-        rev = [h["total_revenue"][-min(window, len(h["total_revenue"])) :] for h in hist]
+
+        def last(h, col):
+            y = h.get(col, np.array([np.nan]))
+            return y[-min(window, len(y)) :]
+
+        en_last = [np.nanmean(last(h, EN)) if _has(h, EN) else np.nan for h in hist]
         rows.append(
             {
                 "variant": v,
                 "seeds": len(seeds),
                 "episodes": int(min(len(h["episode"]) for h in hist)),
                 "basis": basis,
-                "converged_at": "" if at is None else int(at),
-                # converged at the first evaluation: no earlier point was measured, so "at" means "by"
-                "at_first_point": at is not None and len(x) > 0 and at == float(x[0]),
-                "final_return": round(final, 3),
-                "band": round(band, 3),
-                "final_makespan_s": round(float(np.mean([np.nanmean(m) for m in last])), 1),
-                "final_revenue": round(float(np.mean([np.nanmean(r) for r in rev])), 3),
+                "converged_at": "" if conv.episode is None else int(conv.episode),
+                "convergence": conv.status,
+                "final_return": round(conv.final, 3),
+                "band": round(conv.band, 3),
+                "final_ci95": _cell(t_interval(list(ends.values()))[1]),
+                "final_plain_return": round(-float(np.mean(list(plain_ends.values()))), 3),
+                "final_makespan_s": round(float(np.mean([np.nanmean(last(h, PLAIN)) for h in hist])), 1),
+                "final_en_makespan_s": _cell(float(np.mean(en_last)), 1),
+                "final_revenue": round(
+                    float(np.mean([np.nanmean(last(h, "total_revenue")) for h in hist])), 3
+                ),
                 **versus,
             }
         )
+    pairs = separation(finals, basis)
     for b, color in zip(names, ("black", "dimgray", "tab:brown", "tab:pink"), strict=False):
-        ax_r.axhline(-reference[b], color=color, ls="--", lw=1, label=f"{b} (same held-out seeds)")
-    ax_r.set_ylabel("greedy return = -makespan (s)")
-    ax_r.set_title("Figure 7: held-out greedy return and training revenue")
-    ax_r.legend(fontsize=8)
+        ax_r.axhline(-reference[b][key], color=color, ls="--", lw=1, label=f"{b} (same held-out seeds)")
+        if key == EN:
+            ax_r.axhline(-reference[b][PLAIN], color=color, ls=":", lw=0.8)
+    what = "energy-neutral makespan" if key == EN else "makespan (plain: eval.csv without energy-neutral)"
+    ax_r.set_ylabel(f"greedy return = -{'energy-neutral ' if key == EN else ''}makespan (s)")
+    ax_r.set_title(
+        f"Figure 7: held-out greedy return (- {what}"
+        + ("; dotted: plain" if key == EN else "")
+        + ") and training revenue",
+        fontsize=9,
+    )
+    if pairs:
+        ax_r.text(
+            0.01,
+            0.02,
+            "\n".join(_pair_text(p) for p in pairs),
+            transform=ax_r.transAxes,
+            fontsize=6.5,
+            va="bottom",
+            bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
+        )
+    ax_r.legend(fontsize=7, loc="upper right")
     ax_v.set_ylabel(f"Eq. 7 revenue (moving average, {window} ep.)")
     ax_v.set_xlabel("episode")
     fig.tight_layout()
@@ -380,31 +543,72 @@ def plot_protocol(
     plt.close(fig)
     files.append(out / "fig7_return.png")
 
-    with (out / "convergence.csv").open("w", newline="") as fh:
+    _write_csv(out / "convergence.csv", fields, rows)
+    _write_csv(out / "separation.csv", SEPARATION_FIELDS, pairs)
+    (out / "convergence.md").write_text(_convergence_md(fields, rows, pairs, basis))
+    files += [out / "convergence.csv", out / "convergence.md", out / "separation.csv"]
+    return {
+        "files": [str(p) for p in files],
+        "convergence": rows,
+        "separation": pairs,
+        "basis": basis,
+        "points": points,
+        "baselines": reference,
+    }
+
+
+def _cell(value: float, digits: int = 3) -> float | str:
+    return round(value, digits) if np.isfinite(value) else ""
+
+
+def _write_csv(path: Path, fields: tuple[str, ...], rows: list[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    md = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
+
+
+def _pair_text(p: dict[str, Any]) -> str:
+    """One line of Figure 7's box, e.g. ``dqn - improved_dqn: -12.3 s +- 40.1 s (3 seeds): told apart``."""
+    if p["ci95_s"] == "":
+        return f"{p['a']} - {p['b']}: {p['seeds']} common seed(s), too few to tell"
+    diff = f"{p['a_minus_b_s']:+.1f} s +- {p['ci95_s']:.1f} s"
+    return f"{p['a']} - {p['b']}: {diff} ({p['seeds']} seeds): {p['verdict']}"
+
+
+def _convergence_md(fields: tuple[str, ...], rows: list[dict], pairs: list[dict], basis: str) -> str:
+    md = [f"Basis: {basis} makespan.", ""]
+    md += ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
     md += ["| " + " | ".join(_md_cell(r, f) for f in fields) + " |" for r in rows]
-    if any(r["at_first_point"] for r in rows):
+    if any(r["convergence"] == "cannot be told" for r in rows):
         md += [
             "",
-            "`<= N` (at_first_point): the curve is in its final band from the first evaluation on; no "
-            "earlier point was measured, so it converged *by* episode N, not at it. Evaluate more often "
-            "early on (training.eval_every) to see where.",
+            '"cannot be told": the curve is inside its final band from the first evaluation on; it was never '
+            "seen outside it, so when it converged cannot be told (not at the first point). Evaluate earlier "
+            "(training.eval_early_every, training.eval_early_until) to see where.",
         ]
-    (out / "convergence.md").write_text("\n".join(md) + "\n")
-    files += [out / "convergence.csv", out / "convergence.md"]
-    return {"files": [str(p) for p in files], "convergence": rows, "points": points, "baselines": reference}
+    if pairs:
+        md += [
+            "",
+            "Can the variants be told apart? Final held-out makespans (s), a minus b, paired by training "
+            "seed, 95 % t interval:",
+            "",
+            "| a | b | seeds | a - b (s) | 95 % CI (s) | verdict |",
+            "|---|---|---|---|---|---|",
+        ]
+        md += [
+            f"| {p['a']} | {p['b']} | {p['seeds']} | {p['a_minus_b_s']} | "
+            f"{'+- ' + str(p['ci95_s']) if p['ci95_s'] != '' else '-'} | {p['verdict']} |"
+            for p in pairs
+        ]
+    return "\n".join(md) + "\n"
 
 
 def _md_cell(row: dict[str, Any], field: str) -> str:
-    """One cell of ``convergence.md``: "not yet" for a curve still outside its band, "<= N" if censored."""
+    """One cell of ``convergence.md``: the episode, or "not converged" / "cannot be told"."""
     value = row[field]
     if field == "converged_at":
-        if value == "":
-            return "not yet"
-        return f"<= {value}" if row["at_first_point"] else str(value)
+        return str(value) if value != "" else row["convergence"]
     return str(value)
 
 
@@ -424,6 +628,21 @@ def _parser(prog: str, protocol: bool) -> argparse.ArgumentParser:
         p.add_argument("--out", required=True, metavar="DIR", help="the sweep's folder")
         p.add_argument(
             "--eval-every", type=positive_int, default=50, help="episodes between held-out evaluations (50)"
+        )
+        p.add_argument(
+            "--eval-early-every",
+            type=int,
+            default=5,
+            metavar="J",
+            help="early on, a held-out evaluation every J episodes as well (training.eval_early_every; "
+            "default 5; 0: none)",
+        )
+        p.add_argument(
+            "--eval-early-until",
+            type=int,
+            default=50,
+            metavar="M",
+            help="the last episode of the early evaluations (training.eval_early_until; default 50)",
         )
         p.add_argument(
             "--algos",
@@ -457,12 +676,18 @@ def _baselines(text: str) -> tuple[str, ...]:
 
 
 def _report(result: dict[str, Any]) -> None:
+    print(f"basis: {result['basis']} makespan")
     for row in result["convergence"]:
-        at = row["converged_at"] if row["converged_at"] != "" else "not yet"
-        print(
-            f"{row['variant']:<17} seeds {row['seeds']}  episodes {row['episodes']}  converged at {at} "
-            f"({row['basis']})  final return {row['final_return']:.1f} +- {row['band']:.1f}"
+        at = (
+            f"converged at {row['converged_at']}" if row["convergence"] == "converged" else row["convergence"]
         )
+        ci = f" +- {row['final_ci95']} (95 % t, seeds)" if row["final_ci95"] != "" else ""
+        print(
+            f"{row['variant']:<17} seeds {row['seeds']}  episodes {row['episodes']}  convergence: {at}  "
+            f"final return {row['final_return']:.1f}{ci}, band {row['band']:.1f}"
+        )
+    for p in result["separation"]:
+        print(_pair_text(p))
     for f in result["files"]:
         print(f"wrote {f}")
 
@@ -490,6 +715,9 @@ def protocol_main(argv: list[str] | None = None) -> int:
     seeds = parse_seeds(args.seeds, "rmfs protocol: --seeds")
     overrides = parse_overrides(args.set)
     overrides.setdefault("training.eval_every", args.eval_every)
+    early = (args.eval_early_every, args.eval_early_until) if args.eval_early_every else (0, 0)
+    overrides.setdefault("training.eval_early_every", early[0])
+    overrides.setdefault("training.eval_early_until", early[1])
     variants = [v for v in args.algos.split(",") if v.strip()]
     baselines = _baselines(args.baselines)
     for name in baselines:  # checked before hours of training, not after

@@ -52,6 +52,7 @@ from rmfs_agents.overrides import UsageError, check_output_dir
 __all__ = [
     "CSV_FIELDS",
     "EVAL_FIELDS",
+    "ADDED_COLUMNS",
     "LOCK_NAME",
     "RESULT_FILES",
     "UNFINISHED_START_FILES",
@@ -69,17 +70,21 @@ CSV_FIELDS = (
     "mean_loss",
     "greedy_prob",
     "makespan_s",
+    "energy_neutral_makespan_s",
     "conflicts",
     "wall_s",
     "complete",
     "decision_epochs",
     "updates",
 )
-#: Columns of ``eval.csv``: one row per greedy evaluation on the held-out seeds.
+#: Columns of ``eval.csv``: one row per greedy evaluation on the held-out seeds (``return`` is minus the
+#: mean energy-neutral makespan; in files written before that column existed, minus the plain makespan).
 EVAL_FIELDS = (
     "episode",
     "return",
     "makespan_s",
+    "energy_neutral_makespan_s",
+    "energy_borrowed_pct",
     "total_revenue",
     "complete",
     "seeds",
@@ -88,6 +93,9 @@ EVAL_FIELDS = (
 )
 #: Columns of ``history.csv`` renamed since earlier versions, old -> new: a resumed run renames them.
 _RENAMED_COLUMNS = {"epsilon": "greedy_prob"}
+#: Columns added since earlier versions: a file without them is read (their cells empty) and a resumed run
+#: rewrites it with them; readers of such a file fall back to the plain makespan and say so.
+ADDED_COLUMNS = frozenset({"energy_neutral_makespan_s", "energy_borrowed_pct"})
 #: The lock file a training holds in its output folder.
 LOCK_NAME = ".rmfs-train.lock"
 #: Files of a run that a new training (one without a checkpoint to resume) would overwrite.
@@ -113,6 +121,8 @@ _RESUMABLE = {
     "policy_kwargs",
     "training.device",
     "training.eval_every",
+    "training.eval_early_every",
+    "training.eval_early_until",
     "training.eval_seeds",
     # Another actor count continues the run deterministically for (checkpoint, new count); the episodes in
     # flight at the checkpoint that have no stored weights act with the checkpoint's.
@@ -256,6 +266,12 @@ def _release_lock(lock: Path) -> None:
     if holder is not None and holder.get("pid") == os.getpid():
         with contextlib.suppress(FileNotFoundError):
             lock.unlink()
+
+
+def _known_header(fieldnames: Sequence[str], fields: tuple[str, ...]) -> bool:
+    """Whether a CSV header is ``fields``, or an earlier version's (renamed or without added columns)."""
+    current = tuple(_RENAMED_COLUMNS.get(f, f) for f in fieldnames)
+    return current == fields or current == tuple(f for f in fields if f not in ADDED_COLUMNS)
 
 
 # ---------------------------------------------------------------------------------- the folder
@@ -420,8 +436,9 @@ class RunFolder:
     def read_rows(self, upto: int) -> list[dict[str, str]]:
         """The rows of ``history.csv`` for the episodes before ``upto``, checked (header, episode numbers).
 
-        A file of an earlier version, with a renamed column (``epsilon``, now ``greedy_prob``), is read with
-        the current names; :meth:`write_rows` then rewrites it with them.
+        A file of an earlier version, with a renamed column (``epsilon``, now ``greedy_prob``) or without a
+        column added since (:data:`ADDED_COLUMNS`, read as empty cells), is read with the current names;
+        :meth:`write_rows` then rewrites it with them.
 
         Raises:
             UsageError: The file has other columns, or a row's episode is not a whole number; the file is
@@ -434,7 +451,7 @@ class RunFolder:
             reader = csv.DictReader(fh)
             if reader.fieldnames is None:
                 return []
-            if tuple(_RENAMED_COLUMNS.get(f, f) for f in reader.fieldnames) != CSV_FIELDS:
+            if not _known_header(reader.fieldnames, CSV_FIELDS):
                 raise UsageError(
                     f"{str(csv_path)!r} has the columns {reader.fieldnames}, not those of this version "
                     f"({', '.join(CSV_FIELDS)}); it is left as it is: move it away or use a new --out"
@@ -448,7 +465,9 @@ class RunFolder:
                         f"the file is left as it is: repair it or use a new --out"
                     )
                 if int(episode) < upto:
-                    rows.append({_RENAMED_COLUMNS.get(k, k): v for k, v in row.items()})
+                    rows.append(
+                        {f: "" for f in CSV_FIELDS} | {_RENAMED_COLUMNS.get(k, k): v for k, v in row.items()}
+                    )
         return rows
 
     def write_rows(self, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -471,6 +490,8 @@ class RunFolder:
     def read_eval_rows(self, upto: int) -> list[dict[str, str]]:
         """The rows of ``eval.csv`` up to episode ``upto`` (those after a resumed checkpoint are dropped).
 
+        A file without the columns added since (:data:`ADDED_COLUMNS`) is read with those cells empty.
+
         Raises:
             UsageError: The file has other columns; it is left as it is.
         """
@@ -479,12 +500,16 @@ class RunFolder:
             return []
         with open(path, newline="") as fh:
             reader = csv.DictReader(fh)
-            if reader.fieldnames is not None and tuple(reader.fieldnames) != EVAL_FIELDS:
+            if reader.fieldnames is not None and not _known_header(reader.fieldnames, EVAL_FIELDS):
                 raise UsageError(
                     f"{str(path)!r} has the columns {reader.fieldnames}, not those of this version "
                     f"({', '.join(EVAL_FIELDS)}); it is left as it is: move it away or use a new --out"
                 )
-            return [r for r in reader if str(r.get("episode", "")).isdigit() and int(r["episode"]) <= upto]
+            return [
+                {f: "" for f in EVAL_FIELDS} | r
+                for r in reader
+                if str(r.get("episode", "")).isdigit() and int(r["episode"]) <= upto
+            ]
 
     def write_eval_rows(self, rows: Sequence[Mapping[str, Any]]) -> None:
         """Rewrite ``eval.csv`` with ``rows`` atomically."""

@@ -9,9 +9,14 @@ made before the first episode (nothing in ``DIR`` is touched if one fails) are d
 
 With ``training.eval_every = k`` (off by default), every ``k`` episodes a greedy evaluation of the current
 network runs on ``training.eval_seeds`` held-out seeds (:func:`heldout_seeds`, never a training episode's
-seed) into ``eval.csv``; its return is minus the mean makespan (an incomplete cycle counts with its elapsed
-time), the mean Eq. 7 revenue beside it. The evaluation draws on no generator of the training, so a run's
-weights are the same with or without it.
+seed) into ``eval.csv``; with ``training.eval_early_every = j`` and ``eval_early_until = m`` also every
+``j`` episodes up to episode ``m`` (e.g. 5 up to 50: the early learning curve;
+:meth:`~rmfs_agents.config.TrainingConfig.evaluates_after`). Its return is minus the mean
+**energy-neutral makespan** (the makespan plus the charger time to give back what the cycle borrowed from
+the batteries, ``docs/scenario.md``), the plain makespan, the energy borrowed and the mean Eq. 7 revenue
+beside it; an incomplete cycle counts with its elapsed time (plus its payback). ``history.csv`` carries
+each training episode's energy-neutral makespan beside its makespan. The evaluation draws on no generator
+of the training, so a run's weights are the same with or without it.
 
 **Actors** (``--actors N``, ``training.actors``; 0 by default, the paper's loop). With ``N >= 1``, ``N``
 worker processes simulate episodes side by side, each with a frozen copy of the weights, and ship their
@@ -61,6 +66,7 @@ __all__ = [
     "check_compatible",
     "episode_seed",
     "heldout_seeds",
+    "heldout_spans",
     "plot_history",
     "train",
     "train_main",
@@ -470,6 +476,7 @@ def _row(
         "mean_loss": round(float(np.mean(losses)), 8) if losses else "",
         "greedy_prob": round(greedy_prob, 6),
         "makespan_s": summary["makespan_s"],
+        "energy_neutral_makespan_s": _rounded(summary.get("energy_neutral_makespan_s")),
         "conflicts": summary["conflicts"],
         "wall_s": round(wall, 4),
         "complete": int(summary["complete"]),
@@ -478,8 +485,31 @@ def _row(
     }
 
 
+def _rounded(value: float | None) -> float | str:
+    """A CSV cell of a float that may be missing (``""``), rounded to 6 decimals."""
+    return "" if value is None else round(float(value), 6)
+
+
+def heldout_spans(summary: dict[str, Any]) -> tuple[float, float]:
+    """``(makespan, energy-neutral makespan)`` of a held-out cycle; an incomplete one counts its elapsed time.
+
+    The energy-neutral one adds the charger time to give back what the cycle borrowed from the batteries
+    (``energy_payback_s``), also when the cycle is incomplete.
+    """
+    span = float(summary["makespan_s"] if summary["complete"] else summary["elapsed_s"])
+    return span, span + float(summary.get("energy_payback_s") or 0.0)
+
+
 # ---------------------------------------------------------------------------------- actor processes
-_SUMMARY_KEYS = ("total_revenue", "makespan_s", "conflicts", "complete", "decision_epochs", "elapsed_s")
+_SUMMARY_KEYS = (
+    "total_revenue",
+    "makespan_s",
+    "energy_neutral_makespan_s",
+    "conflicts",
+    "complete",
+    "decision_epochs",
+    "elapsed_s",
+)
 
 #: How actor processes start: forked where the platform can (no second import of torch; the workers only
 #: run numpy inference, as PyTorch's own DataLoader workers do), spawned elsewhere.
@@ -531,7 +561,7 @@ class _Evaluator:
         self, config: ScenarioConfig, algo: str, episodes: int, folder: RunFolder, start: int
     ) -> None:
         t = config.training
-        self.every, self.config, self.folder = t.eval_every, config, folder
+        self.every, self.config, self.folder = t.evaluates, config, folder
         self.path = folder.eval_csv
         self.rows = folder.read_eval_rows(start) if self.every else []
         if not self.every:
@@ -543,24 +573,29 @@ class _Evaluator:
         folder.write_eval_rows(self.rows)
 
     def __call__(self, done: int, learner: DQNLearner) -> None:
-        """Evaluate after episode ``done - 1`` if ``done`` is a multiple of ``training.eval_every``."""
-        if not self.every or done % self.every:
+        """Evaluate after episode ``done - 1`` if the schedule says so (``evaluates_after``)."""
+        if not self.config.training.evaluates_after(done):
             return
         t0 = time.perf_counter()
         with torch.no_grad():
             self.policy.online.load_state_dict(learner.online.state_dict())
         self.policy.online.mark_stale()
-        spans, revenue, complete, conflicts = [], [], 0, []
+        spans, neutral, borrowed, revenue, complete, conflicts = [], [], [], [], 0, []
         for s in self.seeds:
             summary = RMFSModel(self.config, policy=self.policy, seed=s).run()
             complete += int(summary["complete"])
-            spans.append(summary["makespan_s"] if summary["complete"] else summary["elapsed_s"])
+            span, en = heldout_spans(summary)
+            spans.append(span)
+            neutral.append(en)
+            borrowed.append(float(summary.get("energy_borrowed_pct") or 0.0))
             revenue.append(summary["total_revenue"])
             conflicts.append(summary["conflicts"])
         row = {
             "episode": done,
-            "return": round(-float(np.mean(spans)), 6),
+            "return": round(-float(np.mean(neutral)), 6),
             "makespan_s": round(float(np.mean(spans)), 6),
+            "energy_neutral_makespan_s": round(float(np.mean(neutral)), 6),
+            "energy_borrowed_pct": round(float(np.mean(borrowed)), 6),
             "total_revenue": round(float(np.mean(revenue)), 6),
             "complete": complete,
             "seeds": len(self.seeds),

@@ -15,7 +15,10 @@ __all__ = ["plot_eval", "plot_history"]
 
 
 def plot_eval(csv_path: Path, out_dir: Path, algo: str) -> Path:
-    """Write ``eval.png``: the held-out greedy return (minus makespan) and the Eq. 7 revenue beside it.
+    """Write ``eval.png``: the held-out greedy return, the plain makespan's dotted, the Eq. 7 revenue beside.
+
+    The return is minus the energy-neutral makespan; an ``eval.csv`` written before that column existed
+    is drawn with the plain makespan, and the legend says so.
 
     Args:
         csv_path: An ``eval.csv`` of :func:`~rmfs_agents.experiments.training.train` (at least one row).
@@ -31,10 +34,23 @@ def plot_eval(csv_path: Path, out_dir: Path, algo: str) -> Path:
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     ep = np.array([int(r["episode"]) for r in rows])
+    plain = -np.array([float(r["makespan_s"]) for r in rows])
+    neutral = np.array(
+        [
+            -float(r["energy_neutral_makespan_s"]) if r.get("energy_neutral_makespan_s") else np.nan
+            for r in rows
+        ]
+    )
     fig = Figure(figsize=(7, 4))
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    ax.plot(ep, [float(r["return"]) for r in rows], marker="o", lw=1.2, label="return = - makespan (s)")
+    if np.isfinite(neutral).any():
+        ax.plot(ep, neutral, marker="o", lw=1.2, label="return = - energy-neutral makespan (s)")
+        ax.plot(ep, plain, color="tab:blue", lw=1, ls=":", label="- makespan, plain (s)")
+    else:
+        ax.plot(
+            ep, plain, marker="o", lw=1.2, label="return = - makespan, plain (eval.csv has no energy-neutral)"
+        )
     ax.set_xlabel("training episodes")
     ax.set_ylabel("greedy return on held-out seeds (- s)")
     ax2 = ax.twinx()
@@ -49,7 +65,7 @@ def plot_eval(csv_path: Path, out_dir: Path, algo: str) -> Path:
     ax2.set_ylabel("total revenue (sum of Eq. 7)")
     ax.set_title(f"{algo}: greedy evaluation on {rows[0]['seeds']} held-out seeds")
     lines = ax.get_lines() + ax2.get_lines()
-    ax.legend(lines, [ln.get_label() for ln in lines], loc="lower right")
+    ax.legend(lines, [ln.get_label() for ln in lines], loc="lower right", fontsize=8)
     fig.tight_layout()
     path = Path(out_dir) / "eval.png"
     fig.savefig(path, dpi=90)
