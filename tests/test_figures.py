@@ -158,9 +158,9 @@ def test_a_curve_in_its_band_from_the_first_point_is_not_converged_there_but_can
     assert convergence_episode(away, x, window=1)[::3] == (None, "not converged")
     settles = np.stack([np.r_[-3.0, -2.5, -2, -2, -2], np.r_[-3.0, -2.5, -2.1, -2.1, -2.1]])
     assert convergence_episode(settles, x, window=1)[::3] == (75.0, "converged")
-    assert _md_cell({"converged_at": "", "convergence": "cannot be told"}, "converged_at") == "cannot be told"
+    assert _md_cell({"converged_at": "", "convergence": "cannot be told"}, "converged_at") == "-"
     assert _md_cell({"converged_at": 50, "convergence": "converged"}, "converged_at") == "50"
-    assert _md_cell({"converged_at": "", "convergence": "not converged"}, "converged_at") == "not converged"
+    assert _md_cell({"converged_at": "", "convergence": "cannot be told"}, "convergence") == "cannot be told"
 
 
 def test_not_converged_when_the_curve_enters_its_band_at_its_last_point_only() -> None:
@@ -225,3 +225,12 @@ def test_an_old_sweep_without_the_energy_neutral_column_is_drawn_on_the_plain_ma
     assert row["final_en_makespan_s"] == ""
     assert "plain (no energy-neutral column)" in (tmp_path / "plain" / "convergence.md").read_text()
     assert new["convergence"][0]["final_return"] < row["final_return"]  # the payback is counted when known
+
+
+def test_an_incomplete_episode_does_not_turn_a_sweep_plain() -> None:
+    from rmfs_agents.experiments.figures import _has
+
+    nan = np.nan
+    assert _has({PLAIN: np.array([nan, 400.0]), EN: np.array([nan, 440.0])}, EN)  # episode 0 incomplete
+    assert not _has({PLAIN: np.array([390.0, 400.0]), EN: np.array([nan, 440.0])}, EN)  # an old row
+    assert not _has({PLAIN: np.array([390.0, 400.0])}, EN)  # a file without the column

@@ -338,7 +338,11 @@ def _stack(seq: list[np.ndarray]) -> np.ndarray:
 
 
 def _has(cols: dict[str, np.ndarray], key: str) -> bool:
-    return key in cols and len(cols[key]) > 0 and bool(np.isfinite(cols[key]).all())
+    """Whether column ``key`` is known wherever the plain makespan is (an incomplete episode has neither)."""
+    if key not in cols or not len(cols[key]):
+        return False
+    known = np.isfinite(cols[PLAIN]) if PLAIN in cols else np.ones(len(cols[key]), dtype=bool)
+    return bool(np.isfinite(cols[key])[known].all())
 
 
 def _basis(runs: dict[str, dict[int, dict[str, dict[str, np.ndarray]]]]) -> tuple[str, str]:
@@ -605,10 +609,10 @@ def _convergence_md(fields: tuple[str, ...], rows: list[dict], pairs: list[dict]
 
 
 def _md_cell(row: dict[str, Any], field: str) -> str:
-    """One cell of ``convergence.md``: the episode, or "not converged" / "cannot be told"."""
+    """One cell of ``convergence.md``: ``converged_at`` is "-" where the curve did not converge."""
     value = row[field]
-    if field == "converged_at":
-        return str(value) if value != "" else row["convergence"]
+    if field == "converged_at" and value == "":
+        return "-"
     return str(value)
 
 
