@@ -10,6 +10,8 @@ and a second run must reproduce it bit for bit while another seed must not. A ch
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -32,6 +34,7 @@ torch.set_num_threads(1)
 #: learner takes about 165 gradient steps per episode).
 PREFIX = 20
 SHIPPED = PRETRAINED_DIR / "improved_dqn_wc300.pt"
+ROOT = Path(__file__).resolve().parent.parent
 _PREFIXES: dict[Path, Path] = {}
 
 
@@ -65,8 +68,16 @@ def test_a_retrained_prefix_reproduces_the_history_bit_for_bit_and_another_seed_
     assert lines[0].split(",") == list(CSV_FIELDS) and len(lines) == PREFIX + 1
     updates = [int(line.split(",")[CSV_FIELDS.index("updates")]) for line in lines[1:]]
     assert updates[0] > 0 and all(b > a for a, b in zip(updates, updates[1:], strict=False))  # it learns
-    again = retrain_prefix(SHIPPED, PREFIX, tmp_path / "again")
-    assert compare_logs(reference, again / "history.csv", PREFIX) == []
+    # a second run, in a fresh interpreter, through the command: the reference shipped next to a copy
+    shutil.copy(SHIPPED, tmp_path / "x.pt")
+    shutil.copy(reference, tmp_path / "x.history.csv")
+    args = ["-m", "rmfs_agents.experiments.reproduce", str(tmp_path / "x.pt"), "--episodes", str(PREFIX)]
+    again = subprocess.run(
+        [sys.executable, *args, "--out", str(tmp_path / "again")], cwd=ROOT, capture_output=True, text=True
+    )
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert f"first {PREFIX} episodes: identical" in again.stdout
+    assert compare_logs(reference, tmp_path / "again" / "history.csv", PREFIX) == []
     other = retrain_prefix(SHIPPED, 2, tmp_path / "seed1", seed=1)
     diffs = compare_logs(reference, other / "history.csv", 2)
     assert any(d.startswith("episode 0: makespan_s ") for d in diffs), diffs
