@@ -393,7 +393,7 @@ def _run(
         "checkpoint": str(folder.checkpoint),
         "policy": str(folder.policy),
         "csv": str(folder.history),
-        "eval_csv": str(evaluate.path) if evaluate.every else None,
+        "eval_csv": str(evaluate.path) if evaluate.enabled else None,
         "plots": [str(p) for p in plots],
         "last": last,
     }
@@ -561,10 +561,10 @@ class _Evaluator:
         self, config: ScenarioConfig, algo: str, episodes: int, folder: RunFolder, start: int
     ) -> None:
         t = config.training
-        self.every, self.config, self.folder = t.evaluates, config, folder
+        self.enabled, self.config, self.folder = t.evaluates, config, folder
         self.path = folder.eval_csv
-        self.rows = folder.read_eval_rows(start) if self.every else []
-        if not self.every:
+        self.rows = folder.read_eval_rows(start) if self.enabled else []
+        if not self.enabled:
             return
         self.seeds = heldout_seeds(config.seed, t.eval_seeds, episodes)
         training = t.model_copy(update={"device": "cpu"})
