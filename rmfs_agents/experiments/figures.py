@@ -472,7 +472,7 @@ def plot_protocol(
         files.append(out / name)
 
     rows, finals = [], {}
-    fig, (ax_r, ax_v) = plt.subplots(2, 1, figsize=(7, 7.5), sharex=True)
+    fig, (ax_r, ax_v) = plt.subplots(2, 1, figsize=(7, 8), sharex=True)
     for v, seeds in sorted(runs.items()):
         x, curves, plain = _curves(seeds, source, key)
         first_step = float(x[1] - x[0]) if len(x) > 1 else 1.0
@@ -529,20 +529,15 @@ def plot_protocol(
         + ") and training revenue",
         fontsize=9,
     )
-    if pairs:
-        ax_r.text(
-            0.01,
-            0.02,
-            "\n".join(_pair_text(p) for p in pairs),
-            transform=ax_r.transAxes,
-            fontsize=6.5,
-            va="bottom",
-            bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
-        )
-    ax_r.legend(fontsize=7, loc="upper right")
+    ax_r.legend(fontsize=7, loc="best")
+    footer = 0.0
+    if pairs:  # below the panels, where no curve is: can the variants be told apart, with the numbers
+        lines = ["final held-out makespans, paired by training seed (95 % t):", *map(_pair_text, pairs)]
+        footer = 0.012 + 0.017 * len(lines)
+        fig.text(0.01, 0.005, "\n".join(lines), fontsize=7, va="bottom", ha="left")
     ax_v.set_ylabel(f"Eq. 7 revenue (moving average, {window} ep.)")
     ax_v.set_xlabel("episode")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, footer, 1, 1))
     fig.savefig(out / "fig7_return.png", dpi=110)
     plt.close(fig)
     files.append(out / "fig7_return.png")
