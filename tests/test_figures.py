@@ -7,6 +7,7 @@ import csv
 import numpy as np
 import pytest
 
+from policies.learning.dqn import load_checkpoint
 from rmfs_agents.cli import main
 from rmfs_agents.experiments.figures import (
     EN,
@@ -51,6 +52,8 @@ def test_protocol_trains_evaluates_draws_and_resumes(tmp_path, capsys) -> None:
     assert main(argv) == 0
     runs = load_sweep(out)
     assert set(runs) == {"improved_dqn", "dqn"} and all(set(s) == {0, 1} for s in runs.values())
+    stored = load_checkpoint(out / "dqn_s0" / "policy.pt")["scenario"]["training"]
+    assert (stored["eval_every"], stored["eval_early_every"], stored["eval_early_until"]) == (2, 5, 50)
     for seeds in runs.values():
         for run in seeds.values():
             assert list(run["eval"]["episode"]) == [2.0, 4.0]
@@ -135,6 +138,10 @@ def _check_baselines(out, runs, rows) -> None:
         (["protocol", "--out", "x", "--algos", "ppo"], ["ppo"]),
         (["protocol", "--out", "x", "--episodes", "0"], ["--episodes", "0"]),
         (["protocol", "--out", "x", "--baselines", "market,nosuch"], ["--baselines", "nosuch"]),
+        (
+            ["protocol", "--out", "x", "--eval-early-every", "60"],
+            ["eval_early_every = 60", "eval_early_until = 50"],
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_paragraph(argv, words, capsys, tmp_path, monkeypatch) -> None:
