@@ -511,6 +511,7 @@ def _load_builtin(learning: bool = False) -> None:
         "policies.market.market",
         "policies.ssi",
         "policies.rollout",
+        "policies.learning.formula",
     )
     for mod in (*mods, _LEARNING_MODULE) if learning else mods:
         try:

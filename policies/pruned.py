@@ -25,11 +25,12 @@ from policies.learning.selection import (
     work_conserving_scores,
 )
 from rmfs_agents.decision import DecisionContext
-from rmfs_agents.mdp import OBS_FEATURES
+from rmfs_agents.mdp import OBS_FEATURES_V2
 
 __all__ = ["PAIR_FEATURES", "pair_observation", "sparse_decision", "sparse_pairs"]
 
-#: The feature order :func:`pair_observation` writes; the sparse route is off if ``OBS_FEATURES`` differs.
+#: The feature order :func:`pair_observation` writes (observation schema version 2); the sparse route is off
+#: if ``OBS_FEATURES_V2`` differs.
 PAIR_FEATURES: tuple[str, ...] = (
     "f_i",
     "B_i",
@@ -87,7 +88,7 @@ def sparse_pairs(
         ``(rows, cols)`` of the feasible pairs, row-major, or None: act densely.
     """
     size = ctx.n_robots * ctx.n_tasks
-    if size == 0 or size < min_pairs or tuple(OBS_FEATURES) != PAIR_FEATURES:
+    if size == 0 or size < min_pairs or tuple(OBS_FEATURES_V2) != PAIR_FEATURES:
         return None
     cand = ctx.candidates  # a context built from its candidate pairs: they are the feasible pairs
     if (len(cand) if cand is not None else np.count_nonzero(ctx.feasible)) > max_share * size:

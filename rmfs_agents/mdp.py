@@ -19,8 +19,9 @@ import numpy as np
 
 from rmfs_agents.decision import DecisionContext
 
-#: Names of the observation features of one (robot, task) pair, in order.
-OBS_FEATURES: tuple[str, ...] = (
+#: Observation schema version 2: the paper's ``[f_i, B_i]`` and ten task and pair features (the shipped
+#: checkpoints of ``rmfs_agents/data/`` observe it).
+OBS_FEATURES_V2: tuple[str, ...] = (
     "f_i",  # working state, 1 = free (paper s_i)
     "B_i",  # battery / 100 (paper s_i)
     "to_shelf",  # travel time robot -> shelf / time scale
@@ -34,7 +35,26 @@ OBS_FEATURES: tuple[str, ...] = (
     "wait",  # predicted wait at the task's station (FCFS forecast) / time scale
     "station_free",  # seconds until the task's station has picked what is assigned to it / time scale
 )
-OBS_VERSION = 2
+
+#: Observation schema version 3: what the time cost's formula does not know. ``f_i`` (always 1 here) is
+#: replaced by the busy share of the fleet, and four features are added (``docs/learning.md``).
+OBS_FEATURES_V3: tuple[str, ...] = (
+    "busy_share",  # robots not offered this epoch / fleet size (replaces f_i)
+    *OBS_FEATURES_V2[1:],
+    "battery_vs_work",  # x / (1 + x), x = tasks the battery still holds / open tasks per robot
+    "charger_backlog",  # seconds of charge owed per charger bay in service / (10 * time scale)
+    "open_work",  # open tasks / fleet size / 10
+    "congestion",  # robots within CONGESTION_RADIUS cells of the task's shelf / 10
+)
+
+#: The observation schemas this code can build, by version.
+OBS_SCHEMAS: dict[int, tuple[str, ...]] = {2: OBS_FEATURES_V2, 3: OBS_FEATURES_V3}
+#: The schema a new training observes.
+OBS_VERSION = 3
+#: Names of the observation features of one (robot, task) pair of the current schema, in order.
+OBS_FEATURES: tuple[str, ...] = OBS_SCHEMAS[OBS_VERSION]
+#: Manhattan radius (cells) of the ``congestion`` feature (schema 3).
+CONGESTION_RADIUS = 3
 
 
 def eq7_reward(
@@ -83,14 +103,25 @@ def semi_mdp_discount(gamma: float, dt_s: np.ndarray | float, tau_s: float) -> n
     return np.power(gamma, np.asarray(dt_s, dtype=np.float64) / tau_s)
 
 
-def observation(ctx: DecisionContext) -> np.ndarray:
-    """Observations of every (robot, task) pair of an epoch, shape (R, T, len(OBS_FEATURES)), float32."""
+def observation(ctx: DecisionContext, version: int = OBS_VERSION) -> np.ndarray:
+    """Observations of every (robot, task) pair of an epoch, shape (R, T, len(features)), float32.
+
+    Args:
+        ctx: The decision epoch.
+        version: The observation schema (:data:`OBS_SCHEMAS`): a checkpoint is acted on with the schema
+            it was trained on.
+
+    Raises:
+        ValueError: ``version`` is not a schema of :data:`OBS_SCHEMAS`.
+    """
+    if version not in OBS_SCHEMAS:
+        raise ValueError(f"observation schema version {version!r}: this code builds {sorted(OBS_SCHEMAS)}")
     n_r, n_t = ctx.n_robots, ctx.n_tasks
     scale = float(ctx.info.get("time_scale_s", 100.0))
     revenue_max = float(ctx.info.get("revenue_max", max(1.0, float(ctx.task_revenue.max(initial=1.0)))))
     energy_scale = float(ctx.info.get("energy_scale", 1.0))
-    obs = np.empty((n_r, n_t, len(OBS_FEATURES)), dtype=np.float32)
-    obs[..., 0] = ctx.robot_free[:, None]
+    obs = np.empty((n_r, n_t, len(OBS_SCHEMAS[version])), dtype=np.float32)
+    obs[..., 0] = ctx.robot_free[:, None] if version == 2 else busy_share(ctx)
     obs[..., 1] = ctx.robot_battery[:, None] / 100.0
     obs[..., 2] = ctx.to_shelf_s / scale
     obs[..., 3] = ctx.travel_s / scale
@@ -102,12 +133,63 @@ def observation(ctx: DecisionContext) -> np.ndarray:
     obs[..., 9] = (ctx.robot_battery[:, None] - ctx.energy) / 100.0
     obs[..., 10] = ctx.wait_s / scale
     obs[..., 11] = ctx.station_free_s[ctx.task_station][None, :] / scale
+    if version >= 3:
+        obs[..., 12] = battery_vs_work(ctx)[:, None]
+        obs[..., 13] = charger_backlog_s(ctx) / (10.0 * scale)
+        obs[..., 14] = ctx.open_tasks_per_robot / 10.0
+        obs[..., 15] = robots_near_task(ctx)[None, :] / 10.0
     return obs
 
 
-def observation_schema() -> dict:
+def busy_share(ctx: DecisionContext) -> float:
+    """The share of the fleet not offered in this epoch (busy, charging, broken down), in [0, 1].
+
+    It replaces the paper's ``f_i``, which is always 1 in a decision epoch (only free robots are offered).
+    A hand-made context without a fleet size counts the offered robots as the fleet (share 0).
+    """
+    fleet = max(1, ctx.fleet_size or ctx.n_robots)
+    return max(0.0, 1.0 - ctx.n_robots / fleet)
+
+
+def battery_vs_work(ctx: DecisionContext) -> np.ndarray:
+    """Battery against remaining work, ``x / (1 + x)`` per robot, shape (R,), in [0, 1].
+
+    ``x = ctx.tasks_on_battery / ctx.open_tasks_per_robot``: below 1/2 the robot's battery holds fewer
+    tasks than its share of the open work, so it will have to charge before the cycle ends.
+    """
+    x = ctx.tasks_on_battery / max(ctx.open_tasks_per_robot, 1e-9)
+    return np.where(np.isfinite(x), x / (1.0 + x), 1.0)
+
+
+def charger_backlog_s(ctx: DecisionContext) -> float:
+    """Seconds of charge still owed per charger bay in service: how long the bays stay busy, on average.
+
+    Read from ``ctx.info["charger_free_s"]`` (per bay in service, the seconds until it is free: the charge
+    owed to the robots charging, called or queued there, written by the picking agent); 0 when the context
+    carries none (a hand-made context). The mean and not the first free bay: on the paper scenario one of
+    the two bays is free at almost every decision epoch, while the other's backlog varies from 0 to 800 s.
+    """
+    free = np.asarray(ctx.info.get("charger_free_s", ()), dtype=np.float64)
+    return float(free.mean()) if free.size else 0.0
+
+
+def robots_near_task(ctx: DecisionContext, radius_cells: int = CONGESTION_RADIUS) -> np.ndarray:
+    """Robots of the whole fleet within ``radius_cells`` (Manhattan) of each task's shelf, shape (T,).
+
+    Congestion near the task: robots there slow the drive to the shelf and its way out. Counts every robot
+    (free, busy, charging) at its cell ``ctx.info["fleet_pos"]`` (x, y), written by the picking agent; 0
+    everywhere when the context carries no positions (a hand-made context).
+    """
+    pos = ctx.info.get("fleet_pos")
+    if pos is None or ctx.task_pos is None or len(pos) == 0:
+        return np.zeros(ctx.n_tasks)
+    d = np.abs(ctx.task_pos[:, None, :] - np.asarray(pos)[None, :, :]).sum(axis=2)
+    return (d <= radius_cells).sum(axis=1).astype(np.float64)
+
+
+def observation_schema(version: int = OBS_VERSION) -> dict:
     """What a checkpoint records about the observation, to refuse an incompatible one."""
-    return {"version": OBS_VERSION, "features": list(OBS_FEATURES)}
+    return {"version": version, "features": list(OBS_SCHEMAS[version])}
 
 
 def priority_eq7_reward(
@@ -166,6 +248,24 @@ def priority_time_cost_s(ctx: DecisionContext, weight: float, energy_weight: flo
     if energy_weight:
         cost = cost + energy_weight * energy_price_s(ctx)
     return cost
+
+
+def known_accept_q(
+    ctx: DecisionContext,
+    tau_s: float,
+    priority_weight: float = 0.0,
+    energy_weight: float = 0.0,
+    cost: np.ndarray | None = None,
+) -> np.ndarray:
+    """The known part of ``Q(accept)`` (``training.q_residual``): an accept's reward, ``(R, T)`` float32.
+
+    Under the time objective an accept earns ``-cost / tau_s`` at once (:func:`priority_time_cost_s`; pass
+    ``cost`` where it is already computed). The residual learner adds the network's value of what follows;
+    the ``formula`` control (``policies/learning/formula.py``) selects on this part alone.
+    """
+    if cost is None:
+        cost = priority_time_cost_s(ctx, priority_weight, energy_weight)
+    return (-cost / tau_s).astype(np.float32)
 
 
 def energy_price_s(ctx: DecisionContext, energy: np.ndarray | None = None) -> np.ndarray:

@@ -12,7 +12,7 @@ from scipy.optimize import linear_sum_assignment
 from policies.learning.dqn import DQNLearner, DQNPolicy, ImprovedDQNPolicy, load_checkpoint, save_atomic
 from policies.learning.selection import utilitarian_assignment, work_conserving_scores
 from rmfs_agents.decision import DecisionContext, DecisionRecord
-from rmfs_agents.mdp import OBS_FEATURES, eq7_reward
+from rmfs_agents.mdp import OBS_FEATURES_V2, eq7_reward
 
 torch.set_num_threads(1)
 
@@ -192,11 +192,11 @@ def test_incompatible_checkpoint_is_refused(tmp_path):
     state = agent.state_dict(include_replay=False)
     bad = dict(state, observation_schema={"version": 0, "features": ["f_i", "B_i"]})
     save_atomic(bad, tmp_path / "schema.pt")
-    with pytest.raises(ValueError, match="observation schema version 0, this code observes version 2"):
+    with pytest.raises(ValueError, match="observation schema version 0, this code observes versions 2, 3"):
         load_checkpoint(tmp_path / "schema.pt")
-    v1 = {"version": 1, "features": list(OBS_FEATURES[:10])}  # a checkpoint of the first feature set
+    v1 = {"version": 1, "features": list(OBS_FEATURES_V2[:10])}  # a checkpoint of the first feature set
     save_atomic(dict(state, observation_schema=v1), tmp_path / "v1.pt")
-    with pytest.raises(ValueError, match=r"version 1, this code observes version 2.*train a new one"):
+    with pytest.raises(ValueError, match=r"version 1, this code observes versions 2, 3.*train a new one"):
         ImprovedDQNPolicy(tmp_path / "v1.pt")
     save_atomic(dict(state, format_version=99), tmp_path / "v.pt")
     with pytest.raises(ValueError, match="format version 99"):

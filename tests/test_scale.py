@@ -83,7 +83,8 @@ def test_pruning_with_k_at_least_the_task_count_equals_the_full_decision(epoch) 
 def test_pair_observation_equals_the_dense_observation(epoch) -> None:
     ctx = _context(epoch, 8)
     rows, cols = np.nonzero(ctx.feasible)
-    np.testing.assert_array_equal(pair_observation(ctx, rows, cols), observation(ctx)[rows, cols])
+    dense = observation(ctx, 2)  # the pair features are those of observation schema 2
+    np.testing.assert_array_equal(pair_observation(ctx, rows, cols), dense[rows, cols])
 
 
 def test_sparse_route_only_on_large_sparse_epochs(epoch) -> None:

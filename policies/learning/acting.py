@@ -51,12 +51,12 @@ from policies.learning.checkpoint import (
 )
 from policies.learning.networks import QNetwork
 from policies.learning.selection import independent_argmax, utilitarian_assignment, work_conserving_scores
-from policies.pruned import sparse_decision, sparse_pairs
+from policies.pruned import PAIR_FEATURES, sparse_decision, sparse_pairs
 from policies.queue_aware import QueueAwarePolicy
 from rmfs_agents.config import ConfigError, TrainingConfig, whole_number
 from rmfs_agents.decision import Decision, DecisionContext
 from rmfs_agents.fleet import ScenarioView
-from rmfs_agents.mdp import OBS_FEATURES, observation, priority_time_cost_s
+from rmfs_agents.mdp import OBS_SCHEMAS, known_accept_q, observation
 
 __all__ = ["PRETRAINED_DIR", "QPolicy"]
 
@@ -165,6 +165,8 @@ class QPolicy(BasePolicy):
             switches["utilitarian"] = bool(utilitarian)
         if prioritized is not None:
             switches["prioritized"] = bool(prioritized)
+        if state is not None:  # a checkpoint observes the schema it was trained on
+            switches["obs_version"] = int(state["observation_schema"]["version"])
         self.training = cfg.model_copy(update=switches)
         self.utilitarian = self.training.utilitarian
         self.prioritized = self.training.prioritized
@@ -173,7 +175,11 @@ class QPolicy(BasePolicy):
         self.scenario = scenario
         self.seed = int(seed)
         self.checkpoint_path = None if checkpoint is None else str(checkpoint)
-        self.obs_dim = len(OBS_FEATURES)
+        #: The observation schema: a checkpoint's own (``rmfs_agents/data/``'s are version 2), else
+        #: ``training.obs_version`` (:data:`~rmfs_agents.mdp.OBS_VERSION` by default).
+        self.obs_version = self.training.obs_version
+        self.obs_features = OBS_SCHEMAS[self.obs_version]
+        self.obs_dim = len(self.obs_features)
         try:
             check_sizes(self.training, self.obs_dim, self.prioritized)
         except ConfigError as exc:
@@ -219,7 +225,7 @@ class QPolicy(BasePolicy):
 
         With ``training.q_residual`` ``Q(accept)`` includes its known part (:meth:`known_q`).
         """
-        obs = observation(ctx)
+        obs = observation(ctx, self.obs_version)
         q = self._q_values(obs.reshape(-1, self.obs_dim)).reshape(ctx.n_robots, ctx.n_tasks, 2)
         if self.training.q_residual:
             return obs, q[..., 0], q[..., 1] + self.known_q(ctx)
@@ -231,9 +237,7 @@ class QPolicy(BasePolicy):
         Under the time objective an accept earns ``-cost / tau_s`` at once (:func:`priority_time_cost_s`;
         pass ``cost`` where it is already computed); the network adds the discounted value of what follows.
         """
-        if cost is None:
-            cost = priority_time_cost_s(ctx, self.priority_weight, self.energy_weight)
-        return (-cost / self.tau_s).astype(np.float32)
+        return known_accept_q(ctx, self.tau_s, self.priority_weight, self.energy_weight, cost)
 
     def selection_values(self, q_refuse: np.ndarray, q_accept: np.ndarray) -> np.ndarray:
         """What the selection ranks pairs by (float64): ``Q(accept)`` if work-conserving, else ``A``."""
@@ -261,7 +265,9 @@ class QPolicy(BasePolicy):
             ``advantage``, ``assignment``, ``explored`` and ``forced`` robot rows, ``greedy_prob``.
         """
         greedy = not (explore or self.learning)
-        sparse = sparse_pairs(ctx, self.sparse_min_pairs, self.sparse_max_share) if greedy else None
+        sparse = None  # the sparse route builds the pair features of schema version 2 only
+        if greedy and self.obs_features == PAIR_FEATURES:
+            sparse = sparse_pairs(ctx, self.sparse_min_pairs, self.sparse_max_share)
         obs = None  # the sparse route (greedy, large pruned epoch) needs no dense observations
         wc = self.training.work_conserving
         if sparse is not None:

@@ -391,7 +391,7 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
     from pydantic import ValidationError
 
     from rmfs_agents.config import TrainingConfig
-    from rmfs_agents.mdp import OBS_FEATURES, observation_schema
+    from rmfs_agents.mdp import OBS_SCHEMAS, observation_schema
 
     if not isinstance(state, dict):
         raise CheckpointError(
@@ -404,14 +404,17 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
             f"{source}: checkpoint format version {state.get('format_version')!r} is not supported "
             f"(this code reads version {FORMAT_VERSION})"
         )
-    schema, mine = state.get("observation_schema"), observation_schema()
-    if schema != mine:
-        old = schema.get("version") if isinstance(schema, dict) else schema
+    schema = state.get("observation_schema")
+    version = schema.get("version") if isinstance(schema, dict) else schema
+    if not _is_int(version) or version not in OBS_SCHEMAS or schema != observation_schema(version):
+        mine = observation_schema()
         raise CheckpointError(
-            f"{source}: trained on observation schema version {old!r}, this code observes version "
-            f"{mine['version']} ({', '.join(mine['features'])}); a checkpoint cannot be used with other "
-            "features: train a new one (rmfs train --algo improved_dqn --out DIR)"
+            f"{source}: trained on observation schema version {version!r}, this code observes versions "
+            f"{', '.join(map(str, sorted(OBS_SCHEMAS)))} (version {mine['version']}: "
+            f"{', '.join(mine['features'])}); a checkpoint cannot be used with other features: train a new "
+            "one (rmfs train --algo improved_dqn --out DIR)"
         )
+    features = OBS_SCHEMAS[version]
     required = ("algo", "utilitarian", "prioritized", "training", "obs_dim", "online", "target", "counters")
     missing = [k for k in required if k not in state]
     if missing:
@@ -427,9 +430,12 @@ def check_checkpoint(state: Any, source: str = "checkpoint") -> None:
         training = TrainingConfig.model_validate(state["training"])
     except ValidationError as exc:
         raise CheckpointError(f"{source}: invalid training config: {training_config_problems(exc)}") from None
-    if state["obs_dim"] != len(OBS_FEATURES) or not _is_int(state["obs_dim"]):
-        raise CheckpointError(f"{source}: obs_dim = {state['obs_dim']!r}, this code has {len(OBS_FEATURES)}")
-    shapes = expected_network_shapes(len(OBS_FEATURES), training.hidden)
+    if state["obs_dim"] != len(features) or not _is_int(state["obs_dim"]):
+        raise CheckpointError(
+            f"{source}: obs_dim = {state['obs_dim']!r}, observation schema version {version} has "
+            f"{len(features)}"
+        )
+    shapes = expected_network_shapes(len(features), training.hidden)
     for name in ("online", "target"):
         _check_weights(state[name], name, shapes, source)
     counters = state["counters"]

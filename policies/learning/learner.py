@@ -61,9 +61,11 @@ from policies.learning.transitions import (
     Transition,
     chosen_tasks,
     close_transition,
+    n_step_transition,
     next_candidates,
     stack_transitions,
 )
+from rmfs_agents.config import ConfigError
 from rmfs_agents.decision import DecisionContext, DecisionRecord
 from rmfs_agents.fleet import ScenarioView
 from rmfs_agents.mdp import observation_schema, priority_time_cost_s
@@ -145,6 +147,8 @@ class DQNLearner(QPolicy):
         self._pending: dict[int, Pending] = {}  # robot id -> its open transition
         #: ``reward.refusal_until = "next_accept"``: robot id -> its refusals since its last accept.
         self._refusals: dict[int, list[Pending]] = {}
+        #: ``training.n_step > 1``: robot id -> its closed transitions not yet stored (at most n - 1).
+        self._chains: dict[int, list[Transition]] = {}
         self.refusal_until = "next_epoch"  # set from the scenario in reset()
         self.outbox: list[ReplayArrays | None] | None = None
 
@@ -195,7 +199,8 @@ class DQNLearner(QPolicy):
             nxt = next_candidates(cand, values[i], self.training.max_next, joint.get(i))
             nxt_obs, nxt_known = obs[i, nxt], None if known is None else known[i, nxt]
             if rid in self._pending:
-                batch.append(self._close(self._pending.pop(rid), ctx.time_s, nxt_obs, False, nxt_known))
+                closed = self._close(self._pending.pop(rid), ctx.time_s, nxt_obs, False, nxt_known)
+                batch.extend(self._n_step(rid, closed))
             if i in chosen:
                 k, action = chosen[i], ACCEPT
                 for p in self._refusals.pop(rid, ()):  # the chain of refusals ends in this accept's state
@@ -238,6 +243,28 @@ class DQNLearner(QPolicy):
             tau_s=self.tau_s,
         )
 
+    def _n_step(self, rid: int, closed: Transition) -> list[Transition]:
+        """What to store of robot ``rid``'s transition just closed (``training.n_step``).
+
+        With ``n_step = 1`` the transition itself. Else it joins the robot's chain, and once the chain holds
+        ``n`` transitions its first one is stored as the n-step transition (:func:`n_step_transition`); at
+        the episode's end (``closed.done``) every transition of the chain is stored, cut short there.
+        """
+        n = self.training.n_step
+        if n == 1:
+            return [closed]
+        chain = self._chains.setdefault(rid, [])
+        chain.append(closed)
+        residual = self.training.q_residual
+        if closed.done:
+            del self._chains[rid]
+            return [n_step_transition(chain[j:], residual) for j in range(len(chain))]
+        if len(chain) < n:
+            return []
+        out = n_step_transition(chain, residual)
+        del chain[0]
+        return [out]
+
     def _stack(self, batch: list[Transition]) -> ReplayArrays | None:
         return stack_transitions(batch, self.training.max_next, self.obs_dim, self.training.q_residual)
 
@@ -272,8 +299,9 @@ class DQNLearner(QPolicy):
             x = torch.from_numpy(a)
             return x if dev.type == "cpu" else x.to(dev, non_blocking=True)
 
-        # an accept's known part is its reward (the time cost, exactly as paid); read before y reuses b.reward
-        known_s = np.where(b.action == 1, b.reward, np.float32(0)) if t.q_residual else None
+        # an accept's known part is its reward (the time cost, exactly as paid); read before y reuses
+        # b.reward. An n-step transition's stored reward leaves its known part out already.
+        known_s = np.where(b.action == 1, b.reward, np.float32(0)) if t.q_residual and t.n_step == 1 else None
         y = td_target(self.target, b, tensor, work_conserving=t.work_conserving, q_residual=t.q_residual)
         q = self.online(tensor(b.obs)).gather(1, tensor(b.action)[:, None]).squeeze(1)
         if known_s is not None:
@@ -302,20 +330,31 @@ class DQNLearner(QPolicy):
         """Clear the open transitions, take the refusal rule of ``scenario``, then reset the acting side."""
         self._pending.clear()
         self._refusals.clear()
+        self._chains.clear()
         self.refusal_until = scenario.config.reward.refusal_until
+        if self.training.n_step > 1 and self.refusal_until == "next_accept":
+            raise ConfigError(
+                f"training.n_step = {self.training.n_step} needs reward.refusal_until = 'next_epoch' (a "
+                "chain of refusals closed at the next accept is a multi-step target already), got "
+                "'next_accept'"
+            )
         super().reset(scenario)
 
     def end_episode(self) -> None:
         """Close every pending transition as terminal (``y = r``) and forget per-episode state."""
         empty = np.zeros((0, self.obs_dim), dtype=np.float32)
-        ends = [*self._pending.values(), *(p for chain in self._refusals.values() for p in chain)]
-        final = self._stack([self._close(p, p.time_s, empty, True) for p in ends])
+        ends = [self._n_step(rid, self._close(p, p.time_s, empty, True)) for rid, p in self._pending.items()]
+        residual = self.training.q_residual  # a chain without an open transition: cut short, bootstrapped
+        ends += [[n_step_transition(c[j:], residual) for j in range(len(c))] for c in self._chains.values()]
+        ends += [[self._close(p, p.time_s, empty, True)] for chain in self._refusals.values() for p in chain]
+        final = self._stack([t for group in ends for t in group])
         if self.outbox is not None:
             self.outbox.append(final)
         elif final is not None:
             self.buffer.add(*final)
         self._pending.clear()
         self._refusals.clear()
+        self._chains.clear()
         super().end_episode()
         if self.learning and self.outbox is None:
             self.episodes += 1
@@ -375,7 +414,7 @@ class DQNLearner(QPolicy):
             "prioritized": self.prioritized,
             "training": self.training.model_dump(mode="json"),
             "scenario": self.scenario,
-            "observation_schema": observation_schema(),
+            "observation_schema": observation_schema(self.obs_version),
             "obs_dim": self.obs_dim,
             "idle_patience": self.idle_patience,
             "seed": self.seed,

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from policies.learning.networks import REFUSE
+from policies.learning.networks import ACCEPT, REFUSE
 from rmfs_agents.mdp import semi_mdp_discount
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "Transition",
     "chosen_tasks",
     "close_transition",
+    "n_step_transition",
     "next_candidates",
     "stack_transitions",
 ]
@@ -117,6 +118,29 @@ def close_transition(
         reward = -dt / tau_s
     discount = float(semi_mdp_discount(gamma, dt, tau_s))
     return Transition(obs, action, reward, next_obs, done, discount, next_known)
+
+
+def n_step_transition(chain: list[Transition], residual: bool = False) -> Transition:
+    """The n-step transition of ``chain[0]`` over one robot's consecutive transitions ``chain``.
+
+    ``R = r_0 + d_0 r_1 + d_0 d_1 r_2 + ... + (d_0 ... d_{n-2}) r_{n-1}`` and ``D = d_0 ... d_{n-1}``, with
+    ``d_j`` the discount of transition ``j`` (``gamma ** (dt_j / tau)`` over the seconds to the robot's next
+    decision under the time objective, so ``D`` is ``gamma ** ((t_n - t_0) / tau)``); the state, action and
+    next state are those of the first and last transitions, ``done`` the last's (an episode's end cuts the
+    chain short: its transitions are the last). The target is then ``y = R + D * max Q_target(s'_n, .)``.
+
+    Args:
+        chain: The robot's transitions in order (at most ``training.n_step``; only the last may be done).
+        residual: ``training.q_residual``: an accept's stored reward leaves out its own known part
+            ``r_0`` (the network learns ``Q(accept) - r_0``; see the learner's ``update``).
+    """
+    first, last = chain[0], chain[-1]
+    rest, disc = 0.0, first.discount
+    for t in chain[1:]:
+        rest += disc * t.reward
+        disc *= t.discount
+    reward = rest if residual and first.action == ACCEPT else first.reward + rest
+    return Transition(first.obs, first.action, reward, last.next_obs, last.done, disc, last.next_known)
 
 
 def chosen_tasks(accepts: list[tuple[int, int]]) -> dict[int, int]:

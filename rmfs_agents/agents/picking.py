@@ -282,6 +282,9 @@ class PickingAgent(Agent):
                 # robot-seconds of energy-neutral makespan per % of battery used (docs/learning.md)
                 "payback_robot_s_per_pct": len(model.robots)
                 / (cfg.energy.charge_pct_per_s * max(1, len(model.chargers))),
+                # observation schema 3 (rmfs_agents/mdp.py): every robot's cell, each charger's owed seconds
+                "fleet_pos": np.stack([info.pos % layout.width, info.pos // layout.width], axis=1),
+                "charger_free_s": self._charger_free_s(),
             },
             snapshot=info.fleet_snapshot,
             forecast=info.station_forecast,
@@ -292,6 +295,20 @@ class PickingAgent(Agent):
             matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
             **matrices,
         )
+
+    def _charger_free_s(self) -> np.ndarray:
+        """Seconds until each charger in service is free: the charge owed to the robots bound to it.
+
+        Each robot charging, called or holding a ticket there owes ``(charge_target_pct - battery) /
+        charge_pct_per_s`` (as the information-management agent's ``choose_charger`` counts it), shape (C',).
+        """
+        model = self.model
+        e = model.config.energy
+        owed = np.zeros(len(model.chargers))
+        for r in model.robots:
+            if r.charger >= 0:
+                owed[r.charger] += max(0.0, e.charge_target_pct - r.battery) / e.charge_pct_per_s
+        return owed[[ch.in_service for ch in model.chargers]]
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
         """Enforce Eq. 2-4 on the policy's answer, assign, publish and record the epoch."""

@@ -146,6 +146,22 @@ class TrainingConfig(_Strict):
         "network learns, which is then only the discounted value of what follows. False: the network "
         "learns all of Q.",
     )
+    obs_version: Literal[2, 3] = Field(
+        3,
+        description="Observation schema a new training observes (rmfs_agents/mdp.py: OBS_SCHEMAS): 3 adds "
+        "battery against remaining work, the charger backlog, the open work and the congestion near the task "
+        "and replaces f_i by the fleet's busy share; 2 is the schema of the shipped checkpoints. A loaded "
+        "checkpoint always observes its own schema (version).",
+    )
+    n_step: int = Field(
+        1,
+        ge=1,
+        le=100_000,
+        description="Beyond the paper: each robot's transitions are stored as n-step ones, the rewards of "
+        "its next n decisions discounted as paid (gamma ** (dt / tau_s) per second under the time objective) "
+        "plus the discounted value of its state n decisions later, truncated at the cycle's end (a large n: "
+        "Monte-Carlo returns); 1 is the one-step target, bit for bit (decisions).",
+    )
     updates_per_step: int = Field(
         1,
         gt=0,
