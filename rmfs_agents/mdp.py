@@ -9,8 +9,12 @@
 
 A Q-value over ``[f_i, B_i]`` alone cannot tell two tasks apart (every task offered to robot i would
 get the same Q), so a learning policy observes a *pair* ``(i, k)``: ``[f_i, B_i]`` extended with
-normalised task and pair features (:data:`OBS_FEATURES`). The schema is versioned and stored in every
-checkpoint, so a checkpoint cannot silently be used with other features.
+normalised task and pair features (:data:`OBS_FEATURES`). The schema is versioned
+(:data:`OBS_SCHEMAS`) and stored in every checkpoint, so a checkpoint cannot silently be used with other
+features: version 2 (:data:`OBS_FEATURES_V2`, the shipped checkpoints) and version 3
+(:data:`OBS_FEATURES_V3`, a new training's): ``f_i`` replaced by the fleet's busy share, plus battery
+against remaining work, the charger backlog, the open work and the congestion near the task, what the
+known time cost (:func:`known_accept_q`) does not price.
 """
 
 from __future__ import annotations
