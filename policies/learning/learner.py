@@ -9,7 +9,9 @@ with ``learning=False`` it only acts, and allocates none of them.
 its refused pair with the largest advantage), ``a`` its action, ``r`` the reward of the objective (Eq. 7 as
 the scheduler paid it for that pair, ``record.rewards``, an accept lost to a conflict earning 0; or the time
 cost), ``s'`` the ``max_next`` candidate pairs of the same robot at its next decision epoch with the largest
-online advantage, ``done`` at the end of the episode.
+online advantage, ``done`` at the end of the episode. With ``training.n_step > 1`` a robot's transitions are
+chained and stored as n-step ones (:func:`~policies.learning.transitions.n_step_transition`), cut short at
+the episode's end.
 
 **Learning.** :func:`td_target` is ``y = r + discount * max_{k in s'} max_a Q_target(s'_k, a)`` (the paper's
 line 18 with the sign fixed); for the improved DQN this max over the stored candidates stands in for the

@@ -4,8 +4,10 @@ A robot's transition is opened when it decides (:class:`Pending`: the observatio
 action, the reward it was paid, the time) and closed at its next decision epoch, when its next state is
 known (:class:`Transition`). The learner (:class:`~policies.learning.learner.DQNLearner`) keeps the open ones
 per robot; this module says how one is closed (:func:`close_transition`: the reward and discount of the
-objective), which of the robot's pairs make its next state (:func:`next_candidates`), and how a list of
-transitions becomes the arrays the replay buffer stores (:func:`stack_transitions`, :data:`ReplayArrays`).
+objective), which of the robot's pairs make its next state (:func:`next_candidates`), how ``n`` consecutive
+transitions of a robot make one n-step transition (:func:`n_step_transition`, ``training.n_step``), and how a
+list of transitions becomes the arrays the replay buffer stores (:func:`stack_transitions`,
+:data:`ReplayArrays`).
 
 **Objectives** (``reward.objective``, ``docs/learning.md``). ``"paper"``: ``r`` is the Eq. 7 reward and the
 discount ``gamma`` per decision. ``"time"``: a semi-MDP; an accept earns ``-(empty drive + predicted station
