@@ -112,15 +112,14 @@ def int_or(v):
 
 
 def test_the_recipe_equals_the_shipped_checkpoints_stored_config() -> None:
-    from policies.learning.checkpoint import load_checkpoint
+    from rmfs_agents.experiments.reproduce import recipe
 
-    stored = load_checkpoint(DATA / "improved_dqn_wc300.pt")["scenario"]
+    stored, _, stored_episodes = recipe(DATA / "improved_dqn_wc300.pt")  # its config as it trained
     _, config, episodes = _train_defaults()
-    assert stored["seed"] == config.seed and stored["training"]["episodes"] == episodes
+    assert stored.seed == config.seed and stored_episodes == episodes
     for key in _readme_recipe("improved_dqn")["sets"]:
-        section, _, field = key.partition(".")
-        assert stored[section][field] == _setting(config, key), key
-    assert stored["reward"]["objective"] == config.reward.objective
+        assert _setting(stored, key) == _setting(config, key), key
+    assert stored.reward.objective == config.reward.objective
 
 
 def test_explicit_flags_keep_their_meaning(tmp_path: Path) -> None:

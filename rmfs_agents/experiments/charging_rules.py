@@ -147,6 +147,7 @@ def charging_rules(
     jobs: int = 1,
     progress: bool = True,
     checkpoint: str | None = None,
+    paper_lines: tuple[str, ...] = ("market",),
 ) -> dict[str, Any]:
     """Choose each heuristic's best fixed rule on ``validation_seeds``, then run every line on ``seeds``.
 
@@ -163,6 +164,8 @@ def charging_rules(
         jobs: Worker processes.
         progress: Show the progress on stderr.
         checkpoint: The learners' checkpoint (``improved_dqn`` / ``dqn``; default: the shipped one).
+        paper_lines: Policies also run under the paper's rule on the test seeds (``market``: the paper's
+            mechanism as the paper runs it).
 
     Returns:
         ``{"rules", "validation", "runs", "markdown", "files"}``.
@@ -186,8 +189,9 @@ def charging_rules(
         bar.close()
         rules = best_rules(val) | {p: "paper" for p in policies if p in DECIDES_CHARGING}
         lines = [(p, rules[p]) for p in policies]
-        if "market" in policies and rules["market"] != "paper":
-            lines.append(("market", "paper"))  # the paper's mechanism under the paper's rule
+        for policy in paper_lines:  # e.g. the paper's mechanism under the paper's rule
+            if policy in policies and rules[policy] != "paper":
+                lines.append((policy, "paper"))
         test_jobs = [(p, r, s, n_tasks, base, checkpoint) for p, r in lines for s in seeds]
         bar = Progress(len(test_jobs), "charging rules: test seeds", "runs", enabled=progress)
         runs = backend.map(run_rule, test_jobs, on_result=lambda i, r: bar.update())
@@ -231,6 +235,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=positive_int, default=1, help="worker processes (default 1)")
     p.add_argument("--out", default="runs/charging_rules", help="output folder")
     p.add_argument("--checkpoint", metavar="PATH", help="the learners' checkpoint (default: the shipped one)")
+    p.add_argument(
+        "--paper-lines",
+        default="market",
+        help="policies also run under the paper's rule on the test seeds (default market)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress on stderr")
     return p
 
@@ -275,6 +284,7 @@ def charging_rules_main(argv: list[str]) -> int:
         args.jobs,
         not args.no_progress,
         args.checkpoint,
+        tuple(p.strip() for p in args.paper_lines.split(",") if p.strip()),
     )
     print("chosen rules: " + ", ".join(f"{p}: {r}" for p, r in res["rules"].items()))
     print(res["markdown"], end="")

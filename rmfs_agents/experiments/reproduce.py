@@ -69,7 +69,12 @@ def recipe(checkpoint: str | Path) -> tuple[Any, str, int]:
     state = load_checkpoint(checkpoint)
     if not state.get("scenario") or not state.get("algo"):
         raise CheckpointError(f"checkpoint {str(checkpoint)!r} stores no scenario or algorithm to retrain")
-    config = build_config(state["scenario"])
+    schema = state.get("observation_schema") or {}
+    if "obs_version" not in state["scenario"].get("training", {}) and "version" in schema:
+        # trained before training.obs_version existed: it observed the schema it stores
+        config = build_config(state["scenario"], **{"training.obs_version": int(schema["version"])})
+    else:
+        config = build_config(state["scenario"])
     return config, str(state["algo"]), int(config.training.episodes)
 
 

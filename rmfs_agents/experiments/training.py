@@ -615,6 +615,7 @@ RECIPE_EPISODES = {"improved_dqn": 300, "dqn": 600}
 #: ... these settings, each unless ``--set`` or the ``--config`` file gives it (on ``--resume``: the
 #: resumed run's own value), ...
 RECIPE_SETTINGS: dict[str, Any] = {
+    "training.obs_version": 2,  # the shipped checkpoint's schema (3 measured no better; docs/results.md)
     "training.warm_start_episodes": 50,
     "training.work_conserving": True,
     "training.eval_every": 50,
