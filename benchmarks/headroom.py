@@ -7,7 +7,8 @@ reported with a paired 95 % t interval over the seeds, beside the plain makespan
 planner's decision time. The regimes (issue 24): the paper scenario, a dense fleet (30 robots on the paper
 layout), a larger warehouse (60 robots, 12 x 14 blocks, 10 stations) and Poisson arrivals with due
 times and breakdowns; and the paper scenario with charging as a decision (``paper_charging``: the planner
-may also send its lowest-battery free robot to "charge now" to 50, 80 or 95 %).
+may also send its lowest-battery free robot to "charge now" to 50, 80 or 95 %), and the same on top of
+the best fixed charging rule (``best_rule_charging``: charge below 30 % to 80 %, both policies).
 
 Run: ``.venv/bin/python benchmarks/headroom.py --regimes paper,dense --seeds 700-704 --out
 runs/headroom.json`` (the results are appended run by run: an interrupted run keeps what it measured, and
@@ -33,6 +34,15 @@ REGIMES: dict[str, dict[str, Any]] = {
     "paper": {"overrides": {}, "planner": {}},
     # charging as a decision (issue 24, item 3): the planner may also send a robot to "charge now to T"
     "paper_charging": {"overrides": {"energy.charge_options_pct": [50.0, 80.0, 95.0]}, "planner": {}},
+    # ... on top of the best fixed rule of every heuristic on validation seeds (docs/results.md, "Charging")
+    "best_rule_charging": {
+        "overrides": {
+            "energy.threshold_pct": 30.0,
+            "energy.charge_target_pct": 80.0,
+            "energy.charge_options_pct": [50.0, 80.0, 95.0],
+        },
+        "planner": {},
+    },
     "dense": {"overrides": {"n_robots": 30}, "planner": {}},
     "large": {
         "overrides": {"n_robots": 60, "n_tasks": 360, "block_rows": 12, "block_cols": 14, "n_stations": 10},
