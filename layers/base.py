@@ -27,12 +27,14 @@ class Layer:
     def __init__(self, model: Warehouse) -> None:
         self.model = model
         self.agents = AgentSet([], random=model.random)
+        self._order: list[Agent] = []  # the same agents in activation order, stepped without weak references
         self.seconds = 0.0
         self.last_events: tuple[int, int] = (0, 0)
 
     def add(self, agent: Agent) -> Agent:
         """Register an agent with this layer."""
         self.agents.add(agent)
+        self._order.append(agent)
         return agent
 
     def step(self) -> None:
@@ -44,7 +46,8 @@ class Layer:
         self.seconds += time.perf_counter() - t0
 
     def _step(self) -> None:
-        self.agents.do("step")
+        for agent in self._order:  # AgentSet.do's order, without its per-call weak-reference walk
+            agent.step()
 
     def __repr__(self) -> str:
         kinds: dict[str, int] = {}

@@ -50,12 +50,15 @@ class ExecutionLayer(Layer):
         model.bus.subscribe(Topic.SHELF_RETURNED, self._to_shelf)
         self._fixed = AgentSet([*self.stations, *self.chargers], random=model.random)
         self._robots = AgentSet(self.robots, random=model.random)
+        self._fixed_order = [*self.stations, *self.chargers]
 
     def _to_shelf(self, msg: Message) -> None:
         """One subscription routes shelf messages to the addressed shelf (a method: a model can be copied)."""
         self._shelf_by_id[msg.recipient].receive(msg)
 
     def _step(self) -> None:
-        self._fixed.do("step")
-        self._robots.do("step")
+        for agent in self._fixed_order:  # the AgentSets' order, stepped without their weak references
+            agent.step()
+        for robot in self.robots:
+            robot.step()
         self.model.env.move_fleet()  # the environment agent moves everyone at once (one cell at most)

@@ -56,7 +56,7 @@ class ChargingStationAgent(Facility):
                         bus.publish(Topic.CHARGER_DOWN, self.unique_id, r.unique_id, index=self.index)
                 self.charging = None
                 self._forget_tickets()
-        for msg in bus.receive(self.unique_id):
+        for msg in bus.receive(self.unique_id) if bus.pending(self.unique_id) else ():
             if msg.topic is Topic.CHARGE_REQUESTED:
                 if self.in_service:
                     self._ticket(msg.sender)
@@ -67,7 +67,8 @@ class ChargingStationAgent(Facility):
                     self.charging = None
                 self._done(msg.sender)
                 self.sessions += 1
-        self._call_forward()
+        if self.waiting:
+            self._call_forward()
         if self.charging is not None:
             self.busy_ticks += 1
 

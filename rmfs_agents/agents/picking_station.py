@@ -45,7 +45,8 @@ class PickingStationAgent(Facility):
         model = self.model
         if self._windows:
             self._update_service()
-        for msg in model.bus.receive(self.unique_id):
+        bus = model.bus
+        for msg in bus.receive(self.unique_id) if bus.pending(self.unique_id) else ():
             if msg.topic is Topic.ARRIVED_AT_STATION:
                 self.queue.append((msg.sender, msg.payload["task"]))
             elif msg.topic is Topic.STATION_REQUESTED:
@@ -53,8 +54,10 @@ class PickingStationAgent(Facility):
                 self._ticket(msg.sender, pay["at_once"], pay["drive_s"], pay["pick_s"])
             elif msg.topic is Topic.PLACE_RETURNED:
                 self._done(msg.sender)
-        self._step_pick()
-        self._call_forward()
+        if self.current is not None or self.queue:
+            self._step_pick()
+        if self.waiting:
+            self._call_forward()
 
     def _step_pick(self) -> None:
         """Start the pick of an arrived robot, or count down the pick in progress."""

@@ -41,6 +41,8 @@ _MOVING = frozenset(
 )
 #: States in which the environment agent may move a robot this tick (driving, or parked and pushable).
 _MAY_MOVE = _MOVING | {RobotState.IDLE, RobotState.CHARGE_QUEUE, RobotState.STATION_WAIT}
+_IDLE, _HOLDING, _CHARGING = RobotState.IDLE, RobotState.HOLDING, RobotState.CHARGING
+_LIFTING, _SETTING_DOWN, _FAULT = RobotState.LIFTING, RobotState.SETTING_DOWN, RobotState.FAULT
 #: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
 #: charger).
 _BREAKABLE = _MOVING | {RobotState.IDLE}
@@ -217,13 +219,22 @@ class RobotAgent(CellAgent):
         It pays the energy, and arrives if that is its goal.
         """
         self.c = cell
-        self.cell = self.model.cells[cell]
+        # Mesa's ``CellAgent.cell = ...`` inlined (remove from the old cell, add to the new, keep the
+        # grid's ``empty`` layer): the same grid afterwards, without its property calls and list copies
+        model = self.model
+        old = self._mesa_cell
+        old._agents.remove(self)
+        old.empty = not old._agents
+        new = model.cells[cell]
+        self._mesa_cell = new
+        new._agents.append(self)
+        new.empty = False
         self.distance += 1
         self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
-        self.model.info.pos[self.idx] = cell
+        model.info.pos[self.idx] = cell
         if cell == self.goal and self.state in _MOVING:
             self.on(ARRIVED)
-            self.model.info.report_robot(self)
+            model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- step
     def step(self) -> None:
@@ -231,13 +242,14 @@ class RobotAgent(CellAgent):
         model = self.model
         if self._dry:  # the battery ran dry in the last move or second of standing: stop, before anything
             self._energy_stop()
-        if model.bus.pending(self.unique_id):
-            for msg in model.bus.receive(self.unique_id):
+        bus = model.bus
+        if bus.pending(self.unique_id):
+            for msg in bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
         if model.steps >= self.next_fault_tick and self.state in _BREAKABLE:
             self.on(BREAKDOWN)
         st = self.state
-        if st is RobotState.IDLE:
+        if st is _IDLE:
             self._drain(self._idle_pct)
             if self.battery < model.config.energy.threshold_pct:
                 self.on(LOW_BATTERY)
@@ -252,16 +264,16 @@ class RobotAgent(CellAgent):
         elif st in _MOVING:
             if self.c == self.goal:
                 self.on(ARRIVED)
-        elif st is RobotState.HOLDING:
+        elif st is _HOLDING:
             self._drain(self._idle_pct)
             self.timer -= 1
             if self.timer < 0:
                 self.on(WORK_DONE)
-        elif st is RobotState.LIFTING or st is RobotState.SETTING_DOWN or st is RobotState.FAULT:
+        elif st is _LIFTING or st is _SETTING_DOWN or st is _FAULT:
             self.timer -= 1
             if self.timer <= 0:
                 self.on(WORK_DONE)
-        elif st is RobotState.CHARGING:
+        elif st is _CHARGING:
             e = model.config.energy
             self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
             if self.battery >= e.charge_target_pct or (
@@ -269,12 +281,13 @@ class RobotAgent(CellAgent):
             ):
                 self.on(WORK_DONE)
         # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
-        if self.state is RobotState.FAULT:
+        st = self.state
+        if st is _FAULT:
             self.fault_ticks += 1
-        elif self.state in _MAY_MOVE:
-            cell_pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
-            if self.battery < cell_pct:  # not enough for one more cell: stop before the fleet moves
-                self._energy_stop()
+        elif st in _MAY_MOVE and self.battery < (
+            self._move_loaded_pct if self.shelf >= 0 else self._move_pct
+        ):  # not enough for one more cell: stop before the fleet moves
+            self._energy_stop()
         model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine
@@ -356,9 +369,11 @@ class RobotAgent(CellAgent):
         task = self.task
         station = model.stations[task.station]
         self.place_asked = task.station
-        drive_s = model.ticks(model.config.fleet.lift_s) * model.config.tick_s + model.layout.distance(
-            int(model.layout.shelf_cells[task.shelf]), station.c, True
-        ) * model.config.tick_s
+        drive_s = (
+            model.ticks(model.config.fleet.lift_s) * model.config.tick_s
+            + model.layout.distance(int(model.layout.shelf_cells[task.shelf]), station.c, True)
+            * model.config.tick_s
+        )
         model.bus.publish(
             Topic.STATION_REQUESTED,
             self.unique_id,
