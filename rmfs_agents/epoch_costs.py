@@ -52,7 +52,9 @@ class EpochCosts:
         self.pick_s = table["pick_s"][ids]
         self.revenue = table["revenue"][ids]
         self.priority = table["priority"][ids]
-        self.busy = np.isin(self.shelf, busy_shelves)
+        busy = np.zeros(len(layout.shelf_cells), dtype=bool)  # np.isin's answer by a lookup table
+        busy[busy_shelves] = True
+        self.busy = busy[self.shelf]
         self.tick = cfg.tick_s
         self.lift_s = model.ticks(cfg.fleet.lift_s) * self.tick
         self.handling_s = cfg.fleet.lift_s + cfg.fleet.set_down_s

@@ -196,6 +196,7 @@ class RMFSModel(mesa.Model):
             self.env.park(robot, robot.c)
             self.info.report_robot(robot)
         self._prev_pos: list[int] = self.info.pos.tolist()
+        self._shared_cell = len(set(self._prev_pos)) != len(self._prev_pos)
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -354,17 +355,20 @@ class RMFSModel(mesa.Model):
         Python on the registry's rows: for a fleet of ten, numpy's per-call overhead cost several times
         more, and the pass stays linear for large fleets.
         """
-        now, before = self.info.pos.tolist(), self._prev_pos
-        if len(set(now)) != len(now):
-            self.invariant_violation("two robots on one cell")
+        info = self.info
+        now, before = info.pos.tolist(), self._prev_pos
         if now != before:
+            self._shared_cell = len(set(now)) != len(now)  # unchanged while nobody moves
+            if self._shared_cell:
+                self.invariant_violation("two robots on one cell")
             w = self.layout.width
             was = {c: i for i, c in enumerate(before)}
             jumped = swapped = None
             for i, (a, b) in enumerate(zip(now, before, strict=True)):
                 if a == b:
                     continue
-                if jumped is None and abs(a % w - b % w) + abs(a // w - b // w) > 1:
+                d = a - b  # one cell: a neighbour in the row (same row) or in the column (one row apart)
+                if jumped is None and not (d == w or d == -w or ((d == 1 or d == -1) and a // w == b // w)):
                     jumped = i
                 j = was.get(a)
                 if swapped is None and j is not None and now[j] == b:
@@ -374,7 +378,10 @@ class RMFSModel(mesa.Model):
             if swapped is not None:
                 self.invariant_violation(f"robots {swapped[0]} and {swapped[1]} swapped cells")
             self._prev_pos = now
-        if self.info.battery.min(initial=0.0) < 0:
+        elif self._shared_cell:
+            self.invariant_violation("two robots on one cell")
+        battery = info.battery
+        if (min(battery.tolist(), default=0.0) if len(battery) <= 64 else battery.min(initial=0.0)) < 0:
             self.invariant_violation("battery below zero")
 
     def snapshot(self, policy: Policy) -> Snapshot:

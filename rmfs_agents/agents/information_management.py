@@ -28,6 +28,8 @@ _COMING_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> on its way 
 _COMING_LUT[[int(RobotState.TO_SHELF), int(RobotState.LIFTING), int(RobotState.CARRYING)]] = True
 _FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
 _FREE_LUT[[int(s) for s in FREE_STATES]] = True
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
 
 
 class InformationManagementAgent(Agent):
@@ -52,6 +54,10 @@ class InformationManagementAgent(Agent):
         self.tasks: dict[int, Task] = {}
         self.orders: dict[int, Order] = {}
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
+        #: Each robot's state as last reported (Python objects: compared without numpy), and how many
+        #: rows are in a free state (f_i before the battery test).
+        self._state_of: list[RobotState] = [RobotState.IDLE] * n_robots
+        self._free: set[int] = set(range(n_robots))
         self._row_starts = np.arange(n_robots) * len(RobotState)  # flat index of each robot's row
         self._tick_s = model.config.tick_s
         self._view: ScenarioView | None = None
@@ -66,7 +72,14 @@ class InformationManagementAgent(Agent):
         i = robot.idx
         self.pos[i] = robot.c
         self.battery[i] = robot.battery
-        self.state[i] = robot.state
+        state = robot.state
+        if state is not self._state_of[i]:  # the state row and the free ones change only here
+            if state in FREE_STATES:
+                self._free.add(i)
+            else:
+                self._free.discard(i)
+            self._state_of[i] = state
+            self.state[i] = state
 
     def _on_assigned(self, msg: Message) -> None:
         task = self.tasks[msg.payload["task"]]
@@ -78,7 +91,13 @@ class InformationManagementAgent(Agent):
 
     def free_robots(self) -> np.ndarray:
         """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
+        free = self._free
+        if not free:  # most ticks: every robot at work (no numpy call for that)
+            return _NO_ROWS
         thr = self.model.config.energy.threshold_pct
+        if len(free) <= 32:  # a few: plain Python (numpy's per-call cost is larger), same rows in order
+            battery = self.battery
+            return np.array([i for i in sorted(free) if battery[i] >= thr], dtype=np.int64)
         mask = _FREE_LUT[self.state] & (self.battery >= thr)
         return np.flatnonzero(mask)
 
@@ -132,7 +151,10 @@ class InformationManagementAgent(Agent):
             free = [
                 j
                 for j, ch in enumerate(model.chargers)
-                if ch.in_service and ch.charging is None and not ch.queue and not ch.admitted
+                if ch.in_service
+                and ch.charging is None
+                and not ch.queue
+                and not ch.admitted
                 and j not in bound
             ]
             self._free_chargers = (model.steps, free)

@@ -156,32 +156,30 @@ class TrafficPlanner:
         """
         self._tick += 1
         pos, goal, busy, parking = self.pos, self.goal, self.busy, self.parking
-        nxt, res = self._next, self._reserved
+        nxt, res, prio = self._next, self._reserved, self.priority
         seeking = []
-        for i in range(self.n):
+        for i, c in enumerate(pos):
             if busy[i]:
-                nxt[i] = pos[i]
-                res[pos[i]] = i
-            elif pos[i] != goal[i]:
+                nxt[i] = c
+                res[c] = i
+            elif c != goal[i]:
                 if not parking[i]:
-                    self.priority[i] += 1.0
+                    prio[i] += 1.0
                 seeking.append(i)
-        prio = self.priority
-        urgent = self._urgent
-        seeking.sort(key=lambda i: prio[i] + urgent[pos[i]], reverse=True)
-        pibt = self._pibt
-        for i in seeking:
-            if nxt[i] == NOBODY:
-                pibt(i, False)
+        if seeking:
+            urgent = self._urgent
+            seeking.sort(key=lambda i: prio[i] + urgent[pos[i]], reverse=True)
+            pibt = self._pibt
+            for i in seeking:
+                if nxt[i] == NOBODY:
+                    pibt(i, False)
         moved = []
         occ = self.occupant
-        for i in range(self.n):  # robots nobody pushed stay; then apply (vacate first, then occupy)
-            v = nxt[i]
-            c = pos[i]
+        for i, v in enumerate(nxt):  # robots nobody pushed stay; then apply (vacate first, then occupy)
             if v == NOBODY:
-                v = c
-            else:
-                res[v] = NOBODY
+                continue  # it stays, and nobody reserved its cell (a reservation there pushes it)
+            c = pos[i]
+            res[v] = NOBODY
             res[c] = NOBODY
             nxt[i] = NOBODY
             if v != c:
@@ -192,7 +190,7 @@ class TrafficPlanner:
             occ[v] = i
             pos[i] = v
         self.moves += len(moved)
-        self.waited = self._waited(seeking, moved)
+        self.waited = self._waited(seeking, moved) if seeking else []
         return moved
 
     def _waited(self, seeking: list[int], moved: list[tuple[int, int, int]]) -> list[int]:
@@ -213,7 +211,7 @@ class TrafficPlanner:
             return [q, c]  # single file
         opts = ((self._pl if pushed else self._ml) if self.loaded[i] else self._mu)[c]
         e = self._entry[i]
-        if e != c and e not in opts and e in self._nbrs[c]:
+        if e in self._nbrs[c] and e != c and e not in opts:  # the rarest test first
             opts = [*opts, e]
         f = self._field[i]
         salt = (i * 40503 + self._tick * 9973) & 7
@@ -225,7 +223,11 @@ class TrafficPlanner:
             keys.append(((abs(cx[c] - gx) + abs(cy[c] - gy)) * 8 + ((c + salt) & 7)) * big + c)
         else:
             keys = [(f[n] * 8 + ((n + salt) & 7)) * big + n for n in opts if f[n] < INF]
-            keys.append((min(f[c], INF) * 8 + ((c + salt) & 7)) * big + c)
+            fc = f[c]
+            keys.append(((fc if fc < INF else INF) * 8 + ((c + salt) & 7)) * big + c)
+        if len(keys) == 2:  # most cells: one way on, or a lane
+            a, b = keys
+            return [a % big, b % big] if a < b else [b % big, a % big]
         keys.sort()
         return [k % big for k in keys]
 
