@@ -57,6 +57,10 @@ SCALES = {
     500: {"block_rows": 30, "block_cols": 36, "n_stations": 25, "n_chargers": 25},
     1000: {"block_rows": 40, "block_cols": 50, "n_stations": 36, "n_chargers": 50},
     2000: {"block_rows": 56, "block_cols": 72, "n_stations": 50, "n_chargers": 90},
+    # the League of Robot Runners' class of warehouse: 499 x 138 cells (LoRR's large map is 500 x 140),
+    # 100 stations along the top, 40 chargers on the right edge (as many as its height holds with lanes)
+    5000: {"block_rows": 27, "block_cols": 165, "n_stations": 100, "n_chargers": 40},
+    10000: {"block_rows": 27, "block_cols": 165, "n_stations": 100, "n_chargers": 40},
 }
 TASKS_PER_ROBOT = 2
 LOW_BATTERY = {"energy.initial_min_pct": 16.0, "energy.initial_max_pct": 40.0}

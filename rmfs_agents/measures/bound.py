@@ -75,6 +75,47 @@ def _closure(d: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------- the bound
+def _distance_minima(
+    layout: Layout, starts: np.ndarray, shelves: np.ndarray, itself: bool = False, chunk: int = 4_000_000
+) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row minima of ``unloaded_distances(layout, starts, shelves)``, a block of shelves at a time.
+
+    With ``itself`` (``starts`` are those shelves' own cells) each shelf's distance to itself is left out.
+    The same minima as of the whole matrix, which at 10,000 robots and 15,000 shelves is gigabytes.
+    """
+    n, n_u = len(starts), len(shelves)
+    col_min, row_min = np.empty(n_u), np.full(n, np.inf)
+    step = max(1, chunk // max(1, n))
+    for lo in range(0, n_u, step):
+        hi = min(n_u, lo + step)
+        d = unloaded_distances(layout, starts, shelves[lo:hi])
+        if itself:
+            d[np.arange(lo, hi), np.arange(hi - lo)] = np.inf
+        col_min[lo:hi] = d.min(axis=0)
+        np.minimum(row_min, d.min(axis=1), out=row_min)
+    return col_min, row_min
+
+
+def _pair_min(uses: np.ndarray, m_u: np.ndarray, dss: np.ndarray, chunk: int = 4_000_000) -> np.ndarray:
+    """Per shelf, the shortest station -> station leg between two different stations it uses (inf: none).
+
+    Only shelves with two stations or more have such a pair; they are taken a block at a time, so the
+    shelves x stations x stations mask stays within ``chunk`` cells (100 stations and 15,000 shelves
+    would be 12 GB at once). The same minimum over the same legs as one broadcast.
+    """
+    n_u, n_s = uses.shape
+    out = np.full(n_u, np.inf)
+    rows = np.flatnonzero(m_u > 1) if n_s > 1 else np.zeros(0, dtype=np.int64)
+    off = ~np.eye(n_s, dtype=bool)[None]
+    step = max(1, chunk // (n_s * n_s))
+    for lo in range(0, len(rows), step):
+        r = rows[lo : lo + step]
+        u = uses[r]
+        pair = np.where(u[:, :, None] & u[:, None, :] & off, dss[None], np.inf)
+        out[r] = pair.reshape(len(r), -1).min(axis=1)
+    return out
+
+
 def bound_from_tasks(
     layout: Layout,
     config: ScenarioConfig,
@@ -137,8 +178,15 @@ def bound_from_tasks(
     dss = _closure(station_legs(layout))  # shortest station -> station walks (chains)
     out_w = _min_plus(out, dss)  # shelf -> station, possibly via other stations
     back_w = _min_plus(dss, back.T).T  # station -> shelf, possibly via other stations: (U, S)
-    reach = unloaded_distances(layout, robots, uniq)  # (R, U)
-    reach_min = reach.min(axis=0)  # (U,)
+    # The empty-travel assignment is solved only for small task sets (``_empty_travel``); a larger one
+    # needs only the minima of the robot x shelf and shelf x shelf distances, taken a block at a time.
+    small = n_u * (n_u + n_r) <= MAX_ASSIGNMENT_CELLS
+    if small:
+        reach = unloaded_distances(layout, robots, uniq)  # (R, U)
+        reach_min, reach_rows = reach.min(axis=0), reach.min(axis=1)  # (U,), (R,)
+    else:
+        reach = None
+        reach_min, reach_rows = _distance_minima(layout, robots, uniq)
 
     # Per shelf: its station set, first appearance, picks.
     uses = np.zeros((n_u, n_s), dtype=bool)
@@ -151,8 +199,7 @@ def bound_from_tasks(
     out_min = np.where(uses, out_w, np.inf).min(axis=1)
     back_min = np.where(uses, back_w, np.inf).min(axis=1)
     # Each further station of a shelf: a station -> station leg, or home, set down, lift and out again.
-    pair = np.where(uses[:, :, None] & uses[:, None, :] & ~np.eye(n_s, dtype=bool)[None], dss[None], np.inf)
-    dss_min = pair.reshape(n_u, -1).min(axis=1) if n_s > 1 else np.full(n_u, np.inf)
+    dss_min = _pair_min(uses, m_u, dss)
     legs = (m_u - 1) * np.minimum(dss_min, back_min + down + lift + out_min)
     legs = np.where(m_u > 1, legs, 0.0)
 
@@ -165,20 +212,23 @@ def bound_from_tasks(
 
     # Robot work: W per shelf after the robot's arrival (a pick's first tick may overlap the arrival move).
     work_u = lift + out_min + (pick_sum - n_picks) + legs + back_min + down
-    if n_u > 1:
+    between = None
+    if n_u > 1 and small:
         between = unloaded_distances(layout, layout.shelf_cells[uniq], uniq)
         np.fill_diagonal(between, np.inf)
         gap_u = np.maximum(between.min(axis=0), 0.0)
+    elif n_u > 1:
+        gap_u = np.maximum(_distance_minima(layout, layout.shelf_cells[uniq], uniq, itself=True)[0], 0.0)
     else:
         gap_u = np.zeros(1)
-    a_r = np.sort(np.maximum(created.min(), reach.min(axis=1)))  # each robot's earliest first arrival
+    a_r = np.sort(np.maximum(created.min(), reach_rows))  # each robot's earliest first arrival
     k = np.arange(1, min(n_r, n_u) + 1)
     g_desc = np.sort(gap_u)[::-1]
     total = work_u.sum() + gap_u.sum()
     need_k = total - np.cumsum(g_desc)[: len(k)] + np.cumsum(a_r)[: len(k)]  # robot-ticks with k robots
     robot_t = (need_k / k).min()
     # Tighter empty travel: every shelf visit is preceded by a distinct shelf visit or robot start.
-    empty = _empty_travel(between if n_u > 1 else None, reach, first_c)
+    empty = _empty_travel(between, reach, first_c) if small else None
     need = need_k.min() if empty is None else max(need_k.min(), work_u.sum() + empty)
     robot_t = max(robot_t, need / min(n_r, n_u))
     # Charging: a robot whose battery cannot pay for its share of the work loses time at a charger.
