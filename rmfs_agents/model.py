@@ -362,11 +362,11 @@ class RMFSModel(mesa.Model):
             if self._shared_cell:
                 self.invariant_violation("two robots on one cell")
             w = self.layout.width
-            was = {c: i for i, c in enumerate(before)}
+            moved = [i for i, (a, b) in enumerate(zip(now, before, strict=True)) if a != b]
+            was = {before[i]: i for i in moved}  # a swap takes two robots that moved
             jumped = swapped = None
-            for i, (a, b) in enumerate(zip(now, before, strict=True)):
-                if a == b:
-                    continue
+            for i in moved:
+                a, b = now[i], before[i]
                 d = a - b  # one cell: a neighbour in the row (same row) or in the column (one row apart)
                 if jumped is None and not (d == w or d == -w or ((d == 1 or d == -1) and a // w == b // w)):
                     jumped = i

@@ -230,7 +230,12 @@ class RobotAgent(CellAgent):
         new._agents.append(self)
         new.empty = False
         self.distance += 1
-        self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
+        pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
+        if 0 < pct <= self.battery + 1e-12:  # :meth:`_drain`'s usual case, inlined (the same arithmetic)
+            self.battery = max(0.0, self.battery - pct)
+            self.energy_used += pct
+        else:
+            self._drain(pct)
         model.info.pos[self.idx] = cell
         if cell == self.goal and self.state in _MOVING:
             self.on(ARRIVED)
