@@ -6,6 +6,7 @@ one numpy row each), the task and order records, station queues. It learns task 
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -50,7 +51,11 @@ class InformationManagementAgent(Agent):
         self.pos = np.zeros(n_robots, dtype=np.int64)
         self.battery = np.zeros(n_robots, dtype=np.float64)
         self.state = np.zeros(n_robots, dtype=np.int8)
-        self.state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        self._state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        #: Ticks not yet added to the state times (while no robot changes state); with a tick of a power
+        #: of two seconds ``k`` ticks added at once give the same sums, bit for bit, as one at a time.
+        self._pending = 0
+        self._defer = math.frexp(model.config.tick_s)[0] == 0.5
         self.tasks: dict[int, Task] = {}
         self.orders: dict[int, Order] = {}
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
@@ -74,6 +79,8 @@ class InformationManagementAgent(Agent):
         self.battery[i] = robot.battery
         state = robot.state
         if state is not self._state_of[i]:  # the state row and the free ones change only here
+            if self._pending:
+                self._add_state_time()
             if state in FREE_STATES:
                 self._free.add(i)
             else:
@@ -358,9 +365,23 @@ class InformationManagementAgent(Agent):
             station_load=load,
         )
 
+    @property
+    def state_time(self) -> np.ndarray:
+        """Seconds each robot spent in each state, shape (I, len(RobotState))."""
+        if self._pending:
+            self._add_state_time()
+        return self._state_time
+
+    def _add_state_time(self) -> None:
+        """Add the pending ticks to each robot's current state (one flat index)."""
+        self._state_time.reshape(-1)[self._row_starts + self.state] += self._pending * self._tick_s
+        self._pending = 0
+
     def step(self) -> None:
-        """Accumulate time by state (vectorised over the fleet)."""
-        self.state_time.reshape(-1)[self._row_starts + self.state] += self._tick_s  # one flat index
+        """Accumulate time by state (vectorised over the fleet; added when a robot changes state)."""
+        self._pending += 1
+        if not self._defer:
+            self._add_state_time()
 
     def __repr__(self) -> str:
         counts = np.bincount(self.state, minlength=len(RobotState))

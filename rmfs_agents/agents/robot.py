@@ -224,11 +224,13 @@ class RobotAgent(CellAgent):
         model = self.model
         old = self._mesa_cell
         old._agents.remove(self)
-        old.empty = not old._agents
+        if not old._agents:  # the layer changes only when a cell empties or fills
+            old.empty = True
         new = model.cells[cell]
         self._mesa_cell = new
+        if not new._agents:
+            new.empty = False
         new._agents.append(self)
-        new.empty = False
         self.distance += 1
         pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
         if 0 < pct <= self.battery + 1e-12:  # :meth:`_drain`'s usual case, inlined (the same arithmetic)
