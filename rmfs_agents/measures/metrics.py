@@ -29,6 +29,8 @@ is not the time to finish the cycle); its lower bound ``lower_bound_s`` is still
 from __future__ import annotations
 
 import bisect
+import types
+from copy import deepcopy
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -415,6 +417,9 @@ class _StepSeries(list):
         return list.__getitem__(self, max(j, 0))
 
 
+_ATOMS = frozenset({int, float, bool, str, type(None)})
+
+
 class KPICollector(DataCollector):
     """Mesa DataCollector of :data:`MODEL_REPORTERS`, collected every ``every`` ticks and at the end."""
 
@@ -430,4 +435,20 @@ class KPICollector(DataCollector):
         if self.steps and self.steps[-1] == model.steps:
             return
         self.steps.append(model.steps)
-        super().collect(model)
+        if not self._plain_reporters():
+            super().collect(model)
+            return
+        # Mesa's collect for function reporters, without deep-copying values that are immutable atoms
+        # (a deep copy of an int, float, bool, str or None is that same object): the same series
+        for var, reporter in self.model_reporters.items():
+            value = reporter(model)
+            self.model_vars[var].append(value if type(value) in _ATOMS else deepcopy(value))
+
+    def _plain_reporters(self) -> bool:
+        """Whether Mesa has validated the reporters and each is a function (and no agent reporters)."""
+        return (
+            self._validated
+            and not self.agent_reporters
+            and not self.agenttype_reporters
+            and all(isinstance(r, types.FunctionType) for r in self.model_reporters.values())
+        )
