@@ -1,0 +1,86 @@
+"""The shortcuts of the faster core give what the plain formulas give, tick by tick (issue 22)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rmfs_agents.agents.information_management import _FREE_LUT
+from rmfs_agents.measures.bound import _distance_minima, _pair_min
+from rmfs_agents.model import RMFSModel
+from rmfs_agents.warehouse.geometry import unloaded_distances
+
+
+@pytest.mark.parametrize("n_robots", [10, 40])  # the plain-Python rows (<= 32 free) and numpy's
+def test_free_robots_are_the_registry_formula_every_tick(n_robots: int) -> None:
+    model = RMFSModel(
+        policy="greedy", seed=5, n_robots=n_robots, n_tasks=60, block_rows=6, block_cols=6, n_stations=3
+    )
+    info = model.info
+    thr = model.config.energy.threshold_pct
+    seen_free = 0
+    for _ in range(400):
+        if not model.running:
+            break
+        want = np.flatnonzero(_FREE_LUT[info.state] & (info.battery >= thr))
+        got = info.free_robots()
+        assert got.dtype == want.dtype and got.tolist() == want.tolist()
+        seen_free += len(got)
+        model.step()
+    assert seen_free > 0
+    model.close()
+
+
+@pytest.mark.parametrize("tick_s", [0.5, 0.3])  # added k ticks at once (a power of two), and per tick
+def test_state_time_equals_one_tick_at_a_time(tick_s: float) -> None:
+    model = RMFSModel(policy="greedy", seed=2, n_tasks=30, tick_s=tick_s)
+    info = model.info
+    ref = np.zeros_like(info.state_time)
+    rows = np.arange(len(model.robots))
+    for _ in range(300):
+        if not model.running:
+            break
+        before = info.state.astype(np.int64)  # the states the tick's time is counted in
+        model.step()
+        ref[rows, before] += tick_s
+        if model.steps % 37 == 0:
+            assert np.array_equal(info.state_time, ref)
+    assert np.array_equal(info.state_time, ref)
+    assert ref.sum() > 0
+    model.close()
+
+
+def test_mesa_grid_matches_the_robots_after_inlined_moves() -> None:
+    model = RMFSModel(policy="greedy", seed=4, n_robots=20, n_tasks=40)
+    for t in range(300):
+        model.step()
+        if t % 10 == 0:
+            for cell in model.cells:
+                assert bool(cell.empty) == (len(cell.agents) == 0)
+            for robot in model.robots:
+                assert robot.cell is model.cells[robot.c] and robot in robot.cell.agents
+    model.close()
+
+
+def test_bound_minima_by_blocks_equal_the_whole_matrices() -> None:
+    model = RMFSModel(policy="greedy", seed=1, n_robots=30, n_tasks=200, n_stations=6)
+    layout = model.layout
+    rng = np.random.default_rng(0)
+    shelves = np.sort(rng.choice(len(layout.shelf_cells), size=120, replace=False))
+    robots = np.asarray(layout.robot_cells, dtype=np.int64)
+    whole = unloaded_distances(layout, robots, shelves)
+    col, row = _distance_minima(layout, robots, shelves, chunk=70)  # blocks of 2 shelves
+    assert np.array_equal(col, whole.min(axis=0)) and np.array_equal(row, whole.min(axis=1))
+    between = unloaded_distances(layout, layout.shelf_cells[shelves], shelves)
+    np.fill_diagonal(between, np.inf)
+    col, _ = _distance_minima(layout, layout.shelf_cells[shelves], shelves, itself=True, chunk=500)
+    assert np.array_equal(col, between.min(axis=0))
+    n_s = 6
+    uses = rng.random((120, n_s)) < 0.3
+    m_u = uses.sum(axis=1)
+    dss = rng.integers(1, 50, size=(n_s, n_s)).astype(np.float64)
+    off = ~np.eye(n_s, dtype=bool)[None]
+    full = np.where(uses[:, :, None] & uses[:, None, :] & off, dss[None], np.inf).reshape(120, -1).min(axis=1)
+    assert np.array_equal(_pair_min(uses, m_u, dss, chunk=40), full)
+    assert np.isfinite(full).any() and np.isinf(full).any()
+    model.close()
