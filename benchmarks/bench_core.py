@@ -1,9 +1,11 @@
 """Core simulation speed: the paper's cycle with greedy, and robot-steps/s at 100, 500 and 1000 robots.
 
-Run: ``.venv/bin/python benchmarks/bench_core.py [--ticks 300] [--baseline DIR]``. With ``--baseline`` (a
-checkout of another commit, e.g. ``git worktree add /tmp/base <commit>``) every figure is measured for both
-trees, alternating in fresh processes of the same interpreter, and the table shows new / baseline: a ratio
-measured side by side, fair even when the machine is busy. Figures go to docs/benchmarks.md.
+Run: ``.venv/bin/python benchmarks/bench_core.py [--ticks 300] [--baseline DIR [--rounds N]]``. With
+``--baseline`` (a checkout of another commit, e.g. ``git worktree add /tmp/base <commit>``) every figure
+is measured for both trees, alternating in fresh processes of the same interpreter, and the table shows
+new / baseline: a ratio measured side by side, fair even when the machine is busy; ``--rounds`` repeats
+the paper cycle's pair of processes and takes medians (one pair alone is at the mercy of a load spike).
+Figures go to docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -26,18 +28,22 @@ SCALES = {  # robots: proportionally larger layouts (blocks, stations, chargers,
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def paper_cycle(repeats: int) -> tuple[float, float]:
-    """Median and best wall seconds of one full paper cycle with greedy (model build included)."""
+def paper_cycle(repeats: int) -> tuple[float, float, float]:
+    """Median and best wall seconds, and median CPU seconds, of one full paper cycle with greedy.
+
+    The model build is included.
+    """
     from rmfs_agents.model import RMFSModel
 
-    times = []
+    times, cpu = [], []
     for seed in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model = RMFSModel(policy="greedy", seed=seed)
         model.run()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         model.close()
-    return statistics.median(times), min(times)
+    return statistics.median(times), min(times), statistics.median(cpu)
 
 
 def robot_steps(n: int, ticks: int) -> tuple[float, float, int]:
@@ -83,6 +89,12 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--baseline", type=Path, help="another checkout to measure side by side")
     p.add_argument("--scales", default="100,500,1000", help="fleet sizes, comma-separated")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="with --baseline: measure the paper cycle this many times per tree, alternating (medians)",
+    )
     args = p.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -90,7 +102,7 @@ def main() -> None:
     )
     scales = [int(s) for s in args.scales.split(",")]
     if args.baseline is None:
-        med, best = paper_cycle(args.repeats)
+        med, best, _ = paper_cycle(args.repeats)
         print(f"paper cycle (greedy): median {med:.3f} s, best {best:.3f} s over {args.repeats} seeds")
         for n in scales:
             rate, build, done = robot_steps(n, args.ticks)
@@ -101,20 +113,24 @@ def main() -> None:
         return
     trees = {"new": ROOT, "baseline": args.baseline.resolve()}
     for what, arg in [("paper", args.repeats), *(("steps", n) for n in scales)]:
-        res = {}
-        for name, tree in trees.items():  # alternate: new, baseline
-            res[name] = _measure_in(tree, what, arg, args.ticks)
+        res: dict[str, list] = {}
+        for _ in range(max(1, args.rounds) if what == "paper" else 1):
+            for name, tree in trees.items():  # alternate: new, baseline (a load spike hits both)
+                res.setdefault(name, []).append(_measure_in(tree, what, arg, args.ticks))
         if what == "paper":
+            wall = {k: statistics.median(r[0] for r in v) for k, v in res.items()}
+            cpu = {k: statistics.median(r[2] for r in v) for k, v in res.items()}
             print(
-                f"paper cycle median s: new {res['new'][0]:.3f}, baseline {res['baseline'][0]:.3f}, "
-                f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}"
+                f"paper cycle median s over {len(res['new'])} round(s): new {wall['new']:.3f} "
+                f"(CPU {cpu['new']:.3f}), baseline {wall['baseline']:.3f} (CPU {cpu['baseline']:.3f}), "
+                f"new/baseline {wall['new'] / wall['baseline']:.2f} (CPU {cpu['new'] / cpu['baseline']:.2f})"
             )
-        else:
-            print(
-                f"{arg:5d} robots robot-steps/s: new {res['new'][0]:9.0f} ({res['new'][2]} tasks done), "
-                f"baseline {res['baseline'][0]:9.0f} ({res['baseline'][2]} done), "
-                f"new/baseline {res['new'][0] / res['baseline'][0]:.2f}"
-            )
+            continue
+        new, base = res["new"][0], res["baseline"][0]
+        print(
+            f"{arg:5d} robots robot-steps/s: new {new[0]:9.0f} ({new[2]} tasks done), "
+            f"baseline {base[0]:9.0f} ({base[2]} done), new/baseline {new[0] / base[0]:.2f}"
+        )
 
 
 if __name__ == "__main__":
