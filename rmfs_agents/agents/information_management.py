@@ -6,6 +6,7 @@ one numpy row each), the task and order records, station queues. It learns task 
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,6 +29,8 @@ _COMING_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> on its way 
 _COMING_LUT[[int(RobotState.TO_SHELF), int(RobotState.LIFTING), int(RobotState.CARRYING)]] = True
 _FREE_LUT = np.zeros(len(RobotState), dtype=bool)  # state code -> f_i
 _FREE_LUT[[int(s) for s in FREE_STATES]] = True
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
 
 
 class InformationManagementAgent(Agent):
@@ -48,10 +51,18 @@ class InformationManagementAgent(Agent):
         self.pos = np.zeros(n_robots, dtype=np.int64)
         self.battery = np.zeros(n_robots, dtype=np.float64)
         self.state = np.zeros(n_robots, dtype=np.int8)
-        self.state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        self._state_time = np.zeros((n_robots, len(RobotState)), dtype=np.float64)
+        #: Ticks not yet added to the state times (while no robot changes state); with a tick of a power
+        #: of two seconds ``k`` ticks added at once give the same sums, bit for bit, as one at a time.
+        self._pending = 0
+        self._defer = math.frexp(model.config.tick_s)[0] == 0.5
         self.tasks: dict[int, Task] = {}
         self.orders: dict[int, Order] = {}
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
+        #: Each robot's state as last reported (Python objects: compared without numpy), and how many
+        #: rows are in a free state (f_i before the battery test).
+        self._state_of: list[RobotState] = [RobotState.IDLE] * n_robots
+        self._free: set[int] = set(range(n_robots))
         self._row_starts = np.arange(n_robots) * len(RobotState)  # flat index of each robot's row
         self._tick_s = model.config.tick_s
         self._view: ScenarioView | None = None
@@ -66,7 +77,16 @@ class InformationManagementAgent(Agent):
         i = robot.idx
         self.pos[i] = robot.c
         self.battery[i] = robot.battery
-        self.state[i] = robot.state
+        state = robot.state
+        if state is not self._state_of[i]:  # the state row and the free ones change only here
+            if self._pending:
+                self._add_state_time()
+            if state in FREE_STATES:
+                self._free.add(i)
+            else:
+                self._free.discard(i)
+            self._state_of[i] = state
+            self.state[i] = state
 
     def _on_assigned(self, msg: Message) -> None:
         task = self.tasks[msg.payload["task"]]
@@ -78,7 +98,13 @@ class InformationManagementAgent(Agent):
 
     def free_robots(self) -> np.ndarray:
         """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
+        free = self._free
+        if not free:  # most ticks: every robot at work (no numpy call for that)
+            return _NO_ROWS
         thr = self.model.config.energy.threshold_pct
+        if len(free) <= 32:  # a few: plain Python (numpy's per-call cost is larger), same rows in order
+            battery = self.battery
+            return np.array([i for i in sorted(free) if battery[i] >= thr], dtype=np.int64)
         mask = _FREE_LUT[self.state] & (self.battery >= thr)
         return np.flatnonzero(mask)
 
@@ -340,9 +366,23 @@ class InformationManagementAgent(Agent):
             station_load=load,
         )
 
+    @property
+    def state_time(self) -> np.ndarray:
+        """Seconds each robot spent in each state, shape (I, len(RobotState))."""
+        if self._pending:
+            self._add_state_time()
+        return self._state_time
+
+    def _add_state_time(self) -> None:
+        """Add the pending ticks to each robot's current state (one flat index)."""
+        self._state_time.reshape(-1)[self._row_starts + self.state] += self._pending * self._tick_s
+        self._pending = 0
+
     def step(self) -> None:
-        """Accumulate time by state (vectorised over the fleet)."""
-        self.state_time.reshape(-1)[self._row_starts + self.state] += self._tick_s  # one flat index
+        """Accumulate time by state (vectorised over the fleet; added when a robot changes state)."""
+        self._pending += 1
+        if not self._defer:
+            self._add_state_time()
 
     def __repr__(self) -> str:
         counts = np.bincount(self.state, minlength=len(RobotState))

@@ -41,6 +41,8 @@ _MOVING = frozenset(
 )
 #: States in which the environment agent may move a robot this tick (driving, or parked and pushable).
 _MAY_MOVE = _MOVING | {RobotState.IDLE, RobotState.CHARGE_QUEUE, RobotState.STATION_WAIT}
+_IDLE, _HOLDING, _CHARGING = RobotState.IDLE, RobotState.HOLDING, RobotState.CHARGING
+_LIFTING, _SETTING_DOWN, _FAULT = RobotState.LIFTING, RobotState.SETTING_DOWN, RobotState.FAULT
 #: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
 #: charger).
 _BREAKABLE = _MOVING | {RobotState.IDLE}
@@ -222,13 +224,29 @@ class RobotAgent(CellAgent):
         It pays the energy, and arrives if that is its goal.
         """
         self.c = cell
-        self.cell = self.model.cells[cell]
+        # Mesa's ``CellAgent.cell = ...`` inlined (remove from the old cell, add to the new, keep the
+        # grid's ``empty`` layer): the same grid afterwards, without its property calls and list copies
+        model = self.model
+        old = self._mesa_cell
+        old._agents.remove(self)
+        if not old._agents:  # the layer changes only when a cell empties or fills
+            old.empty = True
+        new = model.cells[cell]
+        self._mesa_cell = new
+        if not new._agents:
+            new.empty = False
+        new._agents.append(self)
         self.distance += 1
-        self._drain(self._move_loaded_pct if self.shelf >= 0 else self._move_pct)
-        self.model.info.pos[self.idx] = cell
+        pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
+        if 0 < pct <= self.battery + 1e-12:  # :meth:`_drain`'s usual case, inlined (the same arithmetic)
+            self.battery = max(0.0, self.battery - pct)
+            self.energy_used += pct
+        else:
+            self._drain(pct)
+        model.info.pos[self.idx] = cell
         if cell == self.goal and self.state in _MOVING:
             self.on(ARRIVED)
-            self.model.info.report_robot(self)
+            model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- step
     def step(self) -> None:
@@ -236,13 +254,14 @@ class RobotAgent(CellAgent):
         model = self.model
         if self._dry:  # the battery ran dry in the last move or second of standing: stop, before anything
             self._energy_stop()
-        if model.bus.pending(self.unique_id):
-            for msg in model.bus.receive(self.unique_id):
+        bus = model.bus
+        if bus.pending(self.unique_id):
+            for msg in bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
         if model.steps >= self.next_fault_tick and self.state in _BREAKABLE:
             self.on(BREAKDOWN)
         st = self.state
-        if st is RobotState.IDLE:
+        if st is _IDLE:
             self._drain(self._idle_pct)
             if self.battery < model.config.energy.threshold_pct:
                 self.on(LOW_BATTERY)
@@ -257,16 +276,16 @@ class RobotAgent(CellAgent):
         elif st in _MOVING:
             if self.c == self.goal:
                 self.on(ARRIVED)
-        elif st is RobotState.HOLDING:
+        elif st is _HOLDING:
             self._drain(self._idle_pct)
             self.timer -= 1
             if self.timer < 0:
                 self.on(WORK_DONE)
-        elif st is RobotState.LIFTING or st is RobotState.SETTING_DOWN or st is RobotState.FAULT:
+        elif st is _LIFTING or st is _SETTING_DOWN or st is _FAULT:
             self.timer -= 1
             if self.timer <= 0:
                 self.on(WORK_DONE)
-        elif st is RobotState.CHARGING:
+        elif st is _CHARGING:
             e = model.config.energy
             self.battery = min(100.0, self.battery + e.charge_pct_per_s * model.config.tick_s)
             if self.battery >= self.charge_target or (
@@ -274,12 +293,13 @@ class RobotAgent(CellAgent):
             ):
                 self.on(WORK_DONE)
         # QUEUEING at the station, PICKING, CHARGE_QUEUE: the station or charger sends the next message
-        if self.state is RobotState.FAULT:
+        st = self.state
+        if st is _FAULT:
             self.fault_ticks += 1
-        elif self.state in _MAY_MOVE:
-            cell_pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
-            if self.battery < cell_pct:  # not enough for one more cell: stop before the fleet moves
-                self._energy_stop()
+        elif st in _MAY_MOVE and self.battery < (
+            self._move_loaded_pct if self.shelf >= 0 else self._move_pct
+        ):  # not enough for one more cell: stop before the fleet moves
+            self._energy_stop()
         model.info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine
