@@ -212,34 +212,34 @@ def scenario_params(draw: st.DrawFn, policy: str, faults: bool) -> tuple[dict[st
     The density is drawn first and the grid kept small enough for at most 80 robots to reach it, so that
     dense scenarios (where traffic is hard) are as common as sparse ones.
     """
-    density = draw(st.integers(1, round(1000 * MAX_DENSITY)), label="density_permille") / 1000
+    density = draw(st.integers(1, round(1000 * MAX_DENSITY))) / 1000
     max_rows = max(r for r in range(2, 13) if r == 2 or density * _width(2) * _height(r) <= 80)
-    rows = draw(st.integers(2, max_rows), label="block_rows")
+    rows = draw(st.integers(2, max_rows))
     max_cols = max(c for c in range(2, 15) if c == 2 or density * _width(c) * _height(rows) <= 80)
-    cols = draw(st.integers(2, max_cols), label="block_cols")
+    cols = draw(st.integers(2, max_cols))
     # Stations sit 4 cells apart on the top row from x = 2 up to width - 5.
     fit = max(1, (_width(cols) - 3) // 4)
-    n_stations = draw(st.integers(1, min(12, fit)), label="n_stations")
-    n_chargers = draw(st.integers(1, 3), label="n_chargers")
+    n_stations = draw(st.integers(1, min(12, fit)))
+    n_chargers = draw(st.integers(1, 3))
     params: dict[str, Any] = {
         "policy": policy,
-        "seed": draw(st.integers(0, 2**16), label="seed"),
+        "seed": draw(st.integers(0, 2**16)),
         "block_rows": rows,
         "block_cols": cols,
         "n_stations": n_stations,
         "n_chargers": n_chargers,
-        "n_tasks": draw(st.integers(5, 30), label="n_tasks"),
+        "n_tasks": draw(st.integers(5, 30)),
     }
     if faults:
         params["faults.robot_rate_per_h"] = 2.0
         params["faults.robot_repair_s"] = 60.0
-        if draw(st.booleans(), label="charger outage"):
-            charger = draw(st.integers(0, n_chargers - 1), label="charger")
+        if draw(st.booleans()):
+            charger = draw(st.integers(0, n_chargers - 1))
             params["faults.charger_outages"] = [{"charger": charger, "start_s": 100, "duration_s": 300}]
-        if draw(st.booleans(), label="station closure"):
-            station = draw(st.integers(0, n_stations - 1), label="station")
+        if draw(st.booleans()):
+            station = draw(st.integers(0, n_stations - 1))
             params["faults.station_closures"] = [{"station": station, "start_s": 200, "duration_s": 400}]
-        if draw(st.booleans(), label="order burst"):
+        if draw(st.booleans()):
             params["faults.order_bursts"] = [{"start_s": 300, "n_lines": 10}]
     return params, density
 
