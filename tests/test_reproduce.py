@@ -1,10 +1,9 @@
 """Reproducible shipping: a shipped checkpoint's recipe, retrained for a prefix, gives the same history.
 
-The shipped checkpoints store their recipe (algorithm, scenario and training config, seed). Today's shipped
-files were trained on the code of 2026-12-16 and their logs were not kept (``LOGS_NOT_SHIPPED``); so the
-prefix of the shipped improved DQN's recipe is trained here on today's code (the ``reference`` fixture),
-and a second run must reproduce it bit for bit while another seed must not. A checkpoint shipped with its
-``<name>.history.csv`` (and ``.eval.csv``) is compared with those files.
+The shipped checkpoints store their recipe (algorithm, scenario and training config, seed) and ship with
+their logs (``<name>.history.csv``, ``<name>.eval.csv``). The prefix of the shipped improved DQN's recipe is
+trained here on today's code (the ``reference`` fixture); a second run must reproduce it bit for bit while
+another seed must not, and every shipped checkpoint's history must equal its retrained prefix.
 """
 
 from __future__ import annotations

@@ -40,9 +40,9 @@ __all__ = [
     "shipped_logs",
 ]
 
-#: Shipped checkpoints whose logs were not kept (trained on 2026-12-16, before the energy-and-traffic
-#: mechanics; ``rmfs_agents/data/README.md``): a checkpoint trained anew ships its logs and leaves this set.
-LOGS_NOT_SHIPPED = frozenset({"improved_dqn_wc300.pt", "dqn_wc600.pt"})
+#: Shipped checkpoints whose logs were not kept: none since the checkpoints were trained anew on 2026-12-24
+#: (``rmfs_agents/data/README.md``); a checkpoint shipped without its logs would have to be named here.
+LOGS_NOT_SHIPPED: frozenset[str] = frozenset()
 #: Columns never compared: the wall time of an episode or evaluation.
 _UNCOMPARED = frozenset({"wall_s"})
 
