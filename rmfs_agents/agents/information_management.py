@@ -123,10 +123,7 @@ class InformationManagementAgent(Agent):
         model = self.model
         cfg = model.config
         e = cfg.energy
-        owed = np.zeros(len(model.chargers))
-        for r in model.robots:
-            if r.charger >= 0 and r is not robot:
-                owed[r.charger] += max(0.0, r.charge_target - r.battery) / e.charge_pct_per_s
+        owed = self.charge_owed_s(robot)
         best, best_key = -1, (True, float("inf"))
         for j, ch in enumerate(model.chargers):
             if not ch.in_service:
@@ -137,6 +134,21 @@ class InformationManagementAgent(Agent):
             if key < best_key:
                 best, best_key = j, key
         return best
+
+    def charge_owed_s(self, exclude: RobotAgent | None = None) -> np.ndarray:
+        """Seconds of charge owed at each charger, shape (C,): the time until its bay is free.
+
+        Each robot charging, called or holding a ticket at a charger (but ``exclude``) owes
+        ``(its charge target - battery) / charge_pct_per_s``; its target is ``charge_target_pct`` or the
+        level a decision ordered.
+        """
+        model = self.model
+        rate = model.config.energy.charge_pct_per_s
+        owed = np.zeros(len(model.chargers))
+        for r in model.robots:
+            if r.charger >= 0 and r is not exclude:
+                owed[r.charger] += max(0.0, r.charge_target - r.battery) / rate
+        return owed
 
     def rescue_need_pct(self, robot: RobotAgent) -> float:
         """Energy (%) ``robot`` needs to reach its nearest charger in service (``energy_margin`` included)."""

@@ -366,18 +366,13 @@ class PickingAgent(Agent):
         }
 
     def _charger_free_s(self) -> np.ndarray:
-        """Seconds until each charger in service is free: the charge owed to the robots bound to it.
+        """Seconds until each charger in service is free, shape (C',).
 
-        Each robot charging, called or holding a ticket there owes ``(its charge target - battery) /
-        charge_pct_per_s`` (as the information-management agent's ``choose_charger`` counts it), shape (C',).
+        The charge owed to the robots bound to it (the information-management agent's ``charge_owed_s``,
+        as ``choose_charger`` counts it).
         """
         model = self.model
-        e = model.config.energy
-        owed = np.zeros(len(model.chargers))
-        for r in model.robots:
-            if r.charger >= 0:
-                owed[r.charger] += max(0.0, r.charge_target - r.battery) / e.charge_pct_per_s
-        return owed[[ch.in_service for ch in model.chargers]]
+        return model.info.charge_owed_s()[[ch.in_service for ch in model.chargers]]
 
     def execute(self, ctx: DecisionContext, decision: Decision, seconds: float) -> DecisionRecord:
         """Enforce Eq. 2-4 on the policy's answer, assign, publish and record the epoch."""
