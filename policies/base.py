@@ -106,6 +106,8 @@ _SPECS: dict[str, type] = {}
 ENTRY_POINT_GROUP = "rmfs_agents.policies"
 #: The policies that need torch (an extra), and the module that registers them.
 LEARNING_POLICIES = ("dqn", "improved_dqn")
+#: Policies built on a learning policy by default (torch comes through it): ``charge_q``.
+ON_LEARNERS = ("charge_q",)
 _LEARNING_MODULE = "policies.learning.dqn"
 #: How to install torch, the CPU build (a plain ``pip install torch`` on Linux pulls CUDA packages).
 TORCH_INSTALL = (
@@ -515,6 +517,7 @@ def _load_builtin(learning: bool = False) -> None:
         "policies.ssi",
         "policies.rollout",
         "policies.learning.formula",
+        "policies.learning.charge_q",
     )
     for mod in (*mods, _LEARNING_MODULE) if learning else mods:
         try:

@@ -180,9 +180,11 @@ class RolloutPolicy(BasePolicy):
         snapshot = self.look_ahead(self.base)
         costs = [self.simulate(snapshot, c) for c in cands]
         best = int(np.argmin(costs))  # the first minimum: the base's on a tie
+        # each candidate's charge orders beside its cost (what policies.learning.charge_q learns from)
+        info = {"rollout_costs": costs, "rollout_charges": [list(c.charges) for c in cands]}
         if best == 0:
-            return Decision(base.accepts, scores=base.scores, info={"rollout_costs": costs})
+            return Decision(base.accepts, scores=base.scores, info=info)
         self.changed += 1
         win = cands[best]
-        info = {"rollout_costs": costs, "candidate": best}
+        info["candidate"] = best
         return Decision(win.accepts, scores=base.scores, info=info, charges=win.charges)

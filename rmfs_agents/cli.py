@@ -73,6 +73,11 @@ DELEGATES: dict[str, tuple[str, str, str]] = {
         "charging_rules_main",
         "each heuristic's best fixed charging rule on validation seeds, then every policy on test seeds",
     ),
+    "charge-teacher": (
+        "rmfs_agents.experiments.charge_teacher",
+        "charge_teacher_main",
+        "the rollout planner as teacher of the learners' charge decisions: collect, fit, evaluate",
+    ),
     "protocol": (
         "rmfs_agents.experiments.figures",
         "protocol_main",

@@ -19,7 +19,13 @@ from pathlib import Path
 import pytest
 from packaging.requirements import Requirement
 
-from policies.base import _LEARNING_SUMMARIES, LEARNING_POLICIES, NO_TORCH_POLICY, policy_summary
+from policies.base import (
+    _LEARNING_SUMMARIES,
+    LEARNING_POLICIES,
+    NO_TORCH_POLICY,
+    ON_LEARNERS,
+    policy_summary,
+)
 from rmfs_agents.cli import RUN_DEFAULT_POLICY
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,10 +109,10 @@ except ModuleNotFoundError:
 import rmfs_agents
 from rmfs_agents import RMFSModel
 from rmfs_agents.cli import main
-from policies.base import LEARNING_POLICIES, make_policy, registered_policies
+from policies.base import LEARNING_POLICIES, ON_LEARNERS, make_policy, registered_policies
 
 names = registered_policies()
-built = [type(make_policy(n)).__name__ for n in names if n not in LEARNING_POLICIES]
+built = [type(make_policy(n)).__name__ for n in names if n not in (*LEARNING_POLICIES, *ON_LEARNERS)]
 small = dict(n_robots=3, n_tasks=8, block_rows=2, block_cols=3, n_stations=2)
 summary = RMFSModel(policy="queue_aware", seed=1, **small).run()
 out, err = io.StringIO(), io.StringIO()
@@ -143,7 +149,7 @@ def test_everything_but_learning_works_without_torch(no_torch_env, tmp_path) -> 
     assert got["blocked"] and not got["torch"]
     heuristics = {"greedy", "queue_aware", "hungarian", "market", "ssi"}
     assert set(LEARNING_POLICIES) | heuristics <= set(got["names"])
-    assert len(got["built"]) == len(got["names"]) - len(LEARNING_POLICIES)
+    assert len(got["built"]) == len(got["names"]) - len(LEARNING_POLICIES) - len(ON_LEARNERS)
     assert got["complete"] and got["policies_rc"] == 0 and got["compare_rc"] == 0, got["compare_err"]
     listed = {line.split()[0]: line for line in got["policies"].splitlines()}
     assert set(listed) == set(got["names"]) and "needs torch" in listed["improved_dqn"]
