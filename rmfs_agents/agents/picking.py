@@ -263,14 +263,7 @@ class PickingAgent(Agent):
         pos = epoch.pos
         station = epoch.station
         return DecisionContext(
-            step=model.steps,
-            time_s=model.time_s,
-            robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
-            robot_rows=rows,
-            robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
-            robot_battery=epoch.battery.copy(),
-            robot_free=np.ones(len(rows), dtype=np.int8),
-            robot_shelf=epoch.holding,
+            **self._robot_fields(robots, rows, pos, epoch.battery.copy(), epoch.holding),
             task_ids=ids,
             task_revenue=epoch.revenue,
             task_station=station,
@@ -282,13 +275,7 @@ class PickingAgent(Agent):
             feasible=feasible,
             task_priority=epoch.priority,
             task_due_s=table["due"][ids],
-            info=self._context_info(),
-            snapshot=info.fleet_snapshot,
-            forecast=info.station_forecast,
             task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
-            battery_threshold_pct=cfg.energy.threshold_pct,
-            fleet_size=len(model.robots),
-            charge_options_pct=self._charge_options,
             candidates=candidates,
             matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
             **matrices,
@@ -313,20 +300,13 @@ class PickingAgent(Agent):
         if key == self._charge_only_rows:
             return None
         self._charge_only_rows = key
-        layout, cfg = model.layout, model.config
         n_r = len(rows)
         pos = info.pos[rows]
         none_f, none_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         pairs = {name: np.zeros((n_r, 0)) for name in PAIR_MATRICES}
+        shelf = np.array([r.shelf for r in robots], dtype=np.int64)
         return DecisionContext(
-            step=model.steps,
-            time_s=model.time_s,
-            robot_ids=np.array([r.unique_id for r in robots], dtype=np.int64),
-            robot_rows=rows,
-            robot_pos=np.stack([pos % layout.width, pos // layout.width], axis=1),
-            robot_battery=info.battery[rows].astype(np.float64),
-            robot_free=np.ones(n_r, dtype=np.int8),
-            robot_shelf=np.array([r.shelf for r in robots], dtype=np.int64),
+            **self._robot_fields(robots, rows, pos, info.battery[rows].astype(np.float64), shelf),
             task_ids=none_i,
             task_revenue=none_f,
             task_station=none_i,
@@ -336,15 +316,32 @@ class PickingAgent(Agent):
             task_age_s=none_f,
             station_queue=none_f,
             feasible=np.zeros((n_r, 0), dtype=bool),
-            info=self._context_info(),
-            snapshot=info.fleet_snapshot,
-            forecast=info.station_forecast,
             task_pos=np.zeros((0, 2), dtype=np.int64),
-            battery_threshold_pct=cfg.energy.threshold_pct,
-            fleet_size=len(model.robots),
-            charge_options_pct=self._charge_options,
             **pairs,
         )
+
+    def _robot_fields(
+        self, robots: list, rows: np.ndarray, pos: np.ndarray, battery: np.ndarray, shelf: np.ndarray
+    ) -> dict[str, Any]:
+        """The fields of a context that do not depend on its tasks: the free robots, the fleet, the info."""
+        model = self.model
+        info, width = model.info, model.layout.width
+        return {
+            "step": model.steps,
+            "time_s": model.time_s,
+            "robot_ids": np.array([r.unique_id for r in robots], dtype=np.int64),
+            "robot_rows": rows,
+            "robot_pos": np.stack([pos % width, pos // width], axis=1),
+            "robot_battery": battery,
+            "robot_free": np.ones(len(rows), dtype=np.int8),
+            "robot_shelf": shelf,
+            "info": self._context_info(),
+            "snapshot": info.fleet_snapshot,
+            "forecast": info.station_forecast,
+            "battery_threshold_pct": model.config.energy.threshold_pct,
+            "fleet_size": len(model.robots),
+            "charge_options_pct": self._charge_options,
+        }
 
     def _context_info(self) -> dict[str, Any]:
         """The ``info`` extras of every context: normalisation scales, the payback rate, schema 3's extras."""
