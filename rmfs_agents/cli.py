@@ -192,7 +192,11 @@ def _kpi_table(summary: dict[str, Any]) -> str:
             "distance / energy",
             f"{summary['distance_cells']} cells / {summary['energy_used_pct']:.1f} % battery",
         ),
-        ("charging events", summary["charging_events"]),
+        (
+            "charging events",
+            f"{summary['charging_events']}"
+            + (f" ({n} ordered by the policy)" if (n := summary.get("charge_orders")) else ""),
+        ),
         *(
             [
                 (

@@ -190,3 +190,17 @@ def test_the_shipped_model_is_the_fit_of_the_shipped_samples() -> None:
     assert again.targets == shipped.targets and again.samples == shipped.samples
     np.testing.assert_allclose(again.weights, shipped.weights, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(again.bias, shipped.bias, rtol=1e-9, atol=1e-9)
+
+
+def test_rmfs_run_names_the_charges_the_policy_ordered(tmp_path, capsys) -> None:
+    always = str(_constant_model(tmp_path, -1e9))
+    args = ["run", "--policy", "charge_q", "--set", f"policy_kwargs.model={always}"]
+    args += ["--set", "policy_kwargs.base=formula", "--set", "energy.charge_options_pct=[50,80,95]"]
+    args += ["--set", "n_tasks=20", "--set", "energy.initial_max_pct=60"]
+    assert main(args) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "charging events" in x)
+    ordered = int(line.split("(")[1].split()[0])
+    assert ordered > 0 and "ordered by the policy" in line
+    assert main(["run", "--policy", "formula", "--set", "n_tasks=20"]) == 0
+    plain = next(x for x in capsys.readouterr().out.splitlines() if "charging events" in x)
+    assert "ordered" not in plain
