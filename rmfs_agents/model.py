@@ -57,6 +57,29 @@ def _forget_mesa_registry(model: mesa.Model) -> None:
         ids.pop(model, None)
 
 
+class WarehouseGrid(OrthogonalVonNeumannGrid):
+    """Mesa's von Neumann grid, without the cells' neighbour links until someone asks for them.
+
+    Robots move by the layout's own neighbour lists (``Layout.neighbors``, PIBT), never by Mesa's
+    ``cell.neighborhood``. Building those links for every cell took about a sixth of a paper cycle's wall
+    time, and they were pickled with every rollout copy. :meth:`connect_neighbors` builds them, the same
+    as Mesa would, for code that wants Mesa's neighbourhoods.
+    """
+
+    _connected = False
+
+    def _connect_cells(self) -> None:
+        """Not at construction; again after unpickling (Mesa relinks there) only if they were built."""
+        if self._connected:
+            super()._connect_cells()
+
+    def connect_neighbors(self) -> None:
+        """Build Mesa's cell links (``cell.connections``, ``cell.neighborhood``) once."""
+        if not self._connected:
+            self._connected = True
+            super()._connect_cells()
+
+
 class RMFSModel(mesa.Model):
     """A Robotic Mobile Fulfillment System running one allocation cycle.
 
@@ -166,9 +189,7 @@ class RMFSModel(mesa.Model):
         )
         self.violations: list[str] = []
         self.bus = MessageBus(cfg.history_size)
-        self.grid = OrthogonalVonNeumannGrid(
-            (self.layout.width, self.layout.height), torus=False, random=self.random
-        )
+        self.grid = WarehouseGrid((self.layout.width, self.layout.height), torus=False, random=self.random)
         w = self.layout.width
         self.cells = [self.grid[(c % w, c // w)] for c in range(self.layout.n_cells)]
         self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}

@@ -84,3 +84,31 @@ def test_bound_minima_by_blocks_equal_the_whole_matrices() -> None:
     assert np.array_equal(_pair_min(uses, m_u, dss, chunk=40), full)
     assert np.isfinite(full).any() and np.isinf(full).any()
     model.close()
+
+
+def test_the_warehouse_grid_builds_mesas_cell_links_on_request_the_same_as_mesa() -> None:
+    from mesa.discrete_space import OrthogonalVonNeumannGrid
+
+    from policies.base import make_policy
+
+    model = RMFSModel(policy="greedy", seed=1, n_tasks=10)
+    grid = model.grid
+    assert all(not cell.connections for cell in grid.all_cells)  # not built at construction
+    for _ in range(30):
+        model.step()  # robots move without them
+    assert model.summary()["invariant_violations"] == 0
+    grid.connect_neighbors()
+    mesa_grid = OrthogonalVonNeumannGrid(grid.dimensions, torus=False)
+
+    def links(g) -> dict:
+        return {c.coordinate: sorted(n.coordinate for n in c.connections.values()) for c in g.all_cells}
+
+    assert links(grid) == links(mesa_grid)
+    # a copy of the model (the rollout's snapshot: one pickle; Mesa relinks cells on unpickling)
+    linked = model.snapshot(make_policy("greedy")).restore()
+    assert links(linked.grid) == links(mesa_grid)  # a linked grid stays linked
+    fresh = RMFSModel(policy="greedy", seed=1, n_tasks=10)
+    copy = fresh.snapshot(make_policy("greedy")).restore()
+    assert all(not cell.connections for cell in copy.grid.all_cells)
+    for m in (linked, copy, fresh):
+        m.close()
