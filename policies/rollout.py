@@ -141,12 +141,8 @@ class RolloutPolicy(BasePolicy):
         """
         if not self.charge_robots or not ctx.charge_options_pct:
             return []
-        may = np.zeros(ctx.n_robots, dtype=bool)
-        for target in ctx.charge_options_pct:
-            may |= ctx.may_charge(target)
-        order = [int(i) for i in np.argsort(ctx.robot_battery, kind="stable") if may[i]]
         out = []
-        for i in order[: self.charge_robots]:
+        for i in ctx.charge_rows()[: self.charge_robots]:
             rest = [(int(j), int(k)) for j, k in base.accepts if int(j) != i]
             out += [Decision(rest, charges=[(i, t)]) for t in ctx.charge_options_pct if ctx.may_charge(t)[i]]
         return out

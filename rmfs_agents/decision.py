@@ -282,6 +282,16 @@ class DecisionContext:
             return np.zeros(self.n_robots, dtype=bool)
         return (self.robot_shelf < 0) & (self.robot_battery < target_pct)
 
+    def charge_rows(self) -> list[int]:
+        """Rows of the free robots that may charge to some target, lowest battery first (ties by row).
+
+        The order in which charge orders are tried (the rollout planner's, ``charge_q``'s).
+        """
+        may = np.zeros(self.n_robots, dtype=bool)
+        for target in self.charge_options_pct:
+            may |= self.may_charge(target)
+        return [int(i) for i in np.argsort(self.robot_battery, kind="stable") if may[i]]
+
     @property
     def open_tasks_per_robot(self) -> float:
         """The remaining work per robot: open tasks over the fleet size (the free robots if it is unknown)."""

@@ -62,12 +62,7 @@ def charge_candidate(ctx: DecisionContext) -> int:
 
     The rollout planner tries the same robot (``charge_robots = 1``).
     """
-    if not ctx.charge_options_pct:
-        return -1
-    may = np.zeros(ctx.n_robots, dtype=bool)
-    for target in ctx.charge_options_pct:
-        may |= ctx.may_charge(target)
-    rows = [int(i) for i in np.argsort(ctx.robot_battery, kind="stable") if may[i]]
+    rows = ctx.charge_rows()
     return rows[0] if rows else -1
 
 
