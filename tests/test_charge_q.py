@@ -204,3 +204,39 @@ def test_rmfs_run_names_the_charges_the_policy_ordered(tmp_path, capsys) -> None
     assert main(["run", "--policy", "formula", "--set", "n_tasks=20"]) == 0
     plain = next(x for x in capsys.readouterr().out.splitlines() if "charging events" in x)
     assert "ordered" not in plain
+
+
+def _with_charge_q(overrides: dict, model_path: str) -> dict:
+    """A scenario of the second generator, run by ``charge_q`` (formula base) with charge options."""
+    threshold = float(overrides.get("energy.threshold_pct", 15.0))
+    options = [t for t in (50.0, 80.0, 95.0) if t > threshold]
+    policy = make_policy("charge_q", model=model_path, base="formula")
+    return {**overrides, "policy": policy, "energy.charge_options_pct": options}
+
+
+def test_charge_q_keeps_every_invariant_on_the_second_generators_warehouses(tmp_path) -> None:
+    """Warehouses and hand-drawn maps we did not design, few chargers and low batteries, a model that
+    orders a charge at every chance: no breach, no battery below 0 %, every cycle ends or says why."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenario_gen2 import draw, hand_drawn
+    from test_second_generator import _watch
+
+    always = str(_constant_model(tmp_path, -1e9))
+    ordered, ran = 0, 0
+    for k in range(4):
+        over = draw(np.random.default_rng(2000 + k), ["greedy"])
+        over["n_robots"] = min(int(over.get("n_robots", 10)), 40)
+        over.update({"energy.initial_min_pct": 20.0, "energy.initial_max_pct": 60.0})
+        over["energy.threshold_pct"] = min(float(over.get("energy.threshold_pct", 15.0)), 19.0)
+        summary = _watch(_with_charge_q(over, always))
+        if summary is not None:
+            ran += 1
+            ordered += summary["charge_orders"]
+    for family in ("dead_end_station", "bottleneck"):
+        summary = _watch(_with_charge_q(hand_drawn(np.random.default_rng(7), family, ["greedy"]), always))
+        if summary is not None:
+            ran += 1
+            ordered += summary["charge_orders"]
+    assert ran >= 3 and ordered > 0
