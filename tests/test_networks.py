@@ -89,3 +89,28 @@ def test_limit_blas_threads_sets_numpys_openblas():  # Linux (CI): it reads /pro
     lib = ctypes.CDLL(sorted(p for p in paths if ".so" in p)[0])
     getter = getattr(lib, "scipy_openblas_get_num_threads64_", None) or lib.openblas_get_num_threads
     assert getter() == 1
+
+
+def test_an_acting_policy_limits_numpys_openblas_to_its_torch_threads():
+    """Two acting processes on two cores were 3-20x slower with a threaded OpenBLAS: a QPolicy limits it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import ctypes, pathlib\n"
+        "def threads():\n"
+        "    import numpy\n"
+        "    maps = pathlib.Path('/proc/self/maps').read_text().splitlines()\n"
+        "    p = sorted({l.split()[-1] for l in maps if 'openblas' in l.lower() and '.so' in l})[0]\n"
+        "    lib = ctypes.CDLL(p)\n"
+        "    g = getattr(lib, 'scipy_openblas_get_num_threads64_', None) or lib.openblas_get_num_threads\n"
+        "    return g()\n"
+        "from policies.learning.networks import limit_blas_threads\n"
+        "limit_blas_threads(2)\n"
+        "before = threads()\n"
+        "from policies.learning.dqn import ImprovedDQNPolicy\n"
+        "ImprovedDQNPolicy()\n"
+        "print(before, threads())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["2", "1"]

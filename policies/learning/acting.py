@@ -49,7 +49,7 @@ from policies.learning.checkpoint import (
     load_checkpoint,
     training_config_problems,
 )
-from policies.learning.networks import QNetwork
+from policies.learning.networks import QNetwork, limit_blas_threads
 from policies.learning.selection import independent_argmax, utilitarian_assignment, work_conserving_scores
 from policies.pruned import PAIR_FEATURES, sparse_decision, sparse_pairs
 from policies.queue_aware import QueueAwarePolicy
@@ -70,6 +70,22 @@ _DEMONSTRATOR = QueueAwarePolicy()
 PRETRAINED_DIR = importlib.resources.files("rmfs_agents") / "data"
 
 _REWARD_KEYS = ("alpha", "beta", "priority_weight", "energy_weight")  # Q-values are in units of the reward
+
+
+_ACTING_THREADS: list[int] = []  # the BLAS thread count this process's acting was limited to, once
+
+
+def _limit_acting_threads(n: int) -> None:
+    """Let numpy's OpenBLAS use ``training.torch_threads`` threads (1 by default), once per process.
+
+    Acting multiplies a few dozen observations by small matrices (:meth:`QNetwork.numpy_q_values`): a
+    threaded OpenBLAS gains nothing there, and two such processes on two cores (``--jobs 2``) made the
+    decision time 3-20 times longer and erratic (0.3-2.3 ms per epoch instead of 0.12;
+    ``docs/benchmarks.md``, "Decision time"). Training limits it the same way.
+    """
+    if not _ACTING_THREADS:
+        limit_blas_threads(n)
+        _ACTING_THREADS.append(int(n))
 
 
 def _training_config(training: Any) -> TrainingConfig:
@@ -197,6 +213,7 @@ class QPolicy(BasePolicy):
             torch.manual_seed(seed)
             self.online = QNetwork(self.obs_dim, cfg.hidden)
         self.online.to(self.device)
+        _limit_acting_threads(self.training.torch_threads)
         self.steps = 0
         self.updates = 0
         self.episodes = 0
