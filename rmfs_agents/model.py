@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import mesa
+import numpy as np
 from mesa.discrete_space import OrthogonalVonNeumannGrid
 
 from layers import ExecutionLayer, ProcessingLayer, SchedulingLayer
@@ -67,6 +68,39 @@ class WarehouseGrid(OrthogonalVonNeumannGrid):
     """
 
     _connected = False
+    _empty_cache: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Mesa's state, without the flat view of the ``empty`` layer (a copy's view is made anew)."""
+        state = super().__getstate__()
+        state.pop("_empty_cache", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Mesa's, then every cell back in the grid's one cell class.
+
+        Mesa 3.3 unpickles each cell into a class of its own and gives only the first cell's class the
+        property layers' descriptors, so on a copy ``cell.empty`` failed for every other cell.
+        """
+        super().__setstate__(state)
+        klass = self.cell_klass
+        for cell in self._cells.values():
+            if type(cell) is not klass:
+                cell.__class__ = klass
+
+    def empty_flat(self) -> np.ndarray:
+        """Mesa's ``empty`` property layer as a flat, writable view: cell ``(x, y)`` at ``x * height + y``.
+
+        What ``cell.empty = value`` writes, without the descriptor call (robots move every tick).
+        """
+        data = self._mesa_property_layers["empty"].data
+        cache = self._empty_cache
+        if cache is None or cache[0] is not data:
+            flat = data.reshape(-1)
+            if not np.shares_memory(flat, data):  # pragma: no cover - Mesa's layers are C-contiguous
+                raise RuntimeError("the grid's empty layer is not contiguous")
+            cache = self._empty_cache = (data, flat)
+        return cache[1]
 
     def _connect_cells(self) -> None:
         """Not at construction; again after unpickling (Mesa relinks there) only if they were built."""
@@ -168,6 +202,7 @@ class RMFSModel(mesa.Model):
                 f"(the learning policies improved_dqn and dqn do)"
             )
         super().__init__(rng=cfg.seed)
+        self.step = self._counted_step  # Mesa's step wrapper, without its log message formatted every tick
         self.config = cfg
         try:
             self.layout = build_layout(cfg)
@@ -192,6 +227,9 @@ class RMFSModel(mesa.Model):
         self.grid = WarehouseGrid((self.layout.width, self.layout.height), torus=False, random=self.random)
         w = self.layout.width
         self.cells = [self.grid[(c % w, c // w)] for c in range(self.layout.n_cells)]
+        h = self.layout.height
+        #: Each cell's index in :meth:`WarehouseGrid.empty_flat` (Mesa's layers are indexed ``(x, y)``).
+        self.empty_index = [(c % w) * h + c // w for c in range(self.layout.n_cells)]
         self.station_at = {c: i for i, c in enumerate(self.layout.station_cells)}
         fr = cfg.faults.robot_rate_per_h
         self._fault_mean_ticks = (3600.0 / fr) / cfg.tick_s if fr > 0 else None
@@ -294,6 +332,11 @@ class RMFSModel(mesa.Model):
         self._wall_s += time.perf_counter() - t0
         if self.picking.pending is None:
             self._end_tick()
+
+    def _counted_step(self) -> None:
+        """Mesa's ``Model._wrapped_step`` (count the step, then call :meth:`step`) without its log line."""
+        self.steps += 1
+        self._user_step()
 
     def resume(self, decision: Decision) -> DecisionRecord:
         """Finish a paused tick: execute ``decision`` for ``picking.pending``, then the execution layer.

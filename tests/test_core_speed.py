@@ -50,15 +50,35 @@ def test_state_time_equals_one_tick_at_a_time(tick_s: float) -> None:
     model.close()
 
 
+def _assert_grid_matches(model: RMFSModel) -> None:
+    for cell in model.cells:
+        assert bool(cell.empty) == (len(cell.agents) == 0)
+    for robot in model.robots:
+        assert robot.cell is model.cells[robot.c] and robot in robot.cell.agents
+
+
 def test_mesa_grid_matches_the_robots_after_inlined_moves() -> None:
+    """Moves write Mesa's ``empty`` layer through a flat view; on a snapshot copy too (its own view).
+
+    On a copy every cell reads ``cell.empty`` again (Mesa 3.3's unpickling left the descriptors on one cell).
+    """
+    from policies.base import make_policy
+
     model = RMFSModel(policy="greedy", seed=4, n_robots=20, n_tasks=40)
     for t in range(300):
         model.step()
         if t % 10 == 0:
-            for cell in model.cells:
-                assert bool(cell.empty) == (len(cell.agents) == 0)
-            for robot in model.robots:
-                assert robot.cell is model.cells[robot.c] and robot in robot.cell.agents
+            _assert_grid_matches(model)
+        if t == 150:  # a copy made mid-run moves on its own grid, and the original's is untouched
+            copy = model.snapshot(make_policy("greedy")).restore()
+            before = model.grid._mesa_property_layers["empty"].data.copy()
+            for _ in range(60):
+                copy.step()
+            _assert_grid_matches(copy)
+            assert copy.grid.empty_flat() is not model.grid.empty_flat()
+            assert np.array_equal(model.grid._mesa_property_layers["empty"].data, before)
+            assert copy.info.pos.tolist() != model.info.pos.tolist()  # the copy's robots did move
+            copy.close()
     model.close()
 
 

@@ -156,12 +156,13 @@ class EnvironmentAgent(Agent):
         model = self.model
         robots = model.robots
         planner = self.planner
+        empty = model.grid.empty_flat()
         for i, _c, v in planner.step():
             if planner.parking[i] and v != planner.goal[i] and self._parkable[v] and v not in self._parked_by:
                 self._unpark(i)  # an idle robot pushed onto a free parking place stays there
                 self._claim(i, v)
                 planner.set_goal(i, v, False, parking=True)
-            robots[i].moved_to(v)
+            robots[i].moved_to(v, empty)
         waited = self.planner.waited
         if waited:
             self.waits += len(waited)

@@ -28,6 +28,8 @@ from rmfs_agents.bus import Message, Topic
 from rmfs_agents.entities import RobotState, Task, TaskState
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from rmfs_agents.world import Warehouse
 
 _MOVING = frozenset(
@@ -218,23 +220,30 @@ class RobotAgent(CellAgent):
         self.idle_since = self.model.steps
         self._set_state(RobotState.IDLE)
 
-    def moved_to(self, cell: int) -> None:
+    def moved_to(self, cell: int, empty: np.ndarray | None = None) -> None:
         """The environment agent moved this robot one cell.
 
         It pays the energy, and arrives if that is its goal.
+
+        Args:
+            cell: The cell it is on now.
+            empty: The grid's ``empty`` layer, flat (:meth:`WarehouseGrid.empty_flat`; the environment
+                agent fetches it once per tick for the whole fleet); looked up if not given.
         """
-        self.c = cell
+        model = self.model
+        if empty is None:
+            empty = model.grid.empty_flat()
         # Mesa's ``CellAgent.cell = ...`` inlined (remove from the old cell, add to the new, keep the
         # grid's ``empty`` layer): the same grid afterwards, without its property calls and list copies
-        model = self.model
         old = self._mesa_cell
         old._agents.remove(self)
         if not old._agents:  # the layer changes only when a cell empties or fills
-            old.empty = True
+            empty[model.empty_index[self.c]] = True
+        self.c = cell
         new = model.cells[cell]
         self._mesa_cell = new
         if not new._agents:
-            new.empty = False
+            empty[model.empty_index[cell]] = False
         new._agents.append(self)
         self.distance += 1
         pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
@@ -254,14 +263,16 @@ class RobotAgent(CellAgent):
         model = self.model
         if self._dry:  # the battery ran dry in the last move or second of standing: stop, before anything
             self._energy_stop()
-        bus = model.bus
-        if bus.pending(self.unique_id):
-            for msg in bus.receive(self.unique_id):
+        if model.bus._mailboxes.get(self.unique_id):  # ``bus.pending``, inlined: most ticks bring no mail
+            for msg in model.bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
         if model.steps >= self.next_fault_tick and self.state in _BREAKABLE:
             self.on(BREAKDOWN)
         st = self.state
-        if st is _IDLE:
+        if st in _MOVING:  # the common case first (arrival itself is taken in :meth:`moved_to`)
+            if self.c == self.goal:
+                self.on(ARRIVED)
+        elif st is _IDLE:
             self._drain(self._idle_pct)
             if self.battery < model.config.energy.threshold_pct:
                 self.on(LOW_BATTERY)
@@ -273,9 +284,6 @@ class RobotAgent(CellAgent):
                 and self.battery < model.config.energy.charge_target_pct
             ):
                 self.on(STARVED)
-        elif st in _MOVING:
-            if self.c == self.goal:
-                self.on(ARRIVED)
         elif st is _HOLDING:
             self._drain(self._idle_pct)
             self.timer -= 1
@@ -300,7 +308,10 @@ class RobotAgent(CellAgent):
             self._move_loaded_pct if self.shelf >= 0 else self._move_pct
         ):  # not enough for one more cell: stop before the fleet moves
             self._energy_stop()
-        model.info.report_robot(self)
+        info = model.info  # ``info.report_robot(self)``, inlined: the cell is reported by every move
+        info.battery[self.idx] = self.battery
+        if self.state is not info._state_of[self.idx]:
+            info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine
     def on(self, event: Topic | str, msg: Message | None = None) -> None:
