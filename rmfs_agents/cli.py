@@ -612,6 +612,19 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_USAGE
 
 
+def console_main() -> int:
+    """The ``rmfs`` console script: :func:`main` in a process of its own, the collector frozen after start-up.
+
+    The process is the command's, so it asks for ``gc.freeze()`` once its first model is built
+    (:mod:`rmfs_agents.process`); :func:`main` called from Python (tests, notebooks) leaves the caller's
+    collector alone.
+    """
+    from rmfs_agents.process import freeze_after_startup
+
+    freeze_after_startup()
+    return main()
+
+
 def _report_plugin_failure(exc: BaseException) -> int:
     """Print a plugin's failure: one line naming the policy and the call, then the plugin's traceback."""
     import traceback
@@ -631,4 +644,4 @@ def _report_plugin_failure(exc: BaseException) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console_main())

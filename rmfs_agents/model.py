@@ -37,6 +37,7 @@ from rmfs_agents.decision import Decision, DecisionRecord
 from rmfs_agents.measures.bound import bound_from_tasks, start_batteries, task_arrays
 from rmfs_agents.measures.explain import AgentNames
 from rmfs_agents.measures.metrics import KPICollector, compute_summary, rollout_cost
+from rmfs_agents.process import startup_done
 from rmfs_agents.snapshot import Snapshot
 from rmfs_agents.warehouse.feasibility import check_scenario
 from rmfs_agents.warehouse.geometry import ticks
@@ -147,6 +148,11 @@ class RMFSModel(mesa.Model):
         ValueError: The policy refuses its ``policy_kwargs``, or the checkpoint is unusable
             (:class:`policies.learning.checkpoint.CheckpointError`).
     """
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> RMFSModel:
+        """``gc.freeze()`` before the first model where the process asked for it (:mod:`.process`)."""
+        startup_done()  # before the model exists, so that it can be collected like any other
+        return super().__new__(cls)
 
     def __init__(
         self,

@@ -33,6 +33,7 @@ __all__ = [
     "check_address",
     "check_backend",
     "die_with_parent",
+    "worker_init",
     "make_backend",
 ]
 
@@ -86,6 +87,18 @@ def die_with_parent(parent_pid: int | None = None) -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="rmfs-parent-watchdog", daemon=True).start()
+
+
+def worker_init(parent_pid: int | None = None) -> None:
+    """A worker process's set-up (a pool initializer): it dies with its parent, collector frozen.
+
+    It dies with its parent (:func:`die_with_parent`), and its collector is frozen just before its first
+    model is made (:func:`rmfs_agents.process.freeze_after_startup`).
+    """
+    from rmfs_agents.process import freeze_after_startup
+
+    die_with_parent(parent_pid)
+    freeze_after_startup()
 
 
 _SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
@@ -164,7 +177,7 @@ class LocalBackend:
         import os
 
         pool = multiprocessing.get_context("spawn").Pool(
-            min(self.jobs, len(jobs)), initializer=die_with_parent, initargs=(os.getpid(),)
+            min(self.jobs, len(jobs)), initializer=worker_init, initargs=(os.getpid(),)
         )
         try:
             for i, result in enumerate(pool.imap(fn, jobs)):

@@ -528,9 +528,9 @@ def _actor_init(config: ScenarioConfig, algo: str, parent_pid: int | None = None
     """
     import signal
 
-    from rmfs_agents.experiments.backends import die_with_parent
+    from rmfs_agents.experiments.backends import worker_init
 
-    die_with_parent(parent_pid)
+    worker_init(parent_pid)  # dies with the training process; collector frozen after start-up
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _load()  # a spawned worker imports this module afresh
     torch.set_num_threads(config.training.torch_threads)
