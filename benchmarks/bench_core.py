@@ -5,7 +5,9 @@ Run: ``.venv/bin/python benchmarks/bench_core.py [--ticks 300] [--baseline DIR [
 is measured for both trees, alternating in fresh processes of the same interpreter, and the table shows
 new / baseline: a ratio measured side by side, fair even when the machine is busy; ``--rounds`` repeats
 the paper cycle's pair of processes and takes medians (one pair alone is at the mercy of a load spike).
-Figures go to docs/benchmarks.md.
+Figures go to docs/benchmarks.md. ``--freeze`` measures the paper cycle in processes set up as the ``rmfs``
+command sets up its own (``gc.freeze()`` before the first model, :mod:`rmfs_agents.process`); a baseline
+without that module runs plain. ``RMFS_PIBT=python`` in the environment measures the pure-Python planner.
 """
 
 from __future__ import annotations
@@ -31,8 +33,16 @@ ROOT = Path(__file__).resolve().parents[1]
 def paper_cycle(repeats: int) -> tuple[float, float, float]:
     """Median and best wall seconds, and median CPU seconds, of one full paper cycle with greedy.
 
-    The model build is included.
+    The model build is included. With ``RMFS_BENCH_FREEZE=1`` the process asks for the collector freeze
+    the ``rmfs`` command asks for (:mod:`rmfs_agents.process`; a tree without that module runs plain).
     """
+    if os.environ.get("RMFS_BENCH_FREEZE") == "1":
+        try:
+            from rmfs_agents.process import freeze_after_startup
+        except ImportError:
+            pass
+        else:
+            freeze_after_startup()
     from rmfs_agents.model import RMFSModel
 
     times, cpu = [], []
@@ -89,6 +99,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--baseline", type=Path, help="another checkout to measure side by side")
     p.add_argument("--scales", default="100,500,1000", help="fleet sizes, comma-separated")
+    p.add_argument("--freeze", action="store_true", help="paper cycle with the rmfs command's gc freeze")
     p.add_argument(
         "--rounds",
         type=int,
@@ -96,6 +107,8 @@ def main() -> None:
         help="with --baseline: measure the paper cycle this many times per tree, alternating (medians)",
     )
     args = p.parse_args()
+    if args.freeze:
+        os.environ["RMFS_BENCH_FREEZE"] = "1"  # read by paper_cycle, here and in the measuring processes
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"python {platform.python_version()}, {time.strftime('%Y-%m-%d')}"

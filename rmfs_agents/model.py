@@ -44,6 +44,10 @@ from rmfs_agents.warehouse.geometry import ticks
 from rmfs_agents.warehouse.layout import LayoutError
 from rmfs_agents.warehouse.layout_generator import build_layout
 
+#: Every this many ticks (and at the end) the invariant check reads every robot's cell and battery from the
+#: registry; in between it checks the tick's moves only (``RMFSModel._check_moves``).
+FULL_CHECK_TICKS = 32
+
 
 def _forget_mesa_registry(model: mesa.Model) -> None:
     """Let a finished model be garbage-collected like any other object.
@@ -262,6 +266,7 @@ class RMFSModel(mesa.Model):
             self.info.report_robot(robot)
         self._prev_pos: list[int] = self.info.pos.tolist()
         self._shared_cell = len(set(self._prev_pos)) != len(self._prev_pos)
+        self._checked_at = {c: i for i, c in enumerate(self._prev_pos)}  # cell -> robot, as last checked
         for sku, shelf in enumerate(self.order_processing.sku_shelf):
             self.shelves[int(shelf)].skus.append(sku)
         self._wall_s = 0.0
@@ -365,7 +370,10 @@ class RMFSModel(mesa.Model):
         """The rest of a tick after the scheduling layer: execution layer, invariants, data, the end."""
         t0 = time.perf_counter()
         self.layers[2].step()
-        self.check_invariants()
+        if self.steps % FULL_CHECK_TICKS:
+            self._check_moves(self.env.last_moves)
+        else:
+            self.check_invariants()
         if self.steps % self.config.collect_every == 0:
             self.datacollector.collect(self)
         done = self.picking.completed
@@ -382,6 +390,7 @@ class RMFSModel(mesa.Model):
     def _finish(self) -> None:
         if self.finished:
             return
+        self.check_invariants()  # the registry read whole once more, whatever tick the run ends on
         self.finished = True
         self.running = False
         self.datacollector.collect(self)
@@ -417,18 +426,64 @@ class RMFSModel(mesa.Model):
             progress(self)
         return self.summary()
 
+    def _check_moves(self, moves: list[tuple[int, int, int]]) -> None:
+        """The physics of one tick, checked on its moves only: O(moves), not O(fleet).
+
+        The same three tests as :meth:`check_invariants` (a move of one cell, no swap, one robot per cell)
+        on the moves the environment agent applied, each from the cell this check last saw the robot on
+        (its own record, not the planner's). :meth:`check_invariants` compares that record with the
+        registry every :data:`FULL_CHECK_TICKS` ticks, so a cell changed behind the moves' back is found
+        too.
+        """
+        if not moves:
+            if self._shared_cell:
+                self.invariant_violation("two robots on one cell")
+            return
+        prev, at, w = self._prev_pos, self._checked_at, self.layout.width
+        was = {}
+        for i, _c, _v in moves:  # vacate first, then occupy
+            b = prev[i]
+            was[b] = i
+            if at.get(b) == i:
+                del at[b]
+        jumped = swapped = None
+        shared = self._shared_cell
+        for i, _c, a in moves:
+            b = prev[i]
+            d = a - b  # one cell: a neighbour in the row (same row) or in the column (one row apart)
+            if jumped is None and not (d == w or d == -w or ((d == 1 or d == -1) and a // w == b // w)):
+                jumped = i
+            if a in at:
+                shared = True
+            at[a] = i
+        for i, _c, a in moves:
+            j = was.get(a)  # the robot that was on i's new cell moved to i's old one
+            if swapped is None and j is not None and at.get(prev[i]) == j:
+                swapped = (i, j) if i < j else (j, i)
+        for i, _c, a in moves:
+            prev[i] = a
+        self._shared_cell = shared
+        if shared:
+            self.invariant_violation("two robots on one cell")
+        if jumped is not None:
+            self.invariant_violation(f"robot {jumped} moved more than one cell in a tick")
+        if swapped is not None:
+            self.invariant_violation(f"robots {swapped[0]} and {swapped[1]} swapped cells")
+
     def check_invariants(self) -> None:
-        """Eq. 2-4 and the physics, checked every tick from the registry (cheap: one pass over the moves).
+        """Eq. 2-4 and the physics, checked from the registry: every robot's cell and battery.
 
         One robot per cell everywhere (stations, chargers and queue lanes included), no robot moved more
-        than one cell since the last tick, no two robots swapped cells, no battery below zero. Plain
-        Python on the registry's rows: for a fleet of ten, numpy's per-call overhead cost several times
-        more, and the pass stays linear for large fleets.
+        than one cell since the cells this check last saw, no two robots swapped cells, no battery below
+        zero. It runs every :data:`FULL_CHECK_TICKS` ticks and at the end of the run; the ticks between
+        check their moves (:meth:`_check_moves`). Plain Python on the registry's rows: for a fleet of ten,
+        numpy's per-call overhead cost several times more, and the pass stays linear for large fleets.
         """
         info = self.info
         now, before = info.pos.tolist(), self._prev_pos
-        if now != before:
-            self._shared_cell = len(set(now)) != len(now)  # unchanged while nobody moves
+        if now != before or self._shared_cell:
+            self._shared_cell = len(set(now)) != len(now)
+            self._checked_at = {c: i for i, c in enumerate(now)}
             if self._shared_cell:
                 self.invariant_violation("two robots on one cell")
             w = self.layout.width

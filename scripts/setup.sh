@@ -28,6 +28,9 @@ if [ ! -f "$stamp" ]; then
   rm -f .venv/.rmfs-setup-*
   touch "$stamp"
 fi
+# The motion layer's compiled core (rmfs_agents/warehouse/pibt.c), built once per version of its source;
+# without a C compiler the pure-Python planner runs (the same moves, slower).
+.venv/bin/python -m rmfs_agents.warehouse.traffic_native || echo "setup: no compiled PIBT core" >&2
 # Solara's JavaScript comes from a CDN, which is unreachable offline: fill its cache from npm.
 .venv/bin/python scripts/fill_solara_cdn.py
 if [ "${RMFS_SKIP_BROWSER:-0}" != 1 ] && ! command -v chromium >/dev/null 2>&1; then

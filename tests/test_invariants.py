@@ -158,3 +158,50 @@ def test_the_models_own_check_catches_each_breach(breach: str) -> None:
         assert expected in model.violations[0]
     finally:
         model.close()
+
+
+@pytest.mark.parametrize("breach", ["shared", "jump", "swap"])
+def test_the_per_tick_check_of_the_moves_catches_each_breach(breach: str) -> None:
+    """``_check_moves`` (O(moves), every tick between full checks) names each breach in a tick's moves."""
+    model = RMFSModel(policy="greedy", seed=0, n_tasks=20, n_robots=4)
+    try:
+        for _ in range(5):
+            model.step()
+        assert model.violations == []
+        pos = model.info.pos
+        a = int(pos[0])
+        b = _free_neighbour(model, a, set())
+        pos[1] = b  # as if robot 1 had stood next to robot 0 at the last check
+        model._prev_pos = pos.tolist()
+        model._checked_at = {c: i for i, c in enumerate(model._prev_pos)}
+        if breach == "shared":  # robot 1 moves onto robot 0, who stays
+            moves, expected = [(1, b, a)], "two robots on one cell"
+        elif breach == "jump":
+            moves, expected = [(0, a, _free_neighbour(model, b, {a}))], "robot 0 moved more than one cell"
+        else:
+            moves, expected = [(0, a, b), (1, b, a)], "robots 0 and 1 swapped cells"
+        model._check_moves(moves)
+        assert len(model.violations) == 1, model.violations
+        assert expected in model.violations[0]
+    finally:
+        model.close()
+
+
+def test_a_cell_changed_behind_the_moves_back_is_found_by_the_next_full_check() -> None:
+    """A registry row written by no move (a robot standing still) is compared at the next full check."""
+    from rmfs_agents.model import FULL_CHECK_TICKS
+
+    model = RMFSModel(policy="greedy", seed=0, n_tasks=20, n_robots=4)
+    try:
+        planner = model.env.planner
+        while (model.steps + 1) % FULL_CHECK_TICKS or not any(planner.busy):  # the next tick checks all
+            model.step()
+        i = next(i for i in range(4) if planner.busy[i])  # it stands still this tick
+        a = int(model.info.pos[i])
+        one = _free_neighbour(model, a, set())
+        model.info.pos[i] = _free_neighbour(model, one, {a})  # as if a bug wrote the row
+        assert model.violations == []
+        model.step()
+        assert any(f"robot {i} moved more than one cell" in v for v in model.violations), model.violations
+    finally:
+        model.close()

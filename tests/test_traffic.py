@@ -377,6 +377,7 @@ def test_a_capped_push_chain_still_moves_validly(monkeypatch: pytest.MonkeyPatch
     outside every tick) and robots still deliver; a capped chain waits instead of recursing."""
     from rmfs_agents.warehouse import traffic
 
+    monkeypatch.setenv("RMFS_PIBT", "python")  # the pure-Python planner's guard (pibt.c: the same constant)
     monkeypatch.setattr(traffic, "MAX_PUSH_DEPTH", 0)
     calls = {"deep": 0}
     original = traffic.TrafficPlanner._pibt

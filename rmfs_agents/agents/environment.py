@@ -15,7 +15,8 @@ from mesa import Agent
 
 from rmfs_agents.bus import Topic
 from rmfs_agents.warehouse.layout import FLOOR, SHELF
-from rmfs_agents.warehouse.traffic import TrafficPlanner, Watchdog
+from rmfs_agents.warehouse.traffic import Watchdog
+from rmfs_agents.warehouse.traffic_native import make_planner
 
 if TYPE_CHECKING:
     from rmfs_agents.agents.robot import RobotAgent
@@ -44,10 +45,12 @@ class EnvironmentAgent(Agent):
     def __init__(self, model: Warehouse, congestion_window: int = 60, hot_spots: int = 5) -> None:
         super().__init__(model)
         layout = model.layout
-        self.planner = TrafficPlanner(layout, list(layout.robot_cells))
+        self.planner = make_planner(layout, list(layout.robot_cells))  # compiled PIBT where it builds
         self.watchdog = Watchdog(self.planner, model.ticks(model.config.traffic.watchdog_s))
         self.waits = 0
         self.livelocks = 0
+        #: The last tick's moves, ``(robot, from_cell, to_cell)`` (the model's invariant check reads them).
+        self.last_moves: list[tuple[int, int, int]] = []
         self._window = congestion_window
         self._n_hot = hot_spots
         self._window_waits: dict[int, int] = {}
@@ -157,7 +160,8 @@ class EnvironmentAgent(Agent):
         robots = model.robots
         planner = self.planner
         empty = model.grid.empty_flat()
-        for i, _c, v in planner.step():
+        self.last_moves = moves = planner.step()
+        for i, _c, v in moves:
             if planner.parking[i] and v != planner.goal[i] and self._parkable[v] and v not in self._parked_by:
                 self._unpark(i)  # an idle robot pushed onto a free parking place stays there
                 self._claim(i, v)
