@@ -16,6 +16,7 @@ import numpy as np
 from rmfs_agents.decision import CandidatePairs
 from rmfs_agents.mdp import eq7_reward, priority_eq7_reward
 from rmfs_agents.warehouse.candidates import nearest_mask, nearest_pairs
+from rmfs_agents.warehouse.geometry import cells_xy
 
 if TYPE_CHECKING:
     from rmfs_agents.world import Warehouse
@@ -120,8 +121,9 @@ class EpochCosts:
             )
         else:
             to_shelf = layout.manhattan(pos[:, None], self.shelf_cell[None, :]).astype(np.float64)
-        fits = np.broadcast_to(~self.busy, (n_r, n_t)).copy()
-        holder_rows = np.flatnonzero(self.holding >= 0)
+        fits = np.empty((n_r, n_t), dtype=bool)  # every row: the shelf is not on a trip
+        fits[:] = ~self.busy
+        holder_rows = (self.holding >= 0).nonzero()[0]
         # carry and lifts stay one row (broadcast) unless a robot holds a shelf: the same numbers, fewer
         # full robot x task matrices (a 1,000 x 5,000 epoch allocates each one at 40 MB).
         carry: np.ndarray = self.carry
@@ -180,8 +182,7 @@ class EpochCosts:
         Only for maps without walls: the empty drive is the Manhattan distance.
         """
         w = self.layout.width
-        robot_xy = np.stack([self.pos % w, self.pos // w], axis=1)
-        task_xy = np.stack([self.shelf_cell % w, self.shelf_cell // w], axis=1)
+        robot_xy, task_xy = cells_xy(self.pos, w), cells_xy(self.shelf_cell, w)
         others = np.flatnonzero(self.holding < 0)
 
         def fits(r: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:

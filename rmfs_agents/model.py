@@ -40,7 +40,6 @@ from rmfs_agents.measures.metrics import KPICollector, compute_summary, rollout_
 from rmfs_agents.process import startup_done
 from rmfs_agents.snapshot import Snapshot
 from rmfs_agents.warehouse.feasibility import check_scenario
-from rmfs_agents.warehouse.geometry import ticks
 from rmfs_agents.warehouse.layout import LayoutError
 from rmfs_agents.warehouse.layout_generator import build_layout
 
@@ -282,8 +281,11 @@ class RMFSModel(mesa.Model):
 
     # ----------------------------------------------------------------------------- helpers
     def ticks(self, seconds: float) -> int:
-        """Whole ticks that ``seconds`` take (rounded up; :func:`~rmfs_agents.warehouse.geometry.ticks`)."""
-        return int(ticks(seconds, self.config.tick_s))
+        """Whole ticks that ``seconds`` take (rounded up; :func:`~rmfs_agents.warehouse.geometry.ticks`).
+
+        The same float64 arithmetic as that function, for one number without numpy's per-call cost.
+        """
+        return math.ceil(float(seconds) / self.config.tick_s - 1e-9)
 
     def pick_seconds(self, task) -> float:
         """Picker time for a task: set-up plus seconds per item."""

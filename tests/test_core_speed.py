@@ -132,3 +132,29 @@ def test_the_warehouse_grid_builds_mesas_cell_links_on_request_the_same_as_mesa(
     assert all(not cell.connections for cell in copy.grid.all_cells)
     for m in (linked, copy, fresh):
         m.close()
+
+
+def test_the_models_ticks_are_the_vectorised_rule_number_for_number() -> None:
+    """``RMFSModel.ticks`` (plain Python, one duration) against ``geometry.ticks`` (numpy, the rule)."""
+    from rmfs_agents.warehouse.geometry import ticks
+
+    rng = np.random.default_rng(0)
+    seconds = np.concatenate([rng.uniform(0, 500, 3000), np.arange(0, 60, 0.1), [0.3 * 3, 1e-10, 7.0]])
+    for tick_s in (1.0, 0.5, 0.25, 0.1, 2.0, 0.3):
+        model = RMFSModel(policy="greedy", seed=0, n_tasks=5, tick_s=tick_s)
+        want = ticks(seconds, tick_s).astype(int).tolist()
+        assert [model.ticks(float(s)) for s in seconds] == want
+        assert all(type(model.ticks(s)) is int for s in seconds[:5])
+        model.close()
+
+
+def test_cells_xy_is_np_stack_of_the_remainder_and_the_quotient() -> None:
+    from rmfs_agents.warehouse.geometry import cells_xy
+
+    rng = np.random.default_rng(1)
+    for dtype in (np.int64, np.int32):
+        cells = rng.integers(0, 5000, size=37).astype(dtype)
+        want = np.stack([cells % 71, cells // 71], axis=1)
+        got = cells_xy(cells, 71)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    assert cells_xy(np.zeros(0, dtype=np.int64), 5).shape == (0, 2)

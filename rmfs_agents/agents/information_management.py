@@ -96,6 +96,10 @@ class InformationManagementAgent(Agent):
         task = self.tasks[msg.payload["task"]]
         self.station_bound[task.station] -= 1
 
+    def count_states(self, states: frozenset[RobotState]) -> int:
+        """Robots whose reported state is one of ``states`` (plain Python: KPIs read it every few ticks)."""
+        return sum(1 for state in self._state_of if state in states)
+
     def free_robots(self) -> np.ndarray:
         """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""
         free = self._free

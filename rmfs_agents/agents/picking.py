@@ -19,6 +19,7 @@ from rmfs_agents.config.scenario import AUTO_CANDIDATES, AUTO_PRUNE_MIN_PAIRS
 from rmfs_agents.decision import PAIR_MATRICES, Decision, DecisionContext, DecisionRecord
 from rmfs_agents.entities import Task, TaskState
 from rmfs_agents.epoch_costs import EpochCosts
+from rmfs_agents.warehouse.geometry import cells_xy
 
 if TYPE_CHECKING:
     from rmfs_agents.world import Warehouse
@@ -275,7 +276,7 @@ class PickingAgent(Agent):
             feasible=feasible,
             task_priority=epoch.priority,
             task_due_s=table["due"][ids],
-            task_pos=np.stack([shelf_cell % layout.width, shelf_cell // layout.width], axis=1),
+            task_pos=cells_xy(shelf_cell, layout.width),
             candidates=candidates,
             matrices=None if candidates is None else lambda: epoch.matrices(feasible=feasible)[0],
             **matrices,
@@ -331,7 +332,7 @@ class PickingAgent(Agent):
             "time_s": model.time_s,
             "robot_ids": np.array([r.unique_id for r in robots], dtype=np.int64),
             "robot_rows": rows,
-            "robot_pos": np.stack([pos % width, pos // width], axis=1),
+            "robot_pos": cells_xy(pos, width),
             "robot_battery": battery,
             "robot_free": np.ones(len(rows), dtype=np.int8),
             "robot_shelf": shelf,
@@ -358,7 +359,7 @@ class PickingAgent(Agent):
             "payback_robot_s_per_pct": len(model.robots)
             / (cfg.energy.charge_pct_per_s * max(1, len(model.chargers))),
             # observation schema 3 (rmfs_agents/mdp.py): every robot's cell, each charger's owed seconds
-            "fleet_pos": np.stack([pos % width, pos // width], axis=1),
+            "fleet_pos": cells_xy(pos, width),
             "charger_free_s": self._charger_free_s(),
         }
 

@@ -332,8 +332,7 @@ def _utilisation_so_far(m: Warehouse) -> float:
 
 
 _BUSY_COLS = sorted(int(s) for s in BUSY_STATES)
-_BUSY_LUT = np.zeros(len(RobotState), dtype=bool)
-_BUSY_LUT[_BUSY_COLS] = True
+_CHARGING = frozenset({RobotState.CHARGING})
 
 #: Model reporters of the DataCollector (cheap: counters, no scans of tasks). ``mesa.batch_run``
 #: returns these for the final step, so a sweep gets the KPIs directly. ``makespan_s`` is ``None``
@@ -351,9 +350,9 @@ MODEL_REPORTERS = {
     "throughput_tasks_per_h": _throughput,
     "total_revenue": lambda m: m.picking.total_reward,
     "utilisation": _utilisation_so_far,
-    "busy_now": lambda m: float(_BUSY_LUT[m.info.state].mean()),
+    "busy_now": lambda m: m.info.count_states(BUSY_STATES) / len(m.robots),  # = the share's np.mean
     "mean_battery": lambda m: float(m.info.battery.mean()),
-    "charging": lambda m: int((m.info.state == int(RobotState.CHARGING)).sum()),
+    "charging": lambda m: m.info.count_states(_CHARGING),
     "queue_length": lambda m: int(m.info.station_bound.sum()),
     "waits": lambda m: m.env.waits,
     "livelocks": lambda m: int(getattr(m.env, "livelocks", 0)),

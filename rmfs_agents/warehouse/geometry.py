@@ -26,6 +26,19 @@ def ticks(seconds: float | np.ndarray, tick_s: float) -> np.ndarray:
     return np.ceil(np.asarray(seconds, dtype=np.float64) / tick_s - 1e-9)
 
 
+def cells_xy(cells: np.ndarray, width: int) -> np.ndarray:
+    """``(x, y)`` of flat cells, shape (N, 2): ``np.stack([cells % width, cells // width], axis=1)``.
+
+    The same array, in two ufunc calls instead of ``np.stack``'s Python-level work (decision epochs build
+    three of them).
+    """
+    cells = np.asarray(cells)
+    out = np.empty((len(cells), 2), dtype=cells.dtype)
+    np.remainder(cells, width, out=out[:, 0])
+    np.floor_divide(cells, width, out=out[:, 1])
+    return out
+
+
 def loaded_legs(layout: Layout, shelves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Loaded driving distances between shelf homes and stations.
 
