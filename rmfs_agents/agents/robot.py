@@ -45,6 +45,9 @@ _MOVING = frozenset(
 _MAY_MOVE = _MOVING | {RobotState.IDLE, RobotState.CHARGE_QUEUE, RobotState.STATION_WAIT}
 _IDLE, _HOLDING, _CHARGING = RobotState.IDLE, RobotState.HOLDING, RobotState.CHARGING
 _LIFTING, _SETTING_DOWN, _FAULT = RobotState.LIFTING, RobotState.SETTING_DOWN, RobotState.FAULT
+#: States in which a tick without mail changes nothing: no energy is used, no timer runs, the robot
+#: cannot break down or be moved, and the station sends the next message (queued at it, being picked).
+_PASSIVE = frozenset({RobotState.QUEUEING, RobotState.PICKING})
 #: States in which a robot may break down (driving or idle; not while it works at a shelf, station or
 #: charger).
 _BREAKABLE = _MOVING | {RobotState.IDLE}
@@ -266,6 +269,8 @@ class RobotAgent(CellAgent):
         if model.bus._mailboxes.get(self.unique_id):  # ``bus.pending``, inlined: most ticks bring no mail
             for msg in model.bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
+        elif self.state in _PASSIVE:  # waiting at a station without mail: nothing changes this tick
+            return
         if model.steps >= self.next_fault_tick and self.state in _BREAKABLE:
             self.on(BREAKDOWN)
         st = self.state
