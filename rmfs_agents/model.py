@@ -459,11 +459,11 @@ class RMFSModel(mesa.Model):
                 shared = True
             at[a] = i
         for i, _c, a in moves:
-            j = was.get(a)  # the robot that was on i's new cell moved to i's old one
-            if swapped is None and j is not None and at.get(prev[i]) == j:
-                swapped = (i, j) if i < j else (j, i)
-        for i, _c, a in moves:
-            prev[i] = a
+            if swapped is None:
+                j = was.get(a)  # the robot that was on i's new cell moved to i's old one
+                if j is not None and at.get(prev[i]) == j:
+                    swapped = (i, j) if i < j else (j, i)
+            prev[i] = a  # (later moves read only their own row)
         self._shared_cell = shared
         if shared:
             self.invariant_violation("two robots on one cell")

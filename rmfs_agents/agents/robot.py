@@ -251,7 +251,8 @@ class RobotAgent(CellAgent):
         self.distance += 1
         pct = self._move_loaded_pct if self.shelf >= 0 else self._move_pct
         if 0 < pct <= self.battery + 1e-12:  # :meth:`_drain`'s usual case, inlined (the same arithmetic)
-            self.battery = max(0.0, self.battery - pct)
+            left = self.battery - pct
+            self.battery = left if left > 0.0 else 0.0  # max(0.0, left), without the call
             self.energy_used += pct
         else:
             self._drain(pct)
