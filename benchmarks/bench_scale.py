@@ -421,7 +421,7 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.minorticks_off()
     ax.set_xlabel("robots (log scale)")
     ax.set_ylabel("wall ms per tick (log scale)")
-    ax.set_title("Cost per tick against fleet size (2-core dev machine, shared)")
+    ax.set_title("Cost per tick against fleet size (2-core dev machine)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
