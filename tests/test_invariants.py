@@ -127,64 +127,62 @@ def _free_neighbour(model: RMFSModel, c: int, skip: set[int]) -> int:
     return next(n for n in model.layout.neighbors[c] if n not in taken)
 
 
-@pytest.mark.parametrize("breach", ["shared", "jump", "swap", "battery"])
-def test_the_models_own_check_catches_each_breach(breach: str) -> None:
-    """``check_invariants`` names each kind of breach once (forced into the registry behind its back)."""
+@pytest.fixture
+def four_robots():  # noqa: ANN201 - a model 5 ticks in, no violation yet
     model = RMFSModel(policy="greedy", seed=0, n_tasks=20, n_robots=4)
-    try:
-        for _ in range(5):
-            model.step()
-        assert model.violations == []
-        pos = model.info.pos
-        a, b = int(pos[0]), int(pos[1])
-        if breach in ("shared", "swap"):  # as if robot 1 had stood next to robot 0 at the last tick
-            pos[1] = b = _free_neighbour(model, a, set())
-            model._prev_pos = pos.tolist()
-        if breach == "shared":
-            pos[1] = a
-            expected = "two robots on one cell"
-        elif breach == "jump":
-            one = _free_neighbour(model, a, set())
-            pos[0] = _free_neighbour(model, one, {a})
-            expected = "robot 0 moved more than one cell"
-        elif breach == "swap":
-            pos[0], pos[1] = b, a
-            expected = "swapped cells"
-        else:
-            model.info.battery[2] = -0.5
-            expected = "battery below zero"
-        model.check_invariants()
-        assert len(model.violations) == 1, model.violations
-        assert expected in model.violations[0]
-    finally:
-        model.close()
+    for _ in range(5):
+        model.step()
+    assert model.violations == []
+    yield model
+    model.close()
+
+
+@pytest.mark.parametrize("breach", ["shared", "jump", "swap", "battery"])
+def test_the_models_own_check_catches_each_breach(four_robots: RMFSModel, breach: str) -> None:
+    """``check_invariants`` names each kind of breach once (forced into the registry behind its back)."""
+    model = four_robots
+    pos = model.info.pos
+    a, b = int(pos[0]), int(pos[1])
+    if breach in ("shared", "swap"):  # as if robot 1 had stood next to robot 0 at the last tick
+        pos[1] = b = _free_neighbour(model, a, set())
+        model._prev_pos = pos.tolist()
+    if breach == "shared":
+        pos[1] = a
+        expected = "two robots on one cell"
+    elif breach == "jump":
+        one = _free_neighbour(model, a, set())
+        pos[0] = _free_neighbour(model, one, {a})
+        expected = "robot 0 moved more than one cell"
+    elif breach == "swap":
+        pos[0], pos[1] = b, a
+        expected = "swapped cells"
+    else:
+        model.info.battery[2] = -0.5
+        expected = "battery below zero"
+    model.check_invariants()
+    assert len(model.violations) == 1, model.violations
+    assert expected in model.violations[0]
 
 
 @pytest.mark.parametrize("breach", ["shared", "jump", "swap"])
-def test_the_per_tick_check_of_the_moves_catches_each_breach(breach: str) -> None:
+def test_the_per_tick_check_of_the_moves_catches_each_breach(four_robots: RMFSModel, breach: str) -> None:
     """``_check_moves`` (O(moves), every tick between full checks) names each breach in a tick's moves."""
-    model = RMFSModel(policy="greedy", seed=0, n_tasks=20, n_robots=4)
-    try:
-        for _ in range(5):
-            model.step()
-        assert model.violations == []
-        pos = model.info.pos
-        a = int(pos[0])
-        b = _free_neighbour(model, a, set())
-        pos[1] = b  # as if robot 1 had stood next to robot 0 at the last check
-        model._prev_pos = pos.tolist()
-        model._checked_at = {c: i for i, c in enumerate(model._prev_pos)}
-        if breach == "shared":  # robot 1 moves onto robot 0, who stays
-            moves, expected = [(1, b, a)], "two robots on one cell"
-        elif breach == "jump":
-            moves, expected = [(0, a, _free_neighbour(model, b, {a}))], "robot 0 moved more than one cell"
-        else:
-            moves, expected = [(0, a, b), (1, b, a)], "robots 0 and 1 swapped cells"
-        model._check_moves(moves)
-        assert len(model.violations) == 1, model.violations
-        assert expected in model.violations[0]
-    finally:
-        model.close()
+    model = four_robots
+    pos = model.info.pos
+    a = int(pos[0])
+    b = _free_neighbour(model, a, set())
+    pos[1] = b  # as if robot 1 had stood next to robot 0 at the last check
+    model._prev_pos = pos.tolist()
+    model._checked_at = {c: i for i, c in enumerate(model._prev_pos)}
+    if breach == "shared":  # robot 1 moves onto robot 0, who stays
+        moves, expected = [(1, b, a)], "two robots on one cell"
+    elif breach == "jump":
+        moves, expected = [(0, a, _free_neighbour(model, b, {a}))], "robot 0 moved more than one cell"
+    else:
+        moves, expected = [(0, a, b), (1, b, a)], "robots 0 and 1 swapped cells"
+    model._check_moves(moves)
+    assert len(model.violations) == 1, model.violations
+    assert expected in model.violations[0]
 
 
 def test_a_cell_changed_behind_the_moves_back_is_found_by_the_next_full_check() -> None:
