@@ -16,6 +16,7 @@ in a copy: nothing in a run reads them.
 
 from __future__ import annotations
 
+import copyreg
 import io
 import pickle
 import types
@@ -37,13 +38,49 @@ def _shareable(fn: types.FunctionType) -> bool:
     )
 
 
+class _CellClass:
+    """The grid's cell class in a pickle: one token for all its cells, unpickled once into one new class.
+
+    Mesa 3.3 pickles each grid cell with its class's base and unpickles it into a class of its own (one
+    ``type()`` per cell: about a quarter of a paper-scenario copy's restore time).
+    """
+
+    def __init__(self, parent: type) -> None:
+        self.parent = parent
+
+    def __reduce__(self) -> tuple:
+        return _new_cell_class, (self.parent,)
+
+
+def _new_cell_class(parent: type) -> type:
+    """A grid's dynamic cell class, as Mesa makes it (``mesa.discrete_space.grid.unpickle_gridcell``)."""
+    return type("GridCell", (parent,), {"_mesa_properties": set()})
+
+
+def _restore_cell(klass: type, fields: tuple) -> Any:
+    """One grid cell of class ``klass``, from its ``__getstate__`` (as Mesa's ``unpickle_gridcell``)."""
+    instance = klass((0, 0))  # a default coordinate, overwritten next
+    for k, v in fields[1].items():
+        if k != "__dict__":
+            setattr(instance, k, v)
+    return instance
+
+
 class _Pickler(pickle.Pickler):
     """Pickles a model, replacing the shared objects and the inspection histories by references."""
 
-    def __init__(self, buf: io.BytesIO, shared: dict[int, Any], emptied: set[int]) -> None:
+    def __init__(
+        self, buf: io.BytesIO, shared: dict[int, Any], emptied: set[int], cell_class: type | None = None
+    ) -> None:
         super().__init__(buf, protocol=pickle.HIGHEST_PROTOCOL)
         self.shared = shared  # id -> the object (kept alive here)
         self.emptied = emptied
+        if cell_class is not None:  # every cell of the grid through one class token
+            token = _CellClass(cell_class.__bases__[0])
+            self.dispatch_table = {
+                **copyreg.dispatch_table,
+                cell_class: lambda cell: (_restore_cell, (token, cell.__getstate__())),
+            }
 
     def persistent_id(self, obj: Any) -> Any:
         key = id(obj)
@@ -94,7 +131,7 @@ class Snapshot:
         self._shared = shared
         emptied = {id(model.bus._history), id(model.picking.decisions)}
         buf = io.BytesIO()
-        _Pickler(buf, shared, emptied).dump(model)
+        _Pickler(buf, shared, emptied, type(model.cells[0]) if model.cells else None).dump(model)
         self._data = buf.getvalue()
 
     @property

@@ -75,6 +75,13 @@ def test_mesa_grid_matches_the_robots_after_inlined_moves() -> None:
             for _ in range(60):
                 copy.step()
             _assert_grid_matches(copy)
+            assert len({type(c) for c in copy.cells}) == 1  # one cell class, as in the original
+            assert type(copy.cells[0]) is not type(model.cells[0])  # its own: its own layer descriptors
+            again = copy.snapshot(make_policy("greedy")).restore()  # a copy of a copy pickles too
+            for _ in range(20):
+                again.step()
+            _assert_grid_matches(again)
+            again.close()
             assert copy.grid.empty_flat() is not model.grid.empty_flat()
             assert np.array_equal(model.grid._mesa_property_layers["empty"].data, before)
             assert copy.info.pos.tolist() != model.info.pos.tolist()  # the copy's robots did move
