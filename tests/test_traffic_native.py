@@ -183,6 +183,27 @@ def test_planners_alone_under_random_goals_in_a_crowd(seed: int) -> None:
     assert py.moves > 1000
 
 
+def test_without_the_library_a_compiled_planner_steps_in_python(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the library cannot be loaded any more (``RMFS_PIBT=python`` later): the same moves, in Python."""
+    rng = np.random.default_rng(9)
+    layout = build_layout(build_config(n_robots=40, block_rows=4, block_cols=4, n_stations=3))
+    floor = np.flatnonzero(layout.through_unloaded)
+    start = [int(c) for c in rng.choice(floor, size=40, replace=False)]
+    py, c = TrafficPlanner(layout, start), NativeTrafficPlanner(layout, start)
+    for k in range(40):
+        goal = int(rng.choice(floor))
+        py.set_goal(k, goal, False), c.set_goal(k, goal, False)
+    for _ in range(30):
+        assert c.step() == py.step()
+    monkeypatch.setenv(traffic_native.ENV_VAR, "python")
+    monkeypatch.setattr(traffic_native, "_LIB", {})
+    for tick in range(60):
+        moved = py.step()
+        assert c.step() == moved, f"tick {tick}"
+        assert c.waited == py.waited and [int(x) for x in c.pos] == py.pos
+    assert all(type(x) is int for m in moved for x in m) and py.moves > 100
+
+
 def test_the_c_core_uses_the_python_planners_constants() -> None:
     import re
 

@@ -252,12 +252,17 @@ class NativeTrafficPlanner(TrafficPlanner):
 
     def step(self) -> list[tuple[int, int, int]]:
         """Plan and apply one joint move in C; returns ``(robot, from_cell, to_cell)`` of every move."""
+        step = _LIB.get("step") or load_library()
+        if step is None:  # a copy unpickled where the library cannot be loaded: the Python tick, same moves
+            moved = [(int(i), int(c), int(v)) for i, c, v in super().step()]
+            self.waited = [int(c) for c in self.waited]
+            return moved
         self._tick += 1
         st = self._struct
         if st is None:  # new, or a copy (pickling drops it: the addresses are the original's)
             st = self._struct = self._c_struct()
         st.tick = self._tick
-        nm = _LIB["step"](*self._args)
+        nm = step(*self._args)
         self.moves += nm
         flat = self._moved[: 3 * nm].tolist()
         nw = int(self._n_waited[0])
