@@ -52,6 +52,18 @@ def test_ray_map_keeps_job_order(ray_cluster):
     assert LocalBackend().map(abs, [-2, 3, -1]) == [2, 3, 1]
 
 
+def test_ray_workers_freeze_their_collector_before_their_first_model(ray_cluster):
+    def freezes(seed):  # a nested function: Ray ships it by value
+        import gc
+
+        from rmfs_agents.model import RMFSModel
+
+        RMFSModel(policy="greedy", seed=seed, n_tasks=3, **SMALL).close()
+        return gc.get_freeze_count() > 0
+
+    assert RayBackend().map(freezes, [0, 1]) == [True, True]
+
+
 def test_compare_on_ray_equals_local_and_resumes(ray_cluster, tmp_path):
     local = run_compare(*GRID, range(2), tmp_path / "local", base_overrides=SMALL, progress=False)
     assert local["ran"] == [(p, 8, s) for p in GRID[0] for s in (0, 1)] and local["kept"] == []

@@ -101,6 +101,14 @@ def worker_init(parent_pid: int | None = None) -> None:
     freeze_after_startup()
 
 
+def _in_ray_worker(fn: Callable[[Any], Any], job: Any) -> Any:
+    """One Ray task: ``fn(job)`` in a worker whose collector is frozen before its first model."""
+    from rmfs_agents.process import freeze_after_startup
+
+    freeze_after_startup()
+    return fn(job)
+
+
 _SEED_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 
 
@@ -314,8 +322,8 @@ class RayBackend:
             Exception: The first failed job's own exception (not Ray's wrapper).
         """
         ray = self._ray
-        remote = ray.remote(num_cpus=1, max_retries=0)(fn)
-        refs = [remote.remote(job) for job in jobs]
+        remote = ray.remote(num_cpus=1, max_retries=0)(_in_ray_worker)
+        refs = [remote.remote(fn, job) for job in jobs]
         index = {ref: i for i, ref in enumerate(refs)}
         out: list[Any] = [None] * len(refs)
         pending = list(refs)
