@@ -200,7 +200,10 @@ class NativeTrafficPlanner(TrafficPlanner):
             self._faddr[i] = 0
             self._gx[i], self._gy[i] = self._gxy[i]
         else:  # the memoryview keeps the field alive (the layout's cache may drop it)
-            self._faddr[i] = f.obj.ctypes.data
+            arr = f.obj
+            if arr.dtype != np.int32 or not arr.flags.c_contiguous:  # pragma: no cover - _bfs makes them so
+                raise RuntimeError(f"distance field to {goal}: the C planner reads contiguous int32 fields")
+            self._faddr[i] = arr.ctypes.data
 
     def _c_struct(self) -> _Struct:
         """The C view of the state (rebuilt after a copy: addresses change)."""
