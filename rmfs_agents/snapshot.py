@@ -11,7 +11,8 @@ its cached distance fields (and the memory views on them), the validated config,
 (module-level reporters; closures only over immutable values and such functions). A closure over
 anything else would tie a copy to the model it came from, so it is refused (``TypeError`` naming it).
 The inspection histories (the bus's message history, the picking agent's decision records) start empty
-in a copy: nothing in a run reads them.
+in a copy: nothing in a run reads them. The grid's cells are pickled through one class token, so that a
+copy's cells share one new cell class (Mesa 3.3 would make one per cell).
 """
 
 from __future__ import annotations
