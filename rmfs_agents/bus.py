@@ -98,7 +98,9 @@ class MessageBus:
 
     def __init__(self, history_size: int = 5000) -> None:
         self._subscribers: dict[Topic, list[Handler]] = defaultdict(list)
-        self._mailboxes: dict[int, deque[Message]] = defaultdict(deque)
+        #: Each agent's mailbox by unique id. Agents that step every tick look with
+        #: ``bus.mailboxes.get(uid)`` before draining (no call on the ticks without mail); read only.
+        self.mailboxes: dict[int, deque[Message]] = defaultdict(deque)
         self._history: deque[Message] = (
             deque(maxlen=history_size or None) if history_size else deque(maxlen=0)
         )
@@ -120,20 +122,20 @@ class MessageBus:
         self.counts[topic] += 1
         self._history.append(msg)
         if recipient is not None:
-            self._mailboxes[recipient].append(msg)
+            self.mailboxes[recipient].append(msg)
         for handler in self._subscribers.get(topic, ()):
             handler(msg)
         return msg
 
     def receive(self, agent_id: int) -> Iterator[Message]:
         """Drain and yield the mailbox of ``agent_id`` in arrival order."""
-        box = self._mailboxes.get(agent_id)
+        box = self.mailboxes.get(agent_id)
         while box:
             yield box.popleft()
 
     def pending(self, agent_id: int) -> int:
         """Messages waiting in the mailbox of ``agent_id``."""
-        box = self._mailboxes.get(agent_id)
+        box = self.mailboxes.get(agent_id)
         return len(box) if box else 0
 
     def history(

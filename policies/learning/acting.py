@@ -32,6 +32,7 @@ with negative reward forever and the cycle never completes. A robot that refused
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import logging
 from pathlib import Path
@@ -72,9 +73,7 @@ PRETRAINED_DIR = importlib.resources.files("rmfs_agents") / "data"
 _REWARD_KEYS = ("alpha", "beta", "priority_weight", "energy_weight")  # Q-values are in units of the reward
 
 
-_ACTING_THREADS: list[int] = []  # the BLAS thread count this process's acting was limited to, once
-
-
+@functools.cache  # once per process (and thread count)
 def _limit_acting_threads(n: int) -> None:
     """Let numpy's OpenBLAS use ``training.torch_threads`` threads (1 by default), once per process.
 
@@ -83,9 +82,7 @@ def _limit_acting_threads(n: int) -> None:
     decision time 3-20 times longer and erratic (0.3-2.3 ms per epoch instead of 0.12;
     ``docs/benchmarks.md``, "Decision time"). Training limits it the same way.
     """
-    if not _ACTING_THREADS:
-        limit_blas_threads(n)
-        _ACTING_THREADS.append(int(n))
+    limit_blas_threads(n)
 
 
 def _training_config(training: Any) -> TrainingConfig:

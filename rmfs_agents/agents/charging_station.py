@@ -56,7 +56,7 @@ class ChargingStationAgent(Facility):
                         bus.publish(Topic.CHARGER_DOWN, self.unique_id, r.unique_id, index=self.index)
                 self.charging = None
                 self._forget_tickets()
-        for msg in bus.receive(self.unique_id) if bus._mailboxes.get(self.unique_id) else ():  # pending
+        for msg in bus.receive(self.unique_id) if bus.mailboxes.get(self.unique_id) else ():
             if msg.topic is Topic.CHARGE_REQUESTED:
                 if self.in_service:
                     self._ticket(msg.sender)

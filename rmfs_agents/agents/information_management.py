@@ -59,9 +59,9 @@ class InformationManagementAgent(Agent):
         self.tasks: dict[int, Task] = {}
         self.orders: dict[int, Order] = {}
         self.station_bound = np.zeros(n_stations, dtype=np.int64)
-        #: Each robot's state as last reported (Python objects: compared without numpy), and how many
-        #: rows are in a free state (f_i before the battery test).
-        self._state_of: list[RobotState] = [RobotState.IDLE] * n_robots
+        #: Each robot's state as last reported (Python objects: compared without numpy; read only, a robot
+        #: compares its own before it reports), and the rows in a free state (f_i before the battery test).
+        self.state_of: list[RobotState] = [RobotState.IDLE] * n_robots
         self._free: set[int] = set(range(n_robots))
         self._row_starts = np.arange(n_robots) * len(RobotState)  # flat index of each robot's row
         self._tick_s = model.config.tick_s
@@ -78,14 +78,14 @@ class InformationManagementAgent(Agent):
         self.pos[i] = robot.c
         self.battery[i] = robot.battery
         state = robot.state
-        if state is not self._state_of[i]:  # the state row and the free ones change only here
+        if state is not self.state_of[i]:  # the state row and the free ones change only here
             if self._pending:
                 self._add_state_time()
             if state in FREE_STATES:
                 self._free.add(i)
             else:
                 self._free.discard(i)
-            self._state_of[i] = state
+            self.state_of[i] = state
             self.state[i] = state
 
     def _on_assigned(self, msg: Message) -> None:
@@ -98,7 +98,7 @@ class InformationManagementAgent(Agent):
 
     def count_states(self, states: frozenset[RobotState]) -> int:
         """Robots whose reported state is one of ``states`` (plain Python: KPIs read it every few ticks)."""
-        return sum(1 for state in self._state_of if state in states)
+        return sum(1 for state in self.state_of if state in states)
 
     def free_robots(self) -> np.ndarray:
         """Registry rows of robots with f_i = 1 (free and not below the battery threshold)."""

@@ -46,7 +46,7 @@ class PickingStationAgent(Facility):
         if self._windows:
             self._update_service()
         bus = model.bus
-        for msg in bus.receive(self.unique_id) if bus._mailboxes.get(self.unique_id) else ():  # pending
+        for msg in bus.receive(self.unique_id) if bus.mailboxes.get(self.unique_id) else ():
             if msg.topic is Topic.ARRIVED_AT_STATION:
                 self.queue.append((msg.sender, msg.payload["task"]))
             elif msg.topic is Topic.STATION_REQUESTED:

@@ -267,7 +267,7 @@ class RobotAgent(CellAgent):
         model = self.model
         if self._dry:  # the battery ran dry in the last move or second of standing: stop, before anything
             self._energy_stop()
-        if model.bus._mailboxes.get(self.unique_id):  # ``bus.pending``, inlined: most ticks bring no mail
+        if model.bus.mailboxes.get(self.unique_id):  # most ticks bring no mail
             for msg in model.bus.receive(self.unique_id):
                 self.on(msg.topic, msg)
         elif self.state in _PASSIVE:  # waiting at a station without mail: nothing changes this tick
@@ -316,7 +316,7 @@ class RobotAgent(CellAgent):
             self._energy_stop()
         info = model.info  # ``info.report_robot(self)``, inlined: the cell is reported by every move
         info.battery[self.idx] = self.battery
-        if self.state is not info._state_of[self.idx]:
+        if self.state is not info.state_of[self.idx]:
             info.report_robot(self)
 
     # ----------------------------------------------------------------------------- the state machine

@@ -65,7 +65,8 @@ def build_library() -> Path | None:
 
     ``None`` when there is no C compiler or it fails (the reason is logged at debug level).
     """
-    for folder in (SOURCE.parent, Path.home() / ".cache" / "rmfs-agents"):
+    folders = (SOURCE.parent, Path.home() / ".cache" / "rmfs-agents")  # the package's, else the user's
+    for folder in folders:
         target = _library_file(folder)
         if target.is_file():
             return target
@@ -73,7 +74,7 @@ def build_library() -> Path | None:
     if cc is None:
         log.debug("no C compiler: the pure-Python PIBT planner is used")
         return None
-    for folder in (SOURCE.parent, Path.home() / ".cache" / "rmfs-agents"):
+    for folder in folders:
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=folder)
